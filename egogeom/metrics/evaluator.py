@@ -1,0 +1,435 @@
+"""Streaming evaluation by sequence and action: the paper's seven metrics, per joint/part/sequence/action.
+
+Windows from a data loader arrive in any order and may overlap; frames are keyed by
+``(sequence, action, frame_index)`` and de-duplicated (the last write wins by default).
+At :meth:`Evaluator.compute` each ``(sequence, action)`` track is sorted by frame index and cut
+at frame gaps; temporal metrics (jitter, jerk, foot sliding) are computed inside each
+contiguous segment only, never across tracks or gaps. Means are pooled over samples (frames,
+joints, contact steps), so the result does not depend on how frames were batched.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from egogeom._checks import as_tensor, check_finite, check_floating
+from egogeom.metrics._common import M_TO_CM, M_TO_MM, check_fps, horizontal, signed_height, up_vector
+from egogeom.metrics.position import joint_errors, procrustes_align
+from egogeom.skeleton import MO2CAP2, JointSet, get_joint_set
+
+__all__ = ["Evaluator", "EvaluationResult", "METRICS", "TABLE_COLUMNS", "format_table"]
+
+#: Every value the evaluator reports, with its unit.
+METRICS: dict[str, str] = {
+    "MPJPE": "mm",
+    "PA-MPJPE": "mm",
+    "3D-PCK": "%",
+    "PCK-AUC": "%",
+    "Jitter": "mm",
+    "Jerk": "m/s^3",
+    "NPP": "%",
+    "MPE": "mm",
+    "FS": "cm/s",
+}
+#: The paper's column order (Tab. "methods"), with the better direction.
+TABLE_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("MPJPE", "mm ↓"),
+    ("PA-MPJPE", "mm ↓"),
+    ("3D-PCK", "% ↑"),
+    ("Jitter", "mm ↓"),
+    ("NPP", "% ↑"),
+    ("MPE", "mm ↓"),
+    ("FS", "cm/s ↓"),
+)
+_POSITION = ("MPJPE", "PA-MPJPE", "3D-PCK", "PCK-AUC")
+_MOTION = ("Jitter", "Jerk", "NPP", "MPE", "FS")  # also reported for the ground truth
+
+
+class _Pool:
+    """Sums and sample counts per metric; merged exactly by addition."""
+
+    def __init__(self) -> None:
+        self.sums: dict[str, float] = {}
+        self.counts: dict[str, float] = {}
+
+    def add(self, key: str, total: float, count: float) -> None:
+        self.sums[key] = self.sums.get(key, 0.0) + float(total)
+        self.counts[key] = self.counts.get(key, 0.0) + float(count)
+
+    def value(self, key: str, *, empty: float | None = None) -> float | None:
+        c = self.counts.get(key, 0.0)
+        if c == 0:
+            return empty if key in self.counts else None
+        return self.sums[key] / c
+
+    def values(self, keys: Sequence[str], empty_zero: Sequence[str] = ()) -> dict[str, float | None]:
+        return {k: self.value(k, empty=0.0 if k in empty_zero else None) for k in keys}
+
+
+@dataclass
+class EvaluationResult:
+    """What :meth:`Evaluator.compute` returns. Values are floats, ``None`` where undefined
+    (e.g. jitter of tracks shorter than 3 frames).
+
+    Attributes:
+        metrics: global values, keys of :data:`METRICS`.
+        gt_reference: the same motion metrics (Jitter, Jerk, NPP, MPE, FS) of the ground truth.
+        per_joint: joint name -> MPJPE / PA-MPJPE / 3D-PCK / PCK-AUC.
+        per_joint_merged: joint kind with left/right merged (``"ForeArm"``) -> the same.
+        per_part: ``"upper"`` / ``"lower"`` -> the same.
+        per_sequence, per_action: name -> all metrics (actions pooled over sequences).
+        num_frames: unique frames evaluated.
+        errors: ``(N, J)`` per-frame joint errors in mm (for plots; not serialized).
+        joint_names: the joint set's names.
+        config: fps, thresholds and floor used.
+    """
+
+    metrics: dict[str, float | None]
+    gt_reference: dict[str, float | None]
+    per_joint: dict[str, dict[str, float | None]]
+    per_joint_merged: dict[str, dict[str, float | None]]
+    per_part: dict[str, dict[str, float | None]]
+    per_sequence: dict[str, dict[str, float | None]]
+    per_action: dict[str, dict[str, float | None]]
+    num_frames: int
+    joint_names: tuple[str, ...]
+    config: dict[str, Any] = field(default_factory=dict)
+    errors: np.ndarray | None = field(default=None, repr=False)
+
+    def __getitem__(self, key: str) -> float | None:
+        return self.metrics[key]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dict (everything but :attr:`errors`)."""
+        return {
+            "metrics": self.metrics,
+            "gt_reference": self.gt_reference,
+            "per_joint": self.per_joint,
+            "per_joint_merged": self.per_joint_merged,
+            "per_part": self.per_part,
+            "per_sequence": self.per_sequence,
+            "per_action": self.per_action,
+            "num_frames": self.num_frames,
+            "joint_names": list(self.joint_names),
+            "units": METRICS,
+            "config": self.config,
+        }
+
+    def table(self, name: str = "Method", *, gt_row: bool = True, digits: int = 2) -> str:
+        """Markdown table in the paper's column order; a ground-truth row gives the reference
+        Jitter, NPP, MPE and FS of the data itself."""
+        return format_table({name: self}, gt_row=gt_row, digits=digits)
+
+    def csv_rows(self) -> list[dict[str, Any]]:
+        cols = list(METRICS)
+        rows: list[dict[str, Any]] = [{"scope": "global", "key": "prediction", **self.metrics}]
+        rows.append({"scope": "global", "key": "ground_truth", **self.gt_reference})
+        for scope, table in (
+            ("sequence", self.per_sequence),
+            ("action", self.per_action),
+            ("part", self.per_part),
+            ("joint", self.per_joint),
+            ("joint_merged", self.per_joint_merged),
+        ):
+            rows.extend({"scope": scope, "key": k, **v} for k, v in table.items())
+        return [{c: r.get(c) for c in ("scope", "key", *cols)} for r in rows]
+
+    def to_json(self, path: str | os.PathLike) -> Path:
+        """Writes :meth:`to_dict` as JSON atomically (temp file + ``os.replace``)."""
+        return _atomic_write(path, json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n")
+
+    def to_csv(self, path: str | os.PathLike) -> Path:
+        """One row per scope/key (global, ground_truth, sequence, action, part, joint), atomically."""
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=["scope", "key", *METRICS])
+        writer.writeheader()
+        for row in self.csv_rows():
+            writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
+        return _atomic_write(path, buf.getvalue())
+
+
+def _atomic_write(path: str | os.PathLike, text: str) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _fmt(v: float | None, digits: int) -> str:
+    return "—" if v is None or not math.isfinite(v) else f"{v:.{digits}f}"
+
+
+def format_table(results: Mapping[str, EvaluationResult], *, gt_row: bool = True, digits: int = 2) -> str:
+    """Markdown table of several methods in the paper's column order (MPJPE, PA-MPJPE, 3D-PCK,
+    Jitter, NPP, MPE, FS). The ground-truth row comes from the first result."""
+    header = "| Method | " + " | ".join(f"{k} ({u})" for k, u in TABLE_COLUMNS) + " |"
+    sep = "|---|" + "---:|" * len(TABLE_COLUMNS)
+    lines = [header, sep]
+    for name, res in results.items():
+        lines.append(f"| {name} | " + " | ".join(_fmt(res.metrics.get(k), digits) for k, _ in TABLE_COLUMNS) + " |")
+    if gt_row and results:
+        ref = next(iter(results.values())).gt_reference
+        lines.append("| Ground truth | " + " | ".join(_fmt(ref.get(k), digits) for k, _ in TABLE_COLUMNS) + " |")
+    return "\n".join(lines)
+
+
+class Evaluator:
+    """Streaming evaluator of the paper's metrics.
+
+    Args:
+        jointset: the joints of ``pred``/``gt`` (default the 15-joint :data:`~egogeom.skeleton.MO2CAP2`).
+        fps: frame rate of the frame indices (jerk, foot sliding).
+        up, floor_height: the floor plane (NPP, MPE, FS).
+        pck_threshold: 3D-PCK threshold in metres (0.1).
+        contact_threshold: foot contact height in metres (0.05).
+        pa_scale: similarity (True) or rigid (False) Procrustes for PA-MPJPE.
+        keep: ``"last"`` (default) or ``"first"``: which copy of a repeated frame counts.
+        keep_errors: keep per-frame joint errors for plots (:attr:`EvaluationResult.errors`).
+
+    Example::
+
+        ev = Evaluator(fps=30)
+        for batch in loader:
+            ev.update(pred, gt, sequence=batch_seq, action=batch_act, frame_index=batch_idx)
+        print(ev.compute().table("Ours"))
+    """
+
+    def __init__(
+        self,
+        jointset: JointSet | str = MO2CAP2,
+        *,
+        fps: float = 30.0,
+        up: str | Tensor = "y",
+        floor_height: float = 0.0,
+        pck_threshold: float = 0.1,
+        contact_threshold: float = 0.05,
+        pa_scale: bool = True,
+        keep: Literal["last", "first"] = "last",
+        keep_errors: bool = True,
+    ) -> None:
+        self.jointset = get_joint_set(jointset)
+        self.fps = check_fps(fps)
+        up_vector(up, torch.float64, torch.device("cpu"))  # validate now, not at compute()
+        self.up = up
+        self.floor_height = float(floor_height)
+        if not pck_threshold > 0 or not contact_threshold > 0:
+            raise ValueError("pck_threshold and contact_threshold must be positive (metres)")
+        self.pck_threshold = float(pck_threshold)
+        self.contact_threshold = float(contact_threshold)
+        self.pa_scale = bool(pa_scale)
+        if keep not in ("last", "first"):
+            raise ValueError(f"keep: expected 'last' or 'first', got {keep!r}")
+        self.keep = keep
+        self.keep_errors = keep_errors
+        self.reset()
+
+    def reset(self) -> None:
+        """Forgets every frame."""
+        self._tracks: dict[tuple[str, str], list[tuple[np.ndarray, Tensor, Tensor]]] = {}
+
+    # ------------------------------------------------------------------ update
+    def update(
+        self,
+        pred: Tensor,
+        gt: Tensor,
+        *,
+        sequence: str | Sequence[str],
+        action: str | Sequence[str],
+        frame_index: Tensor | np.ndarray | Sequence[int] | int,
+    ) -> None:
+        """Adds a batch of windows.
+
+        Args:
+            pred, gt: ``(B, T, J, 3)`` windows or one ``(T, J, 3)`` window, metres, world frame.
+            sequence, action: one name per window (a single string applies to all B).
+            frame_index: ``(B, T)`` frame indices, or ``(B,)`` / an int: the first frame of each
+                window (then frames are consecutive). For a single window ``(T,)`` or an int.
+        """
+        pred = as_tensor("pred", pred)
+        gt = as_tensor("gt", gt)
+        check_floating("pred", pred)
+        if pred.ndim == 3:
+            pred, gt = pred.unsqueeze(0), gt.unsqueeze(0)
+        j = len(self.jointset)
+        if pred.ndim != 4 or pred.shape[-2:] != (j, 3):
+            raise ValueError(f"pred: expected shape (B, T, {j}, 3) or (T, {j}, 3), got {tuple(pred.shape)}")
+        if gt.shape != pred.shape:
+            raise ValueError(f"pred and gt: expected the same shape, got {tuple(pred.shape)} and {tuple(gt.shape)}")
+        check_finite("pred", pred)
+        check_finite("gt", gt)
+        b, t = pred.shape[:2]
+        seqs = self._names("sequence", sequence, b)
+        acts = self._names("action", action, b)
+        idx = self._indices(frame_index, b, t)
+        pred = pred.detach().to("cpu")
+        gt = gt.detach().to("cpu", pred.dtype)
+        for k in range(b):
+            self._tracks.setdefault((seqs[k], acts[k]), []).append((idx[k], pred[k], gt[k]))
+
+    @staticmethod
+    def _names(arg: str, value: str | Sequence[str], b: int) -> list[str]:
+        if isinstance(value, str):
+            return [value] * b
+        names = [str(v) for v in value]
+        if len(names) != b:
+            raise ValueError(f"{arg}: expected {b} names (one per window), got {len(names)}")
+        return names
+
+    @staticmethod
+    def _indices(frame_index: Any, b: int, t: int) -> np.ndarray:
+        if isinstance(frame_index, Tensor):
+            frame_index = frame_index.detach().cpu().numpy()
+        idx = np.asarray(frame_index)
+        if idx.dtype.kind not in "iu":
+            if idx.dtype.kind == "f" and np.all(np.isfinite(idx)) and np.all(idx == np.round(idx)):
+                idx = idx.astype(np.int64)
+            else:
+                raise TypeError(f"frame_index: expected integers, got dtype {idx.dtype}")
+        idx = idx.astype(np.int64)
+        if idx.ndim == 0:
+            idx = np.broadcast_to(idx, (b,))
+        if idx.shape == (b, t):
+            return idx
+        if idx.shape == (t,) and b == 1:
+            return idx[None]
+        if idx.shape == (b,):
+            return idx[:, None] + np.arange(t)[None]
+        raise ValueError(f"frame_index: expected shape ({b}, {t}), ({b},) or an int, got {idx.shape}")
+
+    def __len__(self) -> int:
+        """Number of unique frames stored."""
+        return sum(len(np.unique(np.concatenate([c[0] for c in chunks]))) for chunks in self._tracks.values())
+
+    # ------------------------------------------------------------------ compute
+    def _track(self, chunks: list[tuple[np.ndarray, Tensor, Tensor]]) -> tuple[np.ndarray, Tensor, Tensor]:
+        """Concatenates a track's windows, de-duplicates frames and sorts by frame index."""
+        idx = np.concatenate([c[0] for c in chunks])
+        pred = torch.cat([c[1] for c in chunks])
+        gt = torch.cat([c[2] for c in chunks])
+        if self.keep == "last":
+            rev = idx[::-1]
+            uniq, first_in_rev = np.unique(rev, return_index=True)
+            pick = len(idx) - 1 - first_in_rev
+        else:
+            uniq, pick = np.unique(idx, return_index=True)
+        sel = torch.from_numpy(pick.astype(np.int64))
+        return uniq, pred.index_select(0, sel), gt.index_select(0, sel)
+
+    def _motion_terms(self, x: Tensor, starts: np.ndarray, ends: np.ndarray, pool: _Pool, feet: Tensor) -> None:
+        """Jitter, jerk, FS of one motion (T, J, 3) over its contiguous segments; NPP and MPE per frame."""
+        s = signed_height(x, self.up, self.floor_height)  # (T, J)
+        pool.add("NPP", float((s >= 0).all(-1).sum()) * 100.0, x.shape[0])
+        below = s < 0
+        pool.add("MPE", float(torch.where(below, -s, torch.zeros_like(s)).sum()) * M_TO_MM, float(below.sum()))
+        pool.add("Jitter", 0.0, 0.0)
+        pool.add("Jerk", 0.0, 0.0)
+        pool.add("FS", 0.0, 0.0)
+        for a, e in zip(starts, ends):
+            seg = x[a:e]
+            n = seg.shape[0]
+            if n >= 2:
+                f = seg.index_select(1, feet)
+                low = signed_height(f, self.up, self.floor_height) < self.contact_threshold
+                contact = low[1:] & low[:-1]
+                speed = torch.linalg.vector_norm(horizontal(f[1:] - f[:-1], self.up), dim=-1) * (self.fps * M_TO_CM)
+                pool.add("FS", float(torch.where(contact, speed, torch.zeros_like(speed)).sum()), float(contact.sum()))
+            if n >= 3:
+                acc = seg[2:] - 2 * seg[1:-1] + seg[:-2]
+                v = torch.linalg.vector_norm(acc, dim=-1)
+                pool.add("Jitter", float(v.sum()) * M_TO_MM, v.numel())
+            if n >= 4:
+                d3 = seg[3:] - 3 * seg[2:-1] + 3 * seg[1:-2] - seg[:-3]
+                v = torch.linalg.vector_norm(d3, dim=-1)
+                pool.add("Jerk", float(v.sum()) * self.fps**3, v.numel())
+
+    def compute(self) -> EvaluationResult:
+        """Evaluates every stored frame. Raises ``ValueError`` when nothing was added."""
+        if not self._tracks:
+            raise ValueError("Evaluator.compute: no frames were added (call update() first)")
+        js = self.jointset
+        nj = len(js)
+        feet = torch.as_tensor(js.feet, dtype=torch.long)
+        glob, glob_gt = _Pool(), _Pool()
+        per_seq: dict[str, _Pool] = {}
+        per_act: dict[str, _Pool] = {}
+        joint_sum = {k: np.zeros(nj) for k in _POSITION}
+        n_frames = 0
+        all_errors: list[np.ndarray] = []
+        auc_steps = 31
+        auc_step = 0.15 / (auc_steps - 1)
+        for (seq, act), chunks in sorted(self._tracks.items()):
+            idx, pred, gt = self._track(chunks)
+            n = len(idx)
+            n_frames += n
+            cut = np.flatnonzero(np.diff(idx) != 1) + 1
+            starts = np.concatenate([[0], cut])
+            ends = np.concatenate([cut, [n]])
+            err = joint_errors(pred, gt)  # (n, J) metres
+            pa = joint_errors(procrustes_align(pred, gt, scale=self.pa_scale), gt)
+            ok = (err < self.pck_threshold).to(err.dtype) * 100.0
+            auc = (auc_steps - 1 - torch.floor(err / auc_step)).clamp(0, auc_steps) * (100.0 / auc_steps)
+            per_joint = {"MPJPE": err * M_TO_MM, "PA-MPJPE": pa * M_TO_MM, "3D-PCK": ok, "PCK-AUC": auc}
+            if self.keep_errors:
+                all_errors.append((err * M_TO_MM).double().numpy())
+            pools = (glob, per_seq.setdefault(seq, _Pool()), per_act.setdefault(act, _Pool()))
+            for key, val in per_joint.items():
+                joint_sum[key] += val.double().sum(0).numpy()
+                for pool in pools:
+                    pool.add(key, float(val.double().sum()), val.numel())
+            for pool in pools:
+                self._motion_terms(pred, starts, ends, pool, feet)
+            self._motion_terms(gt, starts, ends, glob_gt, feet)
+
+        keys = list(METRICS)
+        zero_if_empty = ("MPE", "FS")  # no penetration / no contact: 0 by definition
+
+        def joint_stats(indices: Sequence[int]) -> dict[str, float]:
+            return {k: float(joint_sum[k][list(indices)].sum() / (n_frames * len(indices))) for k in _POSITION}
+
+        config = {
+            "joint_set": js.name,
+            "fps": self.fps,
+            "up": self.up if isinstance(self.up, str) else [float(v) for v in as_tensor("up", self.up)],
+            "floor_height": self.floor_height,
+            "pck_threshold_m": self.pck_threshold,
+            "pck_auc_thresholds_m": [0.0, 0.15, auc_steps],
+            "contact_threshold_m": self.contact_threshold,
+            "pa_scale": self.pa_scale,
+            "keep": self.keep,
+        }
+        return EvaluationResult(
+            metrics=glob.values(keys, zero_if_empty),
+            gt_reference=glob_gt.values(_MOTION, zero_if_empty),
+            per_joint={name: joint_stats([i]) for i, name in enumerate(js.names)},
+            per_joint_merged={kind: joint_stats(ix) for kind, ix in js.merged.items()},
+            per_part={"upper": joint_stats(js.upper), "lower": joint_stats(js.lower)},
+            per_sequence={k: p.values(keys, zero_if_empty) for k, p in sorted(per_seq.items())},
+            per_action={k: p.values(keys, zero_if_empty) for k, p in sorted(per_act.items())},
+            num_frames=n_frames,
+            joint_names=js.names,
+            config=config,
+            errors=np.concatenate(all_errors) if all_errors else None,
+        )
