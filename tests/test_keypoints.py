@@ -1,5 +1,7 @@
 """2.5D heatmaps + depth maps -> 3D joints (egogeom.keypoints)."""
 
+import math
+
 import pytest
 import torch
 from hypothesis import given
@@ -386,3 +388,88 @@ def test_bad_input_messages():
     with pytest.raises(ValueError, match=r"J=2"):
         Unproject25D(2)(cam, H, torch.rand(2, 3, 4, 4))
 
+
+
+# ---------------------------------------------------------------------------------- fisheye (KB)
+KB_K = (0.02, -0.005, 0.001, -0.0002)  # d' > 0 up to beyond 115 degrees
+
+
+def kb_camera(batch=(), f=55.0, size=256, k=KB_K, dtype=F64):
+    from egogeom.cameras.kannala_brandt import KannalaBrandt
+
+    ft = torch.full(batch, f, dtype=dtype)
+    return KannalaBrandt(
+        fx=ft, fy=ft * 1.04, cx=(size - 1) / 2 + 1.0, cy=(size - 1) / 2 - 2.0,
+        k=torch.tensor(k, dtype=dtype).expand(*batch, 4), skew=0.0, width=size, height=size,
+    )  # fmt: skip
+
+
+def kb_project_by_hand(P, f=55.0, size=256, k=KB_K):
+    """The KB forward model written out (independent of the camera code), any angle."""
+    r = P[..., :2].norm(dim=-1)
+    theta = torch.atan2(r, P[..., 2])
+    t2 = theta**2
+    d = theta * (1 + k[0] * t2 + k[1] * t2**2 + k[2] * t2**3 + k[3] * t2**4)
+    u = f * d * P[..., 0] / r + (size - 1) / 2 + 1.0
+    v = 1.04 * f * d * P[..., 1] / r + (size - 1) / 2 - 2.0
+    return torch.stack([u, v], -1)
+
+
+@given(
+    theta_deg=st.lists(st.floats(1.0, 115.0), min_size=4, max_size=4),
+    phi=st.lists(st.floats(0.0, 2 * math.pi), min_size=4, max_size=4),
+    rng=st.lists(st.floats(0.1, 3.0), min_size=4, max_size=4),
+)
+def test_end_to_end_kannala_brandt_recovers_points_past_90_degrees(theta_deg, phi, rng):
+    cam = kb_camera()
+    th = torch.tensor(theta_deg, dtype=F64).deg2rad()
+    ph = torch.tensor(phi, dtype=F64)
+    ray = torch.stack([th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()], -1)
+    P = ray * torch.tensor(rng, dtype=F64)[:, None]
+    uv = kb_project_by_hand(P)
+    cells = pixels_to_cells(uv, (32, 32), (256, 256))
+    assert ((cells >= 0) & (cells <= 31)).all()  # the test's own premise: joints inside the grid
+    H = bilinear_logits(cells, 32, 32)
+    D = P.norm(dim=-1)[:, None, None].expand(4, 32, 32)
+    out = unproject_25d(cam, H, D)
+    assert out.valid.all()
+    torch.testing.assert_close(out.uv, uv)
+    torch.testing.assert_close(out.points, P, atol=1e-9, rtol=1e-9)
+
+
+def test_kannala_brandt_joint_beyond_90_degrees_batched_and_z_depth():
+    # Two cameras (B,) and, per camera, joints at 30, 95 and 110 degrees off-axis.
+    cams = kb_camera((2,))
+    th = torch.tensor([30.0, 95.0, 110.0], dtype=F64).deg2rad()
+    ph = torch.tensor([[0.3, 2.0, 4.0], [1.0, 3.5, 5.5]], dtype=F64)
+    ray = torch.stack([th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos().expand(2, 3)], -1)
+    P = ray * torch.tensor([[0.5], [1.5]], dtype=F64)[..., None]
+    cells = pixels_to_cells(kb_project_by_hand(P), (32, 32), (256, 256))
+    H = bilinear_logits(cells, 32, 32).requires_grad_(True)
+    D = P.norm(dim=-1)[..., None, None].expand(2, 3, 32, 32).clone().requires_grad_(True)
+    out = unproject_25d(cams, H, D)
+    assert out.valid.all() and (out.points[:, 1:, 2] < 0).all()  # behind the image plane, still exact
+    torch.testing.assert_close(out.points, P, atol=1e-9, rtol=1e-9)
+    # "z" depth cannot describe rays at or past 90 degrees: flagged invalid, no NaN
+    out_z = unproject_25d(cams, H, D, depth_kind="z")
+    assert out_z.valid[:, 0].all() and not out_z.valid[:, 1:].any()
+    assert torch.isfinite(out_z.points).all()
+    (out.points.sum() + out_z.points.sum()).backward()
+    assert torch.isfinite(H.grad).all() and torch.isfinite(D.grad).all()
+
+
+def test_unproject_25d_gradcheck_kannala_brandt_past_90_degrees():
+    cam = kb_camera(f=14.0, size=64)  # 8x8 cells of stride 8; 110 degrees lands at ~27 px from centre
+    th = torch.tensor([100.0, 20.0], dtype=F64).deg2rad()
+    P = torch.stack([th.sin() * 0.6, th.sin() * -0.8, th.cos()], -1)
+    cells = pixels_to_cells(kb_project_by_hand(P, f=14.0, size=64), (8, 8), (64, 64))
+    cols, rows = grid(8, 8)
+    g = torch.Generator().manual_seed(3)
+    H = -0.5 * ((cols - cells[:, 0, None, None]) ** 2 + (rows - cells[:, 1, None, None]) ** 2)
+    H = (H + 0.1 * torch.randn(2, 8, 8, dtype=F64, generator=g)).requires_grad_(True)
+    D = (1.0 + 0.1 * torch.rand(2, 8, 8, dtype=F64, generator=g)).requires_grad_(True)
+    beta = torch.tensor([1.3, 0.7], dtype=F64, requires_grad=True)
+    out = unproject_25d(cam, H, D, beta)
+    assert out.valid.all() and out.points[0, 2] < 0  # the first joint is past 90 degrees
+    fn = lambda h, d, b: unproject_25d(cam, h, d, b)[:3]  # noqa: E731
+    assert torch.autograd.gradcheck(fn, (H, D, beta))
