@@ -1,0 +1,115 @@
+r"""Unified camera model (UCM, Geyer/Mei) in the alpha parameterisation.
+
+With :math:`d = \lVert p \rVert`:
+
+.. math::
+    u = f_x \frac{x}{\alpha d + (1 - \alpha) z} + c_x, \qquad
+    v = f_y \frac{y}{\alpha d + (1 - \alpha) z} + c_y, \qquad \alpha \in [0, 1].
+
+This is Mei's model with :math:`\xi = \alpha / (1 - \alpha)` and focal lengths scaled by
+:math:`1 - \alpha`, but it stays finite at :math:`\alpha = 1`. :math:`\alpha = 0` is the
+pinhole, :math:`\alpha = 1/2` the stereographic projection :math:`r = 2 f \tan(\theta / 2)`.
+
+Validity. With :math:`w = \min(\alpha, 1 - \alpha) / \max(\alpha, 1 - \alpha)` a point projects
+validly (the map is injective and the denominator positive) iff :math:`z > -w d`, i.e.
+:math:`\theta < \theta_{max} = \arccos(-w)`. A pixel with :math:`m = ((u - c_x)/f_x, (v - c_y)/f_y)`,
+:math:`r^2 = \lVert m \rVert^2` back-projects iff :math:`1 - (2\alpha - 1) r^2 > 0` (always true
+for :math:`\alpha \le 1/2`), to the ray
+
+.. math::
+    \big(m_x,\; m_y,\; \frac{1 - \alpha^2 r^2}{\alpha \sqrt{1 - (2\alpha - 1) r^2} + 1 - \alpha}\big).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+from torch import Tensor
+
+from egogeom.cameras.base import CameraModel, register_model
+
+__all__ = ["UCM"]
+
+
+def _safe_sqrt(x: Tensor, ok: Tensor) -> Tensor:
+    """sqrt(x) where ``ok`` (x > 0 there), 0 elsewhere, with finite gradients everywhere."""
+    return torch.where(ok, torch.sqrt(torch.where(ok, x, torch.ones_like(x))), torch.zeros_like(x))
+
+
+def _safe_norm(v: Tensor) -> Tensor:
+    """``(..., )`` Euclidean norm over the last dim; 0 (with zero gradient) at the origin."""
+    sq = (v * v).sum(-1)
+    return _safe_sqrt(sq, sq > 0)
+
+
+def _unit(v: Tensor, ok: Tensor) -> Tensor:
+    """Normalises ``v`` (..., 3) where ``ok``; the placeholder ray (0, 0, 1) elsewhere."""
+    n = _safe_norm(v)
+    good = ok & (n > 0)
+    out = v / torch.where(good, n, torch.ones_like(n))[..., None]
+    axis = torch.zeros_like(v)
+    axis[..., 2] = 1.0
+    return torch.where(good[..., None], out, axis)
+
+
+def _ucm_w(alpha: Tensor) -> Tensor:
+    """w = alpha/(1-alpha) for alpha <= 1/2, (1-alpha)/alpha above; the denominator is >= 1/2."""
+    return torch.minimum(alpha, 1 - alpha) / torch.maximum(alpha, 1 - alpha)
+
+
+def _check_focal_alpha(name: str, fx: Tensor, fy: Tensor, alpha: Tensor) -> None:
+    if not bool((fx > 0).all() and (fy > 0).all()):
+        raise ValueError(f"{name}: focal lengths fx, fy must be positive")
+    if not bool(((alpha >= 0) & (alpha <= 1)).all()):
+        raise ValueError(f"{name}.alpha: expected values in [0, 1], got {alpha.detach().cpu().tolist()}")
+
+
+@register_model
+@dataclasses.dataclass(frozen=True, eq=False, repr=False)
+class UCM(CameraModel):
+    """Unified camera model (alpha form); ``alpha`` in [0, 1]. See the module docstring."""
+
+    fx: Tensor
+    fy: Tensor
+    cx: Tensor
+    cy: Tensor
+    alpha: Tensor
+    width: int
+    height: int
+
+    model = "ucm"
+
+    def _validate_params(self) -> None:
+        _check_focal_alpha("UCM", self.fx, self.fy, self.alpha)
+
+    @property
+    def theta_max(self) -> Tensor:
+        return torch.acos(-_ucm_w(self.alpha))
+
+    def _project(self, points: Tensor) -> tuple[Tensor, Tensor]:
+        x, y, z = points.unbind(-1)
+        fx, fy, cx, cy, alpha = (p[..., None] for p in (self.fx, self.fy, self.cx, self.cy, self.alpha))
+        d = _safe_norm(points)
+        valid = z > -_ucm_w(alpha) * d  # false at the origin (0 > 0)
+        den = alpha * d + (1 - alpha) * z  # > 0 wherever valid
+        den = torch.where(valid, den, torch.ones_like(den))
+        uv = torch.stack([fx * x / den + cx, fy * y / den + cy], -1)
+        return torch.where(valid[..., None], uv, torch.zeros_like(uv)), valid
+
+    def _unproject(self, uv: Tensor) -> tuple[Tensor, Tensor]:
+        fx, fy, cx, cy, alpha = (p[..., None] for p in (self.fx, self.fy, self.cx, self.cy, self.alpha))
+        mx = (uv[..., 0] - cx) / fx
+        my = (uv[..., 1] - cy) / fy
+        r2 = mx * mx + my * my
+        arg = 1 - (2 * alpha - 1) * r2
+        valid = arg > 0
+        s = _safe_sqrt(arg, valid)
+        den = alpha * s + 1 - alpha  # >= 1 - alpha > 0, or = s > 0 at alpha = 1
+        mz = (1 - alpha * alpha * r2) / torch.where(valid, den, torch.ones_like(den))
+        rays = torch.stack([mx, my, mz], -1)
+        valid = valid & torch.isfinite(rays).all(-1)
+        return _unit(rays, valid), valid
+
+    def _affine_pixels(self, sx, sy, ox, oy, width, height):  # type: ignore[no-untyped-def]
+        return self.replace(fx=self.fx * sx, fy=self.fy * sy, cx=self.cx * sx + ox, cy=self.cy * sy + oy, width=width, height=height)
