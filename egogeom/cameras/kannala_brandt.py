@@ -1,0 +1,388 @@
+"""Kannala-Brandt fisheye camera (OpenCV ``cv2.fisheye``, the FRAME dataset's model).
+
+Forward (atan2 form, exact at every angle, also past 90 and 180 degrees)::
+
+    theta = atan2(r, z),  r = |(x, y)|
+    d(theta) = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)
+    (mx, my) = d / r * (x, y)
+    u = fx mx + skew my + cx,  v = fy my + cy
+
+Inverse: ``my = (v - cy) / fy``, ``mx = (u - cx - skew my) / fx``, ``theta_d = |m|``; solve
+``d(theta) = theta_d`` on ``[0, theta_max]`` and return the unit ray
+``(sin(theta) m / theta_d, cos(theta))``.
+
+``theta_max`` is the smaller of the given ``theta_limit`` and the first angle in ``(0, pi]`` where
+``d'(theta) = 0`` (past it the model folds back and is not invertible). It is computed once per
+camera, without host syncs, and cached with ``d(theta_max)`` and a table of the inverse that
+brackets and seeds the Newton solver.
+
+Gradients of the inverse follow the implicit function theorem: the root is found without
+autograd, then one differentiable Newton step from the detached root,
+``theta = theta* - (d(theta*) - theta_d) / d'(theta*)`` (``d'`` detached), gives exactly
+``dtheta/dtheta_d = 1 / d'`` and ``dtheta/dk = -(dd/dk) / d'``; the iterations are never unrolled.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from egogeom._checks import as_tensor, check_finite, check_trailing
+from egogeom.cameras.base import CameraModel, register_model
+
+__all__ = [
+    "KannalaBrandt", "equidistant", "kb_distort", "kb_distort_derivative", "kb_theta_max", "kb_inverse_table",
+    "kb_project", "kb_unproject",
+]  # fmt: skip
+
+# Points with r^2 <= _AXIS_T2 * z^2 (angle below ~1e-3 rad) use a series for theta / r: exact
+# values and correct gradients on the optical axis, where atan2(r, z) / r is 0 / 0.
+_AXIS_T2 = 1e-6
+# Samples of d'(theta) on (0, pi] to find its first root, then bisection steps to refine it.
+_ROOT_SAMPLES = 2048
+_ROOT_BISECTIONS = 40
+# Table of the inverse (uniform in theta_d) that brackets and seeds the Newton solver.
+_TABLE_SIZE = 1024
+_TABLE_BISECTIONS = 56
+# Newton steps after the seed (the final differentiable step comes on top).
+_NEWTON_STEPS = {torch.float16: 2, torch.bfloat16: 2, torch.float32: 2, torch.float64: 4}
+
+
+# ---------------------------------------------------------------------------------- functional core
+def kb_distort(theta: Tensor, k: Tensor) -> Tensor:
+    """``d(theta) = theta (1 + k1 t^2 + k2 t^4 + k3 t^6 + k4 t^8)``.
+
+    Args:
+        theta: ``(..., N)`` angles; k: ``(..., 4)`` coefficients (leading dims broadcast with theta's).
+    """
+    k1, k2, k3, k4 = (c[..., None] for c in k.unbind(-1))
+    t2 = theta * theta
+    return theta * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+
+
+def kb_distort_derivative(theta: Tensor, k: Tensor) -> Tensor:
+    """``d'(theta) = 1 + 3 k1 t^2 + 5 k2 t^4 + 7 k3 t^6 + 9 k4 t^8``; shapes as :func:`kb_distort`."""
+    k1, k2, k3, k4 = (c[..., None] for c in k.unbind(-1))
+    t2 = theta * theta
+    return 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * (9 * k4))))
+
+
+def kb_theta_max(k: Tensor, theta_limit: Tensor | float = math.pi) -> Tensor:
+    """``(*batch,)`` min(theta_limit, first root of d' in (0, pi]); pi when d' > 0 on (0, pi].
+
+    Vectorized and sync-free: dense samples of d' locate the first sign change, then bisection
+    refines it. Works in float64 and returns ``k``'s dtype; no gradient.
+
+    Args:
+        k: ``(*batch, 4)`` coefficients; theta_limit: ``(*batch,)`` or a float.
+    """
+    with torch.no_grad():
+        k64 = k.detach().to(torch.float64)
+        grid = torch.linspace(0.0, math.pi, _ROOT_SAMPLES + 1, dtype=torch.float64, device=k.device)[1:]
+        grid = grid.expand(*k64.shape[:-1], _ROOT_SAMPLES)
+        bad = kb_distort_derivative(grid, k64) <= 0
+        any_bad = bad.any(-1)
+        first = bad.to(torch.uint8).argmax(-1)  # index of the first sample with d' <= 0
+        step = math.pi / _ROOT_SAMPLES
+        hi = (first.to(torch.float64) + 1) * step
+        lo = hi - step
+        for _ in range(_ROOT_BISECTIONS):  # fixed count: no data-dependent control flow
+            mid = 0.5 * (lo + hi)
+            neg = kb_distort_derivative(mid[..., None], k64)[..., 0] <= 0
+            hi = torch.where(neg, mid, hi)
+            lo = torch.where(neg, lo, mid)
+        root = torch.where(any_bad, lo, torch.full_like(lo, math.pi))
+        limit = torch.as_tensor(theta_limit, dtype=torch.float64, device=k.device)
+        return torch.minimum(root, limit).to(k.dtype)
+
+
+def kb_inverse_table(k: Tensor, theta_max: Tensor, size: int = _TABLE_SIZE) -> tuple[Tensor, Tensor]:
+    """Inverse of ``d`` on ``size`` uniform nodes of ``theta_d`` in ``[0, d(theta_max)]``.
+
+    ``d`` is increasing on ``[0, theta_max]``, so consecutive nodes bracket every root: the
+    solver starts from the linear interpolation inside that bracket. Float64 bisection, no
+    gradient, sync-free.
+
+    Returns:
+        d_max ``(*batch,)`` and table ``(*batch, size)`` (theta at each node), in ``k``'s dtype.
+    """
+    with torch.no_grad():
+        k64 = k.detach().to(torch.float64)
+        tmax = theta_max.detach().to(torch.float64)[..., None]
+        dmax = kb_distort(tmax, k64)
+        target = dmax * torch.linspace(0.0, 1.0, size, dtype=torch.float64, device=k.device)
+        lo = torch.zeros_like(target)
+        hi = tmax.expand_as(target)
+        for _ in range(_TABLE_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            above = kb_distort(mid, k64) > target
+            hi = torch.where(above, mid, hi)
+            lo = torch.where(above, lo, mid)
+        table = 0.5 * (lo + hi)
+        table[..., 0] = 0.0
+        table[..., -1] = tmax[..., 0]
+        return dmax[..., 0].to(k.dtype), table.to(k.dtype)
+
+
+def kb_project(
+    points: Tensor, fx: Tensor, fy: Tensor, cx: Tensor, cy: Tensor, skew: Tensor, k: Tensor, theta_max: Tensor
+) -> tuple[Tensor, Tensor]:
+    """Kannala-Brandt projection kernel.
+
+    Args:
+        points: ``(..., N, 3)``; fx, fy, cx, cy, skew, theta_max: ``(*batch,)``; k: ``(*batch, 4)``.
+
+    Returns:
+        uv ``(..., N, 2)`` (zeros where invalid), valid ``(..., N)``.
+    """
+    x, y, z = points.unbind(-1)
+    r2 = x * x + y * y
+    zz = z * z
+    axis = (r2 <= _AXIS_T2 * zz) & (z > 0)
+    # Double-where: the unused branch never sees a 0 / 0 or sqrt(0), so gradients stay finite.
+    r = torch.sqrt(torch.where(axis | (r2 == 0), torch.ones_like(r2), r2))
+    s_far = torch.atan2(r, z) / r
+    zs = torch.where(axis, z, torch.ones_like(z))
+    t2 = r2 / (zs * zs)
+    s_axis = (1 - t2 * (1 / 3 - t2 * 0.2)) / zs  # atan(t) / t series, t = r / z
+    s = torch.where(axis, s_axis, s_far)  # theta / r
+    th2 = s * s * r2  # theta^2
+    k1, k2, k3, k4 = (c[..., None] for c in k.unbind(-1))
+    scale = s * (1 + th2 * (k1 + th2 * (k2 + th2 * (k3 + th2 * k4))))  # d / r
+    mx = scale * x
+    my = scale * y
+    u = fx[..., None] * mx + skew[..., None] * my + cx[..., None]
+    v = fy[..., None] * my + cy[..., None]
+    tm = theta_max[..., None]
+    valid = (th2 <= tm * tm) & ((r2 > 0) | (z > 0))
+    uv = torch.stack([u, v], -1)
+    return torch.where(valid[..., None], uv, torch.zeros_like(uv)), valid
+
+
+def kb_unproject(
+    uv: Tensor,
+    fx: Tensor,
+    fy: Tensor,
+    cx: Tensor,
+    cy: Tensor,
+    skew: Tensor,
+    k: Tensor,
+    theta_max: Tensor,
+    d_max: Tensor,
+    table: Tensor,
+    newton_steps: int | None = None,
+) -> tuple[Tensor, Tensor]:
+    """Kannala-Brandt back-projection kernel (unit rays), implicit gradients.
+
+    Args:
+        uv: ``(..., N, 2)``; fx, fy, cx, cy, skew, theta_max, d_max: ``(*batch,)``; k: ``(*batch, 4)``;
+        table: ``(*batch, T)`` inverse table (:func:`kb_inverse_table`); newton_steps: solver steps (default by dtype).
+
+    Returns:
+        rays ``(..., N, 3)`` (``(0, 0, 1)`` where invalid), valid ``(..., N)``.
+    """
+    steps = _NEWTON_STEPS.get(uv.dtype, 4) if newton_steps is None else newton_steps
+    u, v = uv.unbind(-1)
+    my = (v - cy[..., None]) / fy[..., None]
+    mx = (u - cx[..., None] - skew[..., None] * my) / fx[..., None]
+    td2 = mx * mx + my * my
+    dm = d_max[..., None]
+    # A few ulps of slack so that project(theta_max) unprojects as valid.
+    valid = td2 <= dm * dm * (1 + 16 * torch.finfo(uv.dtype).eps)
+    nz = td2 > 0
+    td = torch.sqrt(torch.where(nz, td2, torch.ones_like(td2)))
+    td = torch.where(nz, td, torch.zeros_like(td))
+    td = torch.minimum(td, dm)  # invalid pixels solve at the edge: finite, no gradient
+    tm = theta_max[..., None]
+    with torch.no_grad():
+        tdn = td.detach()
+        kd = k.detach()
+        # Seed and bracket from the table: nodes i, i + 1 around theta_d.
+        n = table.shape[-1]
+        pos = tdn * ((n - 1) / dm)
+        idx = torch.clamp(pos.floor(), 0, n - 2)
+        frac = pos - idx
+        idx = idx.long()
+        lead = torch.broadcast_shapes(idx.shape[:-1], table.shape[:-1])
+        idx = idx.expand(*lead, idx.shape[-1])
+        tab = table.expand(*lead, n)
+        lo = torch.gather(tab, -1, idx)
+        hi = torch.gather(tab, -1, idx + 1)
+        th = torch.lerp(lo, hi, frac)
+        for _ in range(steps):  # safeguarded Newton: bisect when a step leaves [lo, hi]
+            f = kb_distort(th, kd) - tdn
+            above = f > 0
+            hi = torch.where(above, th, hi)
+            lo = torch.where(above, lo, th)
+            new = th - f / kb_distort_derivative(th, kd)
+            out = ~((new >= lo) & (new <= hi))  # also catches NaN from d' = 0
+            th = torch.where(out, 0.5 * (lo + hi), new)
+        dprime = kb_distort_derivative(th, kd)
+        dprime = torch.where(dprime > 0, dprime, torch.ones_like(dprime))
+    # One differentiable Newton step from the detached root: implicit-function gradients.
+    theta = th - (kb_distort(th, k) - td) / dprime
+    t2 = theta * theta
+    k1, k2, k3, k4 = (c[..., None] for c in k.unbind(-1))
+    poly = 1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))
+    # sin(theta) / theta_d = sinc(theta) / poly(theta) at the root: smooth through theta_d = 0.
+    factor = torch.sinc(theta * (1 / math.pi)) / poly
+    rays = torch.stack([mx * factor, my * factor, torch.cos(theta)], -1)
+    placeholder = torch.zeros_like(rays)
+    placeholder[..., 2] = 1
+    return torch.where(valid[..., None], rays, placeholder), valid
+
+
+# ---------------------------------------------------------------------------------- wrapper
+@register_model
+@dataclasses.dataclass(frozen=True, eq=False, repr=False)
+class KannalaBrandt(CameraModel):
+    """Kannala-Brandt / OpenCV fisheye camera, exact past 180 degrees.
+
+    Parameters have the camera's batch shape; ``k`` is ``(*batch, 4)`` = (k1, k2, k3, k4) and
+    ``skew`` is ``K[0, 1]`` in pixels. ``theta_limit`` (default pi) caps the valid angle, e.g. at
+    the calibrated field of view; the cap actually used is :attr:`theta_max`. See the module
+    docstring for the formulas.
+    """
+
+    fx: Tensor
+    fy: Tensor
+    cx: Tensor
+    cy: Tensor
+    k: Tensor
+    skew: Tensor
+    width: int
+    height: int
+    theta_limit: Tensor = math.pi  # type: ignore[assignment]
+
+    model = "kannala_brandt"
+    vector_params = {"k": 4}
+
+    def _validate_params(self) -> None:
+        name = type(self).__name__
+        for n, t in self.params().items():
+            check_finite(f"{name}.{n}", t)
+        if not bool((self.fx > 0).all() and (self.fy > 0).all()):
+            raise ValueError(f"{name}: focal lengths fx, fy must be positive")
+        if not bool(((self.theta_limit > 0) & (self.theta_limit <= math.pi)).all()):
+            raise ValueError(f"{name}.theta_limit: expected values in (0, pi], got {self.theta_limit.tolist()}")
+        tmax = kb_theta_max(self.k, self.theta_limit)
+        d_max, table = kb_inverse_table(self.k, tmax)
+        object.__setattr__(self, "_theta_max", tmax)
+        object.__setattr__(self, "_d_max", d_max)
+        object.__setattr__(self, "_table", table)
+
+    # ------------------------------------------------------------------ constructors / accessors
+    @classmethod
+    def from_K_d(
+        cls, K: Any, d: Any, width: int, height: int, theta_limit: Any = math.pi
+    ) -> KannalaBrandt:
+        """From a ``(..., 3, 3)`` matrix K and ``(..., 4)`` coefficients d (FRAME ``egocam_*.json``)."""
+        K = as_tensor("K", K)
+        check_trailing("K", K, (3, 3))
+        d = as_tensor("d", d, dtype=K.dtype, device=K.device)
+        check_trailing("d", d, (4,))
+        return cls(
+            fx=K[..., 0, 0], fy=K[..., 1, 1], cx=K[..., 0, 2], cy=K[..., 1, 2], k=d, skew=K[..., 0, 1],
+            width=width, height=height, theta_limit=theta_limit,
+        )  # fmt: skip
+
+    @property
+    def K(self) -> Tensor:
+        """``(*batch, 3, 3)`` intrinsic matrix ``[[fx, skew, cx], [0, fy, cy], [0, 0, 1]]``."""
+        z, o = torch.zeros_like(self.fx), torch.ones_like(self.fx)
+        rows = [
+            torch.stack([self.fx, self.skew, self.cx], -1),
+            torch.stack([z, self.fy, self.cy], -1),
+            torch.stack([z, z, o], -1),
+        ]
+        return torch.stack(rows, -2)
+
+    @property
+    def d(self) -> Tensor:
+        """``(*batch, 4)`` distortion coefficients k1..k4 (OpenCV's ``D``)."""
+        return self.k
+
+    def to_K_d(self) -> tuple[Tensor, Tensor]:
+        """``(K (*batch, 3, 3), d (*batch, 4))``, the inverse of :meth:`from_K_d`."""
+        return self.K, self.k
+
+    @property
+    def theta_max(self) -> Tensor:
+        return self._theta_max  # type: ignore[attr-defined,no-any-return]
+
+    @property
+    def d_max(self) -> Tensor:
+        """``(*batch,)`` normalized image-circle radius ``d(theta_max)``."""
+        return self._d_max  # type: ignore[attr-defined,no-any-return]
+
+    # ------------------------------------------------------------------ geometry
+    def _project(self, points: Tensor) -> tuple[Tensor, Tensor]:
+        return kb_project(points, self.fx, self.fy, self.cx, self.cy, self.skew, self.k, self.theta_max)
+
+    def _unproject(self, uv: Tensor) -> tuple[Tensor, Tensor]:
+        return kb_unproject(
+            uv, self.fx, self.fy, self.cx, self.cy, self.skew, self.k, self.theta_max, self._d_max, self._table  # type: ignore[attr-defined]
+        )
+
+    def _affine_pixels(self, sx, sy, ox, oy, width, height):  # type: ignore[no-untyped-def]
+        return self.replace(
+            fx=self.fx * sx, fy=self.fy * sy, skew=self.skew * sx, cx=self.cx * sx + ox, cy=self.cy * sy + oy,
+            width=width, height=height,
+        )  # fmt: skip
+
+    # ------------------------------------------------------------------ conversions
+    def to_kornia(self) -> Any:
+        """``kornia.sensors.camera.KannalaBrandtK3`` (zero skew, batch shape () or (B,))."""
+        from egogeom.cameras.kornia_interop import kb_to_kornia
+
+        return kb_to_kornia(self)
+
+    @classmethod
+    def from_kornia(cls, camera: Any, theta_limit: Any = math.pi) -> KannalaBrandt:
+        """From ``kornia.sensors.camera.KannalaBrandtK3`` (or ``CameraModel`` wrapping one)."""
+        from egogeom.cameras.kornia_interop import kb_from_kornia
+
+        return kb_from_kornia(camera, theta_limit=theta_limit)
+
+    def to_opencv(self) -> tuple[Any, Any]:
+        """numpy float64 ``K (*batch, 3, 3)`` and ``D (*batch, 4, 1)`` for ``cv2.fisheye``.
+
+        OpenCV's skew is ``alpha = K[0, 1] / fx``; pass it as ``alpha`` to ``cv2.fisheye``.
+        """
+        K, d = self.to_K_d()
+        return K.detach().cpu().double().numpy(), d.detach().cpu().double().numpy()[..., None]
+
+    @classmethod
+    def from_opencv(cls, K: Any, D: Any, width: int, height: int, theta_limit: Any = math.pi) -> KannalaBrandt:
+        """From ``cv2.fisheye`` arrays: K ``(..., 3, 3)``, D ``(..., 4)``, ``(..., 4, 1)`` or ``(..., 1, 4)``."""
+        K = torch.as_tensor(K, dtype=torch.float64)
+        D = torch.as_tensor(D, dtype=torch.float64)
+        if D.ndim >= 2 and D.shape[-2:] in ((4, 1), (1, 4)):
+            D = D.reshape(*D.shape[:-2], 4)
+        return cls.from_K_d(K, D, width, height, theta_limit=theta_limit)
+
+
+def equidistant(
+    f: Any,
+    cx: Any,
+    cy: Any,
+    width: int,
+    height: int,
+    *,
+    fy: Any = None,
+    skew: Any = 0.0,
+    theta_limit: Any = math.pi,
+) -> KannalaBrandt:
+    """Equidistant fisheye (``d = theta``): a :class:`KannalaBrandt` with ``k = 0``.
+
+    Args:
+        f: focal length (pixels per radian), ``fx`` and, unless given, ``fy``; floats or ``(*batch,)``.
+    """
+    f = as_tensor("f", f)
+    fy_t = f if fy is None else as_tensor("fy", fy, dtype=f.dtype, device=f.device)
+    k = torch.zeros((*f.shape, 4), dtype=f.dtype, device=f.device)
+    return KannalaBrandt(fx=f, fy=fy_t, cx=cx, cy=cy, k=k, skew=skew, width=width, height=height, theta_limit=theta_limit)
