@@ -65,6 +65,32 @@ def _check_maps(name: str, maps: Tensor) -> None:
         raise ValueError(f"{name}: expected shape (..., J, h, w), got {tuple(maps.shape)}")
 
 
+def _check_like(name: str, maps: Tensor, ref_name: str, ref: Tensor) -> torch.Size:
+    """``maps`` matches ``ref``'s (J, h, w) and broadcasts with its leading dims; returns those."""
+    _check_maps(name, maps)
+    if maps.shape[-3:] != ref.shape[-3:]:
+        jhw = ", ".join(map(str, ref.shape[-3:]))
+        raise ValueError(
+            f"{name}: expected shape (..., J, h, w) = (..., {jhw}) like {ref_name}, "
+            f"got {tuple(maps.shape)}"
+        )
+    try:
+        return torch.broadcast_shapes(maps.shape[:-3], ref.shape[:-3])
+    except RuntimeError as err:
+        raise ValueError(
+            f"{name}: leading dims {tuple(maps.shape[:-3])} do not broadcast with {ref_name}' "
+            f"{tuple(ref.shape[:-3])}"
+        ) from err
+
+
+def _check_joints(heatmaps: Tensor, num_joints: int) -> None:
+    _check_maps("heatmaps", heatmaps)
+    if heatmaps.shape[-3] != num_joints:
+        raise ValueError(
+            f"heatmaps: expected shape (..., J={num_joints}, h, w), got {tuple(heatmaps.shape)}"
+        )
+
+
 def _size2(name: str, size: Sequence[float]) -> tuple[float, float]:
     """A (width, height) pair of positive finite numbers."""
     if isinstance(size, Tensor) or not isinstance(size, Sequence) or len(size) != 2:
@@ -72,7 +98,9 @@ def _size2(name: str, size: Sequence[float]) -> tuple[float, float]:
     out = []
     for v in size:
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-            raise ValueError(f"{name}: expected positive finite (width, height), got {tuple(size)!r}")
+            raise ValueError(
+                f"{name}: expected positive finite (width, height), got {tuple(size)!r}"
+            )
         out.append(float(v))
     return out[0], out[1]
 
@@ -115,7 +143,9 @@ def soft_argmax(heatmaps: Tensor, beta: float | Tensor = 1.0) -> tuple[Tensor, T
     h, w = heatmaps.shape[-2:]
     flat = heatmaps.flatten(-2)
     # softmax is shift invariant, so the shift may be detached (its gradient is exactly zero).
-    ref = torch.where(beta_t >= 0, flat.amax(-1, keepdim=True), flat.amin(-1, keepdim=True)).detach()
+    ref = torch.where(
+        beta_t >= 0, flat.amax(-1, keepdim=True), flat.amin(-1, keepdim=True)
+    ).detach()
     # H - ref can overflow to -inf for logits near the dtype's limits; 0 * -inf would be NaN.
     finfo = torch.finfo(flat.dtype)
     shifted = (flat - ref).clamp(finfo.min, finfo.max)
@@ -127,7 +157,9 @@ def soft_argmax(heatmaps: Tensor, beta: float | Tensor = 1.0) -> tuple[Tensor, T
     return torch.stack([x, y], -1), probs
 
 
-def cells_to_pixels(coords: Tensor, feature_size: Sequence[float], image_size: Sequence[float]) -> Tensor:
+def cells_to_pixels(
+    coords: Tensor, feature_size: Sequence[float], image_size: Sequence[float]
+) -> Tensor:
     """Maps feature-cell coordinates to image pixels (OpenCV pixel centres).
 
     A map of ``w`` cells covering an image of width ``W`` has stride ``s = W / w``; cell ``j``
@@ -151,7 +183,9 @@ def cells_to_pixels(coords: Tensor, feature_size: Sequence[float], image_size: S
     return (coords + 0.5) * stride - 0.5
 
 
-def pixels_to_cells(uv: Tensor, feature_size: Sequence[float], image_size: Sequence[float]) -> Tensor:
+def pixels_to_cells(
+    uv: Tensor, feature_size: Sequence[float], image_size: Sequence[float]
+) -> Tensor:
     """Inverse of :func:`cells_to_pixels`: ``x = (u + 0.5) / s - 0.5``.
 
     Args:
@@ -179,20 +213,8 @@ def integrate_depth(depthmaps: Tensor, probs: Tensor) -> Tensor:
     Returns:
         ``(..., J)`` depths.
     """
-    _check_maps("depthmaps", depthmaps)
     _check_maps("probs", probs)
-    if depthmaps.shape[-3:] != probs.shape[-3:]:
-        raise ValueError(
-            f"depthmaps: expected shape (..., J, h, w) = (..., {', '.join(map(str, probs.shape[-3:]))}) "
-            f"like probs, got {tuple(depthmaps.shape)}"
-        )
-    try:
-        torch.broadcast_shapes(depthmaps.shape[:-3], probs.shape[:-3])
-    except RuntimeError as err:
-        raise ValueError(
-            f"depthmaps: leading dims {tuple(depthmaps.shape[:-3])} do not broadcast with probs' "
-            f"{tuple(probs.shape[:-3])}"
-        ) from err
+    _check_like("depthmaps", depthmaps, "probs", probs)
     return (depthmaps * probs).sum((-2, -1))
 
 
@@ -219,34 +241,26 @@ def unproject_25d(
             coordinate, the FRAME reference code's convention; invalid at or past 90 degrees).
 
     Returns:
-        :class:`Keypoints25D` ``(points (..., J, 3), uv (..., J, 2), depth (..., J), valid (..., J))``.
+        :class:`Keypoints25D`: ``points (..., J, 3)``, ``uv (..., J, 2)``, ``depth (..., J)``,
+        ``valid (..., J)``.
     """
     if not isinstance(camera, CameraModel):
         raise TypeError(f"camera: expected an egogeom CameraModel, got {type(camera).__name__}")
     if depth_kind not in ("range", "z"):
         raise ValueError(f"depth_kind: expected 'range' or 'z', got {depth_kind!r}")
     _check_maps("heatmaps", heatmaps)
-    _check_maps("depthmaps", depthmaps)
-    if depthmaps.shape[-3:] != heatmaps.shape[-3:]:
-        raise ValueError(
-            f"depthmaps: expected shape (..., J, h, w) = (..., {', '.join(map(str, heatmaps.shape[-3:]))}) "
-            f"like heatmaps, got {tuple(depthmaps.shape)}"
-        )
-    try:
-        lead = torch.broadcast_shapes(heatmaps.shape[:-3], depthmaps.shape[:-3])
-    except RuntimeError as err:
-        raise ValueError(
-            f"depthmaps: leading dims {tuple(depthmaps.shape[:-3])} do not broadcast with heatmaps' "
-            f"{tuple(heatmaps.shape[:-3])}"
-        ) from err
+    lead = _check_like("depthmaps", depthmaps, "heatmaps", heatmaps)
     try:
         torch.broadcast_shapes(tuple(camera.batch_shape), lead)
     except RuntimeError as err:
         raise ValueError(
             f"camera: batch_shape {tuple(camera.batch_shape)} does not broadcast with the maps' "
-            f"leading dims {tuple(lead)} (maps are (..., J, h, w); cameras never broadcast against J)"
+            f"leading dims {tuple(lead)} (maps are (..., J, h, w); cameras never broadcast "
+            "against J)"
         ) from err
-    check_same_device(heatmaps=heatmaps, depthmaps=depthmaps, camera=getattr(camera, camera.param_names()[0]))
+    check_same_device(
+        heatmaps=heatmaps, depthmaps=depthmaps, camera=next(iter(camera.params().values()))
+    )
 
     coords, probs = soft_argmax(heatmaps, beta)
     h, w = heatmaps.shape[-2:]
@@ -275,7 +289,9 @@ class LearnableSoftArgmax(nn.Module):
             raise ValueError(f"num_joints: expected a positive integer, got {num_joints!r}")
         init = as_tensor("init_beta", init_beta, dtype=torch.get_default_dtype()).detach()
         if init.ndim > 1 or (init.ndim == 1 and init.shape[0] != num_joints):
-            raise ValueError(f"init_beta: expected a scalar or shape ({num_joints},), got {tuple(init.shape)}")
+            raise ValueError(
+                f"init_beta: expected a scalar or shape ({num_joints},), got {tuple(init.shape)}"
+            )
         if not bool(torch.isfinite(init).all() and (init > 0).all()):
             raise ValueError("init_beta: expected positive finite temperatures")
         self.num_joints = num_joints
@@ -287,12 +303,8 @@ class LearnableSoftArgmax(nn.Module):
         return self.log_beta.exp()
 
     def forward(self, heatmaps: Tensor) -> tuple[Tensor, Tensor]:
-        """``heatmaps (..., J, h, w)`` -> ``coords (..., J, 2)`` in cells, ``probs (..., J, h, w)``."""
-        _check_maps("heatmaps", heatmaps)
-        if heatmaps.shape[-3] != self.num_joints:
-            raise ValueError(
-                f"heatmaps: expected shape (..., J={self.num_joints}, h, w), got {tuple(heatmaps.shape)}"
-            )
+        """(..., J, h, w) heatmaps -> ``coords (..., J, 2)`` in cells, ``probs (..., J, h, w)``."""
+        _check_joints(heatmaps, self.num_joints)
         return soft_argmax(heatmaps, self.beta.to(heatmaps.dtype))
 
     def extra_repr(self) -> str:
@@ -300,14 +312,17 @@ class LearnableSoftArgmax(nn.Module):
 
 
 class Unproject25D(nn.Module):
-    """:func:`unproject_25d` with the learnable per-joint temperature of :class:`LearnableSoftArgmax`.
+    """:func:`unproject_25d` with a learnable per-joint temperature (:class:`LearnableSoftArgmax`).
 
     Args:
         num_joints: J; init_beta: initial temperature; depth_kind: ``"range"`` or ``"z"``.
     """
 
     def __init__(
-        self, num_joints: int, init_beta: float | Sequence[float] | Tensor = 1.0, depth_kind: DepthKind = "range"
+        self,
+        num_joints: int,
+        init_beta: float | Sequence[float] | Tensor = 1.0,
+        depth_kind: DepthKind = "range",
     ) -> None:
         super().__init__()
         if depth_kind not in ("range", "z"):
@@ -317,11 +332,7 @@ class Unproject25D(nn.Module):
 
     def forward(self, camera: CameraModel, heatmaps: Tensor, depthmaps: Tensor) -> Keypoints25D:
         """See :func:`unproject_25d`; the temperature is this module's."""
-        _check_maps("heatmaps", heatmaps)
-        if heatmaps.shape[-3] != self.soft_argmax.num_joints:
-            raise ValueError(
-                f"heatmaps: expected shape (..., J={self.soft_argmax.num_joints}, h, w), got {tuple(heatmaps.shape)}"
-            )
+        _check_joints(heatmaps, self.soft_argmax.num_joints)
         beta = self.soft_argmax.beta.to(heatmaps.dtype)
         return unproject_25d(camera, heatmaps, depthmaps, beta, depth_kind=self.depth_kind)
 

@@ -25,7 +25,9 @@ F64 = torch.float64
 
 def grid(h, w, dtype=F64):
     """(h, w) column and row index maps."""
-    rows, cols = torch.meshgrid(torch.arange(h, dtype=dtype), torch.arange(w, dtype=dtype), indexing="ij")
+    rows, cols = torch.meshgrid(
+        torch.arange(h, dtype=dtype), torch.arange(w, dtype=dtype), indexing="ij"
+    )
     return cols, rows
 
 
@@ -49,7 +51,9 @@ def bilinear_logits(cells, h, w):
 
 def pinhole(batch=(), dtype=F64, size=256):
     f = torch.full(batch, 100.0, dtype=dtype)
-    return Pinhole(fx=f, fy=f * 1.05, cx=(size - 1) / 2, cy=(size - 1) / 2 + 3.0, width=size, height=size)
+    return Pinhole(
+        fx=f, fy=f * 1.05, cx=(size - 1) / 2, cy=(size - 1) / 2 + 3.0, width=size, height=size
+    )
 
 
 # ---------------------------------------------------------------------------------- soft-argmax
@@ -61,7 +65,9 @@ def test_shapes_and_beta_broadcasting():
     beta = torch.tensor([0.5, 1.0, 4.0])
     c_j, _ = soft_argmax(H, beta)
     for j in range(3):
-        torch.testing.assert_close(c_j[..., j, :], soft_argmax(H[..., j : j + 1, :, :], float(beta[j]))[0][..., 0, :])
+        torch.testing.assert_close(
+            c_j[..., j, :], soft_argmax(H[..., j : j + 1, :, :], float(beta[j]))[0][..., 0, :]
+        )
     c_b, _ = soft_argmax(H, beta.expand(2, 5, 3))  # per-sample temperatures broadcast too
     torch.testing.assert_close(c_b, c_j)
     assert soft_argmax(H.double())[0].dtype == F64
@@ -130,13 +136,19 @@ def test_huge_logits_stay_finite(dtype):
     beta = torch.tensor([1e3, 5.0], dtype=dtype, requires_grad=True)  # beta * H overflows naively
     coords, probs = soft_argmax(H, beta)
     assert torch.isfinite(coords).all() and torch.isfinite(probs).all()
-    torch.testing.assert_close(coords[0], torch.tensor([1.0, 1.0], dtype=dtype))  # all mass on the max
-    torch.testing.assert_close(coords[1], torch.tensor([0.5, 0.0], dtype=dtype))  # a tie: split evenly
+    torch.testing.assert_close(
+        coords[0], torch.tensor([1.0, 1.0], dtype=dtype)
+    )  # all mass on the max
+    torch.testing.assert_close(
+        coords[1], torch.tensor([0.5, 0.0], dtype=dtype)
+    )  # a tie: split evenly
     (coords.sum() + probs[..., 0, 0].sum()).backward()
     assert torch.isfinite(H.grad).all() and torch.isfinite(beta.grad).all()
     # zero and negative temperatures: uniform, and mass on the minimum
     assert torch.isfinite(soft_argmax(H.detach(), 0.0)[0]).all()
-    torch.testing.assert_close(soft_argmax(H.detach()[:1], -1e3)[0][0], torch.tensor([1.0, 0.0], dtype=dtype))
+    torch.testing.assert_close(
+        soft_argmax(H.detach()[:1], -1e3)[0][0], torch.tensor([1.0, 0.0], dtype=dtype)
+    )
 
 
 def test_soft_argmax_gradcheck():
@@ -146,13 +158,17 @@ def test_soft_argmax_gradcheck():
     assert torch.autograd.gradgradcheck(lambda h, b: soft_argmax(h, b)[0], (H, beta))
 
 
-# ---------------------------------------------------------------------------------- cells <-> pixels
+# ---------------------------------------------------------------------------- cells <-> pixels
 def test_cell_centre_convention():
     cells = torch.tensor([[0.0, 0.0], [15.0, 15.0], [-0.5, -0.5], [15.5, 15.5]], dtype=F64)
     uv = cells_to_pixels(cells, (16, 16), (256, 256))
-    # cell 0 covers pixels 0..15 (centres), whose mean is 7.5; the cell grid's edges are the image's.
-    torch.testing.assert_close(uv, torch.tensor([[7.5, 7.5], [247.5, 247.5], [-0.5, -0.5], [255.5, 255.5]], dtype=F64))
-    torch.testing.assert_close(pixels_to_cells(torch.tensor([[7.5, 7.5]], dtype=F64), (16, 16), (256, 256)), cells[:1])
+    # cell 0 covers pixels 0..15 (centres), mean 7.5; the cell grid's edges are the image's.
+    torch.testing.assert_close(
+        uv, torch.tensor([[7.5, 7.5], [247.5, 247.5], [-0.5, -0.5], [255.5, 255.5]], dtype=F64)
+    )
+    torch.testing.assert_close(
+        pixels_to_cells(torch.tensor([[7.5, 7.5]], dtype=F64), (16, 16), (256, 256)), cells[:1]
+    )
     # non-square, x = column uses widths, y = row uses heights
     uv = cells_to_pixels(torch.tensor([0.0, 0.0], dtype=F64), (8, 4), (64, 48))
     torch.testing.assert_close(uv, torch.tensor([3.5, 5.5], dtype=F64))
@@ -179,14 +195,24 @@ def test_cells_are_the_resized_image(u, v, w):
     # ``resized`` (pixel-area convention) must map pixels to the same cell coordinates.
     cam = Pinhole(fx=100.0, fy=100.0, cx=128.0, cy=96.0, width=256, height=192)
     h = w * 3 // 4
-    pts = torch.cat([(torch.tensor([u, v], dtype=torch.float32) - torch.tensor([128.0, 96.0])) / 100.0, torch.ones(1)])
+    pts = torch.cat(
+        [
+            (torch.tensor([u, v], dtype=torch.float32) - torch.tensor([128.0, 96.0])) / 100.0,
+            torch.ones(1),
+        ]
+    )
     uv, _ = cam.project(pts[None])
     uv_cells, _ = cam.resized(w, h).project(pts[None])
     torch.testing.assert_close(pixels_to_cells(uv, (w, h), (256, 192)), uv_cells)
 
 
 # ---------------------------------------------------------------------------------- depth
-@given(seed=st.integers(0, 2**31 - 1), a=st.floats(0.1, 5.0), b=st.floats(-0.3, 0.3), c=st.floats(-0.3, 0.3))
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    a=st.floats(0.1, 5.0),
+    b=st.floats(-0.3, 0.3),
+    c=st.floats(-0.3, 0.3),
+)
 def test_linear_depth_map_is_evaluated_at_the_soft_argmax(seed, a, b, c):
     # E[a + b x + c y] = a + b E[x] + c E[y] under any distribution.
     H = torch.randn(2, 3, 5, 6, dtype=F64, generator=torch.Generator().manual_seed(seed))
@@ -195,7 +221,10 @@ def test_linear_depth_map_is_evaluated_at_the_soft_argmax(seed, a, b, c):
     D = (a + b * cols + c * rows).expand(2, 3, 5, 6)
     d = integrate_depth(D, probs)
     torch.testing.assert_close(d, a + b * coords[..., 0] + c * coords[..., 1])
-    torch.testing.assert_close(integrate_depth(torch.full((3, 5, 6), a, dtype=F64), probs), torch.full((2, 3), a, dtype=F64))
+    torch.testing.assert_close(
+        integrate_depth(torch.full((3, 5, 6), a, dtype=F64), probs),
+        torch.full((2, 3), a, dtype=F64),
+    )
 
 
 def test_integrate_depth_gradcheck():
@@ -237,24 +266,37 @@ def test_end_to_end_gaussian_heatmap_float32_batched_cameras():
     # is a plane through the true range: batched cameras (B,) against maps (B, J, h, w).
     B, J = 2, 4
     cams = Pinhole(
-        fx=torch.tensor([90.0, 110.0]), fy=torch.tensor([95.0, 100.0]), cx=torch.tensor([127.5, 120.0]),
-        cy=torch.tensor([127.5, 135.0]), width=256, height=256,
+        fx=torch.tensor([90.0, 110.0]),
+        fy=torch.tensor([95.0, 100.0]),
+        cx=torch.tensor([127.5, 120.0]),
+        cy=torch.tensor([127.5, 135.0]),
+        width=256,
+        height=256,
     )
     g = torch.Generator().manual_seed(0)
     t = torch.rand(B, J, 2, generator=g) * 1.0 - 0.5
     P = torch.cat([t, torch.ones(B, J, 1)], -1) * (0.5 + 2.0 * torch.rand(B, J, 1, generator=g))
-    uv = torch.stack([cams.fx[:, None] * P[..., 0] / P[..., 2] + cams.cx[:, None],
-                      cams.fy[:, None] * P[..., 1] / P[..., 2] + cams.cy[:, None]], -1)
+    uv = torch.stack(
+        [
+            cams.fx[:, None] * P[..., 0] / P[..., 2] + cams.cx[:, None],
+            cams.fy[:, None] * P[..., 1] / P[..., 2] + cams.cy[:, None],
+        ],
+        -1,
+    )
     cells = pixels_to_cells(uv, (64, 64), (256, 256))
     cols, rows = grid(64, 64, torch.float32)
     H = -0.5 * ((cols - cells[..., 0, None, None]) ** 2 + (rows - cells[..., 1, None, None]) ** 2)
     rng = P.norm(dim=-1)
-    D = rng[..., None, None] + 0.01 * (cols - cells[..., 0, None, None])  # sloped, exact at the peak
+    D = rng[..., None, None] + 0.01 * (
+        cols - cells[..., 0, None, None]
+    )  # sloped, exact at the peak
     out = unproject_25d(cams, H, D, beta=1 / 1.5**2)
     assert out.points.shape == (B, J, 3) and out.points.dtype == torch.float32 and out.valid.all()
     torch.testing.assert_close(out.points, P, atol=1e-5, rtol=1e-5)
     # each camera of the batch was used for its own maps
-    torch.testing.assert_close(unproject_25d(cams[1], H[1], D[1], beta=1 / 1.5**2).points, out.points[1])
+    torch.testing.assert_close(
+        unproject_25d(cams[1], H[1], D[1], beta=1 / 1.5**2).points, out.points[1]
+    )
 
 
 def test_camera_broadcasts_against_views():
@@ -263,9 +305,13 @@ def test_camera_broadcasts_against_views():
     H = torch.randn(3, 2, 5, 8, 8, dtype=F64)
     D = torch.rand(3, 2, 5, 8, 8, dtype=F64) + 1.0
     out = unproject_25d(cams, H, D)
-    assert out.points.shape == (3, 2, 5, 3) and out.uv.shape == (3, 2, 5, 2) and out.valid.shape == (3, 2, 5)
+    assert (
+        out.points.shape == (3, 2, 5, 3)
+        and out.uv.shape == (3, 2, 5, 2)
+        and out.valid.shape == (3, 2, 5)
+    )
     torch.testing.assert_close(out.points[:, 1], unproject_25d(cams[1], H[:, 1], D[:, 1]).points)
-    # cameras broadcast against the leading dims, never against J: 2 cameras x one map set of 5 joints
+    # cameras broadcast against the leading dims, never against J: 2 cameras x 1 map set of 5 joints
     out1 = unproject_25d(cams, H[0, 0], D[0, 0])
     assert out1.points.shape == (2, 5, 3)
     torch.testing.assert_close(out1.points[1], unproject_25d(cams[1], H[0, 0], D[0, 0]).points)
@@ -291,7 +337,7 @@ def test_unproject_25d_gradcheck():
     D = (torch.rand(2, 4, 5, dtype=F64) + 0.5).requires_grad_(True)
     beta = torch.tensor([0.8, 1.5], dtype=F64, requires_grad=True)
     for kind in ("range", "z"):
-        fn = lambda h, d, b: unproject_25d(cam, h, d, b, depth_kind=kind)[:3]  # noqa: E731
+        fn = lambda h, d, b, k=kind: unproject_25d(cam, h, d, b, depth_kind=k)[:3]  # noqa: E731
         assert torch.autograd.gradcheck(fn, (H, D, beta))
 
 
@@ -343,7 +389,7 @@ def test_unproject25d_module_matches_function():
     D = torch.rand(2, 3, 8, 8, dtype=F64) + 1.0
     out = mod(cam, H, D)
     ref = unproject_25d(cam, H, D, 2.0, depth_kind="z")
-    for a, b in zip(out, ref):
+    for a, b in zip(out, ref, strict=True):
         torch.testing.assert_close(a, b)
     out.points.sum().backward()
     assert mod.soft_argmax.log_beta.grad is not None and (mod.soft_argmax.log_beta.grad != 0).all()
@@ -387,7 +433,6 @@ def test_bad_input_messages():
         LearnableSoftArgmax(2)(H)
     with pytest.raises(ValueError, match=r"J=2"):
         Unproject25D(2)(cam, H, torch.rand(2, 3, 4, 4))
-
 
 
 # ---------------------------------------------------------------------------------- fisheye (KB)
@@ -448,7 +493,9 @@ def test_kannala_brandt_joint_beyond_90_degrees_batched_and_z_depth():
     H = bilinear_logits(cells, 32, 32).requires_grad_(True)
     D = P.norm(dim=-1)[..., None, None].expand(2, 3, 32, 32).clone().requires_grad_(True)
     out = unproject_25d(cams, H, D)
-    assert out.valid.all() and (out.points[:, 1:, 2] < 0).all()  # behind the image plane, still exact
+    assert (
+        out.valid.all() and (out.points[:, 1:, 2] < 0).all()
+    )  # behind the image plane, still exact
     torch.testing.assert_close(out.points, P, atol=1e-9, rtol=1e-9)
     # "z" depth cannot describe rays at or past 90 degrees: flagged invalid, no NaN
     out_z = unproject_25d(cams, H, D, depth_kind="z")
@@ -459,7 +506,9 @@ def test_kannala_brandt_joint_beyond_90_degrees_batched_and_z_depth():
 
 
 def test_unproject_25d_gradcheck_kannala_brandt_past_90_degrees():
-    cam = kb_camera(f=14.0, size=64)  # 8x8 cells of stride 8; 110 degrees lands at ~27 px from centre
+    cam = kb_camera(
+        f=14.0, size=64
+    )  # 8x8 cells of stride 8; 110 degrees lands at ~27 px from centre
     th = torch.tensor([100.0, 20.0], dtype=F64).deg2rad()
     P = torch.stack([th.sin() * 0.6, th.sin() * -0.8, th.cos()], -1)
     cells = pixels_to_cells(kb_project_by_hand(P, f=14.0, size=64), (8, 8), (64, 64))
