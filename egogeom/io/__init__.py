@@ -1,0 +1,51 @@
+"""FRAME-layout dataset I/O: reader, atomic writer, windowed torch Dataset, splits, checker.
+
+See ``docs/data.md`` for the layout and the conventions (``poses/<cam>.npz`` holds
+``T_world_cam``; intrinsics K in pixels or FRAME's normalized form).
+"""
+
+from egogeom.io import layout
+from egogeom.io.check import CheckReport, Problem, check_dataset
+from egogeom.io.dataset import FrameDataset, collate, folds_by_actor, num_windows, split_by_action, split_by_actor
+from egogeom.io.reader import (
+    ActionArrays,
+    DatasetError,
+    FrameReader,
+    Intrinsics,
+    SequenceMeta,
+    actor_of,
+    list_actions,
+    list_sequences,
+    read_action,
+    read_sequence_meta,
+    resolve_joints,
+)
+from egogeom.io.writer import ActionWriter, write_action, write_frames, write_sequence_meta
+
+__all__ = [
+    "layout",
+    "ActionArrays",
+    "ActionWriter",
+    "CheckReport",
+    "DatasetError",
+    "FrameDataset",
+    "FrameReader",
+    "Intrinsics",
+    "Problem",
+    "SequenceMeta",
+    "actor_of",
+    "check_dataset",
+    "collate",
+    "folds_by_actor",
+    "list_actions",
+    "list_sequences",
+    "num_windows",
+    "read_action",
+    "read_sequence_meta",
+    "resolve_joints",
+    "split_by_action",
+    "split_by_actor",
+    "write_action",
+    "write_frames",
+    "write_sequence_meta",
+]
