@@ -267,8 +267,11 @@ def unproject_25d(
     uv = cells_to_pixels(coords, (w, h), (camera.width, camera.height))
     depth = integrate_depth(depthmaps, probs)
     points, valid = camera.unproject_depth(uv, depth, kind=depth_kind)
+    # Every field gets the full broadcast shape (cameras x heatmaps x depth maps); views, no copies.
+    batch = points.shape[:-1]
     # A non-positive range/z puts the joint behind the camera or at its centre.
-    return Keypoints25D(points, uv, depth, valid & (depth > 0))
+    valid = (valid & (depth > 0)).expand(batch)
+    return Keypoints25D(points, uv.expand(*batch, 2), depth.expand(batch), valid)
 
 
 # ---------------------------------------------------------------------------------- modules

@@ -313,7 +313,10 @@ def test_camera_broadcasts_against_views():
     torch.testing.assert_close(out.points[:, 1], unproject_25d(cams[1], H[:, 1], D[:, 1]).points)
     # cameras broadcast against the leading dims, never against J: 2 cameras x 1 map set of 5 joints
     out1 = unproject_25d(cams, H[0, 0], D[0, 0])
-    assert out1.points.shape == (2, 5, 3)
+    assert out1.points.shape == (2, 5, 3) and out1.uv.shape == (2, 5, 2)
+    assert out1.depth.shape == (2, 5) and out1.valid.shape == (2, 5)
+    out3 = unproject_25d(pinhole(), H[0, 0], D)  # depth maps with more leading dims than heatmaps
+    assert out3.points.shape == (3, 2, 5, 3) and out3.uv.shape == (3, 2, 5, 2)
     torch.testing.assert_close(out1.points[1], unproject_25d(cams[1], H[0, 0], D[0, 0]).points)
     # one depth map set shared over the batch dim broadcasts too
     out2 = unproject_25d(cams, H, D[:1])
