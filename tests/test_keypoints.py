@@ -525,3 +525,15 @@ def test_unproject_25d_gradcheck_kannala_brandt_past_90_degrees():
     assert out.valid.all() and out.points[0, 2] < 0  # the first joint is past 90 degrees
     fn = lambda h, d, b: unproject_25d(cam, h, d, b)[:3]  # noqa: E731
     assert torch.autograd.gradcheck(fn, (H, D, beta))
+
+
+def test_docs_usage_example_runs():
+    import pathlib
+    import re
+
+    doc = pathlib.Path(__file__).resolve().parents[1] / "docs" / "keypoints.md"
+    code = re.findall(r"```python\n(.*?)```", doc.read_text(), re.S)
+    assert len(code) == 1
+    ns: dict = {}
+    exec(code[0], ns)  # noqa: S102 - our own documentation
+    assert ns["out"].points.shape == (8, 2, 15, 3) and ns["out_z"].valid.shape == (8, 2, 15)
