@@ -1,0 +1,704 @@
+"""Real motion capture for the synthetic data: the DeepMimic clips shipped with pybullet.
+
+A DeepMimic frame holds 44 numbers: its duration, the root position (3, metres, y up, +x
+forward), the root quaternion, then chest, neck, right hip (quaternions), right knee (angle),
+right ankle, right shoulder (quaternions), right elbow (angle) and the same for the left side;
+quaternions are stored w, x, y, z. :func:`load_clip` turns a file into a :class:`Clip` at a
+fixed frame rate (slerp), with the four hinge angles stored as quaternions about +z so that
+every joint blends, mirrors and resamples the same way.
+
+Augmentation (all pure functions, ``Clip -> Clip``): :func:`time_warp`, :func:`mirror`,
+:func:`set_heading`, :func:`rotate_heading`, :func:`translate`, :func:`scale_root`,
+:func:`concatenate` (root aligned at junctions, rotations slerped over a blend window) and
+:func:`add_head_motion` (smooth random neck rotation within physiological limits).
+:func:`make_motion` chains them for one actor and grounds the result (feet on y = 0).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from egogeom.synth.humanoid import JOINT_NAMES, Actor, _require
+
+__all__ = [
+    "CLIP_NAMES",
+    "LOOPING_CLIPS",
+    "Clip",
+    "Motion",
+    "clip_path",
+    "load_clip",
+    "resample",
+    "time_warp",
+    "mirror",
+    "heading",
+    "set_heading",
+    "rotate_heading",
+    "translate",
+    "scale_root",
+    "concatenate",
+    "repeat",
+    "smooth_noise",
+    "add_head_motion",
+    "ground",
+    "make_motion",
+    "quat_mul",
+    "quat_conj",
+    "quat_slerp",
+    "quat_from_axis_angle",
+    "quat_rotate",
+    "HEAD_LIMITS_DEG",
+]
+
+#: The 15 DeepMimic humanoid clips of ``pybullet_data/data/motions`` (``humanoid3d_<name>.txt``).
+CLIP_NAMES: tuple[str, ...] = (
+    "walk",
+    "run",
+    "jump",
+    "kick",
+    "punch",
+    "spin",
+    "spinkick",
+    "dance_a",
+    "dance_b",
+    "cartwheel",
+    "crawl",
+    "roll",
+    "backflip",
+    "getup_faceup",
+    "getup_facedown",
+)
+#: Clips whose file says ``"Loop": "wrap"`` and that actually cycle (pose at the end = start).
+LOOPING_CLIPS: frozenset[str] = frozenset({"walk", "run", "crawl", "dance_b"})
+
+# mirror: clip joint index of each joint's left/right twin
+_MIRROR_PERM = [JOINT_NAMES.index(n.replace("right_", "@").replace("left_", "right_").replace("@", "left_")) for n in JOINT_NAMES]
+NECK = JOINT_NAMES.index("neck")
+
+#: Limits (degrees) of the head relative to the torso at the neck: pitch (about +z, positive
+#: looks up), yaw (about +y, positive turns left), roll (about +x). Flexion 60, extension 50,
+#: rotation 70, lateral bend 35: inside the adult range of motion, away from its ends.
+HEAD_LIMITS_DEG = {"pitch": (-60.0, 50.0), "yaw": (-70.0, 70.0), "roll": (-35.0, 35.0)}
+
+
+# ----------------------------------------------------------------------------------------------
+# Quaternions (w, x, y, z)
+
+
+def quat_mul(a: Tensor, b: Tensor) -> Tensor:
+    """Hamilton product: (..., 4) x (..., 4) -> (..., 4); ``R(a b) = R(a) R(b)``."""
+    aw, ax, ay, az = a.unbind(-1)
+    bw, bx, by, bz = b.unbind(-1)
+    return torch.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        dim=-1,
+    )
+
+
+def quat_conj(q: Tensor) -> Tensor:
+    """(..., 4) -> (..., 4) conjugate (inverse of a unit quaternion)."""
+    return q * torch.tensor([1.0, -1.0, -1.0, -1.0], dtype=q.dtype, device=q.device)
+
+
+def quat_normalize(q: Tensor) -> Tensor:
+    return q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+
+
+def quat_from_axis_angle(axis: Tensor, angle: Tensor) -> Tensor:
+    """axis: (..., 3) unit, angle: (...) radians -> (..., 4)."""
+    half = 0.5 * angle
+    return torch.cat([torch.cos(half)[..., None], torch.sin(half)[..., None] * axis], dim=-1)
+
+
+def quat_rotate(q: Tensor, v: Tensor) -> Tensor:
+    """Rotates v: (..., 3) by q: (..., 4)."""
+    qv = q[..., 1:]
+    t = 2.0 * torch.cross(qv, v, dim=-1)
+    return v + q[..., :1] * t + torch.cross(qv, t, dim=-1)
+
+
+def quat_slerp(a: Tensor, b: Tensor, t: Tensor) -> Tensor:
+    """Shortest-arc spherical interpolation; a, b: (..., 4), t: (...) in [0, 1] -> (..., 4).
+
+    Falls back to normalised lerp when a and b (nearly) coincide, so no division by ~0.
+    """
+    t = t[..., None]
+    d = (a * b).sum(-1, keepdim=True)
+    b = torch.where(d < 0, -b, b)
+    d = d.abs().clamp(max=1.0)
+    theta = torch.acos(d)
+    sin = torch.sin(theta)
+    near = sin < 1e-6
+    safe = torch.where(near, torch.ones_like(sin), sin)
+    wa = torch.where(near, 1.0 - t, torch.sin((1.0 - t) * theta) / safe)
+    wb = torch.where(near, t, torch.sin(t * theta) / safe)
+    return quat_normalize(wa * a + wb * b)
+
+
+def _yaw_quat(angle: Tensor) -> Tensor:
+    """Rotation about world +y; angle: (...) -> (..., 4)."""
+    z = torch.zeros_like(angle)
+    half = 0.5 * angle
+    return torch.stack([torch.cos(half), z, torch.sin(half), z], dim=-1)
+
+
+# ----------------------------------------------------------------------------------------------
+# Clips
+
+
+@dataclass(frozen=True)
+class Clip:
+    """A pose sequence of the DeepMimic humanoid at a fixed frame rate.
+
+    ``root_pos``: (T, 3) metres in the world (y up); ``root_rot``: (T, 4) w, x, y, z rotation of
+    the root link (``T_world_root``); ``joint_rot``: (T, 12, 4) rotation of each joint's child
+    link relative to its parent, in :data:`~egogeom.synth.humanoid.JOINT_NAMES` order (hinges
+    are rotations about +z). ``segment``: (T,) index into ``sources`` of the clip each frame
+    comes from (the later one inside a blend window).
+    """
+
+    name: str
+    fps: float
+    root_pos: Tensor
+    root_rot: Tensor
+    joint_rot: Tensor
+    sources: tuple[str, ...] = ()
+    segment: Tensor | None = None
+
+    def __post_init__(self) -> None:
+        T = self.root_pos.shape[0]
+        if self.root_pos.shape != (T, 3) or self.root_rot.shape != (T, 4) or self.joint_rot.shape != (T, len(JOINT_NAMES), 4):
+            raise ValueError(
+                f"Clip {self.name!r}: expected root_pos (T, 3), root_rot (T, 4), joint_rot (T, 12, 4), got "
+                f"{tuple(self.root_pos.shape)}, {tuple(self.root_rot.shape)}, {tuple(self.joint_rot.shape)}"
+            )
+        if not self.fps > 0:
+            raise ValueError(f"Clip {self.name!r}: fps must be positive, got {self.fps}")
+        if not self.sources:
+            object.__setattr__(self, "sources", (self.name,))
+        if self.segment is None:
+            object.__setattr__(self, "segment", torch.zeros(T, dtype=torch.long, device=self.root_pos.device))
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.root_pos.shape[0])
+
+    @property
+    def duration(self) -> float:
+        """Seconds spanned from the first to the last frame."""
+        return (self.n_frames - 1) / self.fps
+
+    def slice(self, start: int, stop: int) -> Clip:
+        """Frames [start, stop)."""
+        return replace(
+            self,
+            root_pos=self.root_pos[start:stop],
+            root_rot=self.root_rot[start:stop],
+            joint_rot=self.joint_rot[start:stop],
+            segment=self.segment[start:stop],  # type: ignore[index]
+        )
+
+
+@dataclass(frozen=True)
+class Motion(Clip):
+    """A :class:`Clip` made for one actor: scaled to its body, augmented and grounded.
+
+    ``head_angles``: (T, 3) the pitch, yaw, roll (radians) added at the neck;
+    ``ground_offset``: (T,) the vertical shift applied to put the feet on y = 0.
+    """
+
+    actor: Actor = field(default_factory=Actor)
+    head_angles: Tensor | None = None
+    ground_offset: Tensor | None = None
+
+
+def clip_path(name: str) -> Path:
+    """Path of ``pybullet_data/data/motions/humanoid3d_<name>.txt``."""
+    if name not in CLIP_NAMES:
+        raise ValueError(f"clip name: expected one of {', '.join(CLIP_NAMES)}, got {name!r}")
+    pybullet_data = _require("pybullet_data")
+    return Path(pybullet_data.getDataPath()) / "data" / "motions" / f"humanoid3d_{name}.txt"
+
+
+@functools.lru_cache(maxsize=32)
+def _read_frames(name: str) -> np.ndarray:
+    path = clip_path(name)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        frames = np.asarray(data["Frames"], dtype=np.float64)
+    except (OSError, ValueError, KeyError) as err:
+        raise ValueError(f"{path}: not a DeepMimic motion file ({err})") from err
+    if frames.ndim != 2 or frames.shape[1] != 44 or frames.shape[0] < 2:
+        raise ValueError(f"{path}: expected (T >= 2, 44) frames, got {frames.shape}")
+    frames.setflags(write=False)
+    return frames
+
+
+def _frames_to_arrays(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Frames (T, 44) -> times (T,), root_pos (T, 3), root_rot (T, 4), joint_rot (T, 12, 4)."""
+    times = np.concatenate([[0.0], np.cumsum(frames[:-1, 0])])
+    root_pos = frames[:, 1:4]
+    root_rot = frames[:, 4:8]
+    joints = []
+    col = 8
+    for name in JOINT_NAMES:
+        if name.endswith("knee") or name.endswith("elbow"):
+            a = frames[:, col]
+            q = np.stack([np.cos(a / 2), np.zeros_like(a), np.zeros_like(a), np.sin(a / 2)], axis=-1)
+            col += 1
+        else:
+            q = frames[:, col : col + 4]
+            col += 4
+        joints.append(q)
+    assert col == 44
+    joint_rot = np.stack(joints, axis=1)
+    return times, root_pos, root_rot, joint_rot
+
+
+def _continuous(q: Tensor) -> Tensor:
+    """Flips quaternion signs along the time axis 0 so that neighbours lie in one hemisphere."""
+    if q.shape[0] < 2:
+        return q
+    d = (q[1:] * q[:-1]).sum(-1)
+    flips = torch.cumprod(torch.where(d < 0, -1.0, 1.0).to(q.dtype), dim=0)
+    sign = torch.cat([torch.ones_like(flips[:1]), flips], dim=0)
+    return q * sign[..., None]
+
+
+def _sample(times: Tensor, pos: Tensor, rot: Tensor, joints: Tensor, t: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Linear (positions) / slerp (rotations) sampling at times t (clamped to the range)."""
+    t = t.clamp(times[0], times[-1])
+    i1 = torch.searchsorted(times, t, right=True).clamp(1, times.shape[0] - 1)
+    i0 = i1 - 1
+    w = ((t - times[i0]) / (times[i1] - times[i0]).clamp_min(1e-12)).clamp(0.0, 1.0)
+    p = pos[i0] + w[:, None] * (pos[i1] - pos[i0])
+    r = quat_slerp(rot[i0], rot[i1], w)
+    j = quat_slerp(joints[i0], joints[i1], w[:, None].expand(-1, joints.shape[1]))
+    return p, r, j
+
+
+def resample(clip: Clip, fps: float, *, times: Tensor | None = None) -> Clip:
+    """The clip at a new frame rate (positions linear, rotations slerp), same duration.
+
+    ``times``: optional (T',) sample times in seconds of the source clip instead of a regular
+    grid (used by :func:`time_warp`).
+    """
+    src = torch.arange(clip.n_frames, dtype=torch.float64, device=clip.root_pos.device) / clip.fps
+    if times is None:
+        n = int(math.floor(clip.duration * fps + 1e-6)) + 1
+        times = torch.arange(n, dtype=torch.float64, device=src.device) / fps
+    t = times.to(torch.float64)
+    pos, rot, jr = _sample(src, clip.root_pos.double(), clip.root_rot.double(), clip.joint_rot.double(), t)
+    idx = torch.searchsorted(src, t.clamp(src[0], src[-1]), right=True).clamp(1, clip.n_frames - 1) - 1
+    dt = clip.root_pos.dtype
+    return replace(clip, fps=float(fps), root_pos=pos.to(dt), root_rot=rot.to(dt), joint_rot=jr.to(dt), segment=clip.segment[idx])  # type: ignore[index]
+
+
+def load_clip(name: str, fps: float = 30.0, *, dtype: torch.dtype = torch.float32) -> Clip:
+    """One DeepMimic clip (see :data:`CLIP_NAMES`) resampled to ``fps`` by slerp.
+
+    Quaternions are normalised and made continuous in time (no sign flips between frames).
+    The root position is the clip's own (not grounded, the shipped body size).
+    """
+    frames = _read_frames(name)
+    times, root_pos, root_rot, joint_rot = _frames_to_arrays(frames)
+    times_t = torch.from_numpy(times)
+    pos = torch.from_numpy(root_pos.copy())
+    rot = _continuous(quat_normalize(torch.from_numpy(root_rot.copy())))
+    jr = _continuous(quat_normalize(torch.from_numpy(joint_rot.copy())))
+    n = int(math.floor(times[-1] * fps + 1e-6)) + 1
+    t = torch.arange(n, dtype=torch.float64) / fps
+    p, r, j = _sample(times_t, pos, rot, jr, t)
+    return Clip(name=name, fps=float(fps), root_pos=p.to(dtype), root_rot=_continuous(r).to(dtype), joint_rot=_continuous(j).to(dtype))
+
+
+# ----------------------------------------------------------------------------------------------
+# Augmentation
+
+
+def smooth_noise(rng: np.random.Generator, n: int, fps: float, timescale: float = 0.8, dims: int = 1) -> Tensor:
+    """(n, dims) float64 stationary Gaussian noise of unit variance, low-passed.
+
+    White noise convolved with a Gaussian kernel of standard deviation ``timescale`` seconds
+    and divided by the kernel's L2 norm, so every sample has variance exactly 1.
+    """
+    sigma = max(timescale * fps, 1e-3)
+    half = int(math.ceil(3.0 * sigma))
+    k = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
+    k /= np.sqrt((k * k).sum())
+    white = rng.standard_normal((n + 2 * half, dims))
+    out = np.stack([np.convolve(white[:, d], k, mode="valid") for d in range(dims)], axis=-1)
+    return torch.from_numpy(out[:n])
+
+
+def time_warp(clip: Clip, speed: float = 1.0, *, wobble: float = 0.0, rng: np.random.Generator | None = None, timescale: float = 1.0) -> Clip:
+    """Plays the clip ``speed`` times faster (same fps, fewer or more frames).
+
+    ``wobble`` > 0 makes the speed vary smoothly: ``speed * exp(wobble * noise(t))`` with
+    unit-variance low-pass noise of correlation time ``timescale`` seconds (needs ``rng``).
+    """
+    if not speed > 0:
+        raise ValueError(f"speed: expected > 0, got {speed}")
+    n_max = int(math.ceil(clip.duration * clip.fps / (speed * math.exp(-3 * abs(wobble))))) + 2
+    if wobble:
+        if rng is None:
+            raise ValueError("time_warp: wobble needs an rng")
+        rate = speed * torch.exp(wobble * smooth_noise(rng, n_max, clip.fps, timescale)[:, 0])
+    else:
+        rate = torch.full((n_max,), float(speed), dtype=torch.float64)
+    times = torch.cat([torch.zeros(1, dtype=torch.float64), torch.cumsum(rate[:-1], 0) / clip.fps])
+    keep = times <= clip.duration + 1e-9
+    times = times[keep]
+    if times.numel() < 2:
+        times = torch.tensor([0.0, clip.duration], dtype=torch.float64)
+    return resample(clip, clip.fps, times=times)
+
+
+def mirror(clip: Clip) -> Clip:
+    """Left/right mirror image: reflection z -> -z of the world and the body (+z is the body's right).
+
+    Positions get z negated; every rotation R becomes M R M with M = diag(1, 1, -1), i.e. the
+    quaternion (w, x, y, z) becomes (w, -x, -y, z); left and right joints swap.
+    """
+    m = torch.tensor([1.0, -1.0, -1.0, 1.0], dtype=clip.root_rot.dtype, device=clip.root_rot.device)
+    pos = clip.root_pos * torch.tensor([1.0, 1.0, -1.0], dtype=clip.root_pos.dtype, device=clip.root_pos.device)
+    return replace(clip, root_pos=pos, root_rot=clip.root_rot * m, joint_rot=clip.joint_rot[:, _MIRROR_PERM] * m)
+
+
+def heading(clip: Clip, frame: int | None = 0) -> Tensor:
+    """Yaw (radians, about +y; 0 = facing +x) of the root: the twist of its rotation about y.
+
+    Well defined unless the root is turned 180 degrees about a horizontal axis. ``frame=None``
+    gives all frames (T,).
+    """
+    q = clip.root_rot if frame is None else clip.root_rot[frame]
+    return 2.0 * torch.atan2(q[..., 2], q[..., 0])
+
+
+def rotate_heading(clip: Clip, angle: float | Tensor, pivot: Tensor | None = None) -> Clip:
+    """Rotates the whole clip about the vertical axis through ``pivot`` (default: the first root
+    position), by ``angle`` radians (positive turns +x toward -z)."""
+    angle = torch.as_tensor(angle, dtype=torch.float64)
+    q = _yaw_quat(angle).to(clip.root_rot.dtype)
+    if pivot is None:
+        pivot = clip.root_pos[0]
+    pivot = pivot * torch.tensor([1.0, 0.0, 1.0], dtype=clip.root_pos.dtype)
+    pos = quat_rotate(q.expand(clip.n_frames, 4), clip.root_pos - pivot) + pivot
+    return replace(clip, root_pos=pos, root_rot=quat_mul(q.expand(clip.n_frames, 4), clip.root_rot))
+
+
+def set_heading(clip: Clip, angle: float, frame: int = 0) -> Clip:
+    """Rotates the clip about the vertical through its first root so that ``heading(frame) = angle``."""
+    return rotate_heading(clip, torch.as_tensor(angle, dtype=torch.float64) - heading(clip, frame).double())
+
+
+def translate(clip: Clip, offset: Sequence[float] | Tensor) -> Clip:
+    """Adds ``offset`` (3,) metres to every root position."""
+    off = torch.as_tensor(offset, dtype=clip.root_pos.dtype)
+    if off.shape != (3,):
+        raise ValueError(f"offset: expected shape (3,), got {tuple(off.shape)}")
+    return replace(clip, root_pos=clip.root_pos + off)
+
+
+def scale_root(clip: Clip, factor: float) -> Clip:
+    """Scales the root trajectory (height above y = 0 and horizontal travel, about the first
+    frame's floor point) for a body ``factor`` times the shipped size."""
+    start = clip.root_pos[0] * torch.tensor([1.0, 0.0, 1.0], dtype=clip.root_pos.dtype)
+    return replace(clip, root_pos=(clip.root_pos - start) * factor + start)
+
+
+def concatenate(clips: Sequence[Clip], blend_seconds: float = 0.3) -> Clip:
+    """Plays clips one after another, blended over ``blend_seconds`` at each junction.
+
+    Each next clip is turned about the vertical and moved horizontally so that its first root
+    (position and heading) coincides with the previous clip's root at the start of the blend
+    window (its own heights are kept); within the window positions are lerped and rotations
+    slerped with a smoothstep weight. At least one frame overlaps (so a looping clip whose last
+    pose equals its first joins without a duplicate frame). All clips must share one fps.
+    """
+    if not clips:
+        raise ValueError("clips: expected at least one clip")
+    fps = clips[0].fps
+    if any(abs(c.fps - fps) > 1e-9 for c in clips):
+        raise ValueError(f"clips: expected one fps, got {[c.fps for c in clips]}")
+    out = clips[0]
+    sources = list(out.sources)
+    for nxt in clips[1:]:
+        n = max(1, int(round(blend_seconds * fps)))
+        n = min(n, out.n_frames - 1, nxt.n_frames - 1) if min(out.n_frames, nxt.n_frames) > 1 else 1
+        a = out.n_frames - n
+        delta = heading(out, a).double() - heading(nxt, 0).double()
+        nxt = rotate_heading(nxt, delta)
+        shift = (out.root_pos[a] - nxt.root_pos[0]) * torch.tensor([1.0, 0.0, 1.0], dtype=out.root_pos.dtype)
+        nxt = translate(nxt, shift)
+        k = torch.arange(1, n + 1, dtype=torch.float64) / (n + 1)
+        w = (k * k * (3 - 2 * k)).to(out.root_pos.dtype)
+        pos = out.root_pos[a:] * (1 - w[:, None]) + nxt.root_pos[:n] * w[:, None]
+        rot = quat_slerp(out.root_rot[a:], nxt.root_rot[:n], w)
+        jr = quat_slerp(out.joint_rot[a:], nxt.joint_rot[:n], w[:, None].expand(-1, len(JOINT_NAMES)))
+        seg = nxt.segment + len(sources)  # type: ignore[operator]
+        sources.extend(nxt.sources)
+        out = replace(
+            out,
+            root_pos=torch.cat([out.root_pos[:a], pos, nxt.root_pos[n:]]),
+            root_rot=_continuous(torch.cat([out.root_rot[:a], rot, nxt.root_rot[n:]])),
+            joint_rot=_continuous(torch.cat([out.joint_rot[:a], jr, nxt.joint_rot[n:]])),
+            segment=torch.cat([out.segment[:a], seg]),  # type: ignore[index]
+            sources=tuple(sources),
+        )
+    name = "+".join(dict.fromkeys(sources)) if len(clips) > 1 else out.name
+    return replace(out, name=name)
+
+
+def repeat(clip: Clip, seconds: float, blend_seconds: float = 0.0) -> Clip:
+    """Loops the clip (each cycle aligned to where the previous one ended) until ``seconds``."""
+    n = max(1, int(math.ceil(seconds / max(clip.duration, 1e-6))))
+    out = concatenate([clip] * n, blend_seconds) if n > 1 else clip
+    return out.slice(0, min(out.n_frames, int(round(seconds * clip.fps)) + 1))
+
+
+def _euler_yzx(q: Tensor) -> Tensor:
+    """(..., 4) -> (..., 3) (yaw a, pitch b, roll c) with R = Ry(a) Rz(b) Rx(c)."""
+    from egogeom.synth.humanoid import _quat_to_matrix
+
+    r = _quat_to_matrix(q.double())
+    b = torch.atan2(r[..., 1, 0], torch.sqrt(r[..., 0, 0] ** 2 + r[..., 2, 0] ** 2))
+    a = torch.atan2(-r[..., 2, 0], r[..., 0, 0])
+    c = torch.atan2(-r[..., 1, 2], r[..., 1, 1])
+    return torch.stack([a, b, c], dim=-1)
+
+
+def _quat_yzx(angles: Tensor) -> Tensor:
+    """Inverse of :func:`_euler_yzx`: (..., 3) -> (..., 4)."""
+    ex = torch.tensor([1.0, 0.0, 0.0], dtype=angles.dtype)
+    ey = torch.tensor([0.0, 1.0, 0.0], dtype=angles.dtype)
+    ez = torch.tensor([0.0, 0.0, 1.0], dtype=angles.dtype)
+    a, b, c = angles.unbind(-1)
+    return quat_mul(quat_mul(quat_from_axis_angle(ey, a), quat_from_axis_angle(ez, b)), quat_from_axis_angle(ex, c))
+
+
+def _soft_clip(x: Tensor, lo: float, hi: float, softness: float) -> Tensor:
+    """Identity well inside [lo, hi], smooth saturation at the ends (softplus of width softness)."""
+    sp = torch.nn.functional.softplus
+    return lo + softness * (sp((x - lo) / softness) - sp((x - hi) / softness))
+
+
+def add_head_motion(
+    clip: Clip,
+    rng: np.random.Generator,
+    *,
+    pitch_mean: float = math.radians(-19.0),
+    pitch_std: float = math.radians(20.0),
+    yaw_std: float = math.radians(25.0),
+    roll_std: float = math.radians(6.0),
+    timescale: float = 0.8,
+) -> tuple[Clip, Tensor]:
+    """Natural head motion relative to the torso, through the neck joint.
+
+    Smooth random pitch (negative looks down, mean ``pitch_mean``), yaw (positive turns left)
+    and roll, unit-variance low-pass noise of correlation time ``timescale`` seconds scaled by
+    the stds, added to the clip's own neck angles (decomposed as ``Ry(yaw) Rz(pitch) Rx(roll)``
+    in the chest frame) and softly held inside :data:`HEAD_LIMITS_DEG`. Returns the new clip and
+    the added (T, 3) pitch, yaw, roll in radians (before limiting).
+    """
+    n = clip.n_frames
+    noise = smooth_noise(rng, n, clip.fps, timescale, dims=3)
+    added = torch.stack(
+        [pitch_mean + pitch_std * noise[:, 0], yaw_std * noise[:, 1], roll_std * noise[:, 2]], dim=-1
+    )  # pitch, yaw, roll
+    own = _euler_yzx(clip.joint_rot[:, NECK])  # yaw, pitch, roll
+    soft = math.radians(4.0)
+    lim = {k: (math.radians(a), math.radians(b)) for k, (a, b) in HEAD_LIMITS_DEG.items()}
+    total = torch.stack(
+        [
+            _soft_clip(own[:, 0] + added[:, 1], *lim["yaw"], soft),
+            _soft_clip(own[:, 1] + added[:, 0], *lim["pitch"], soft),
+            _soft_clip(own[:, 2] + added[:, 2], *lim["roll"], soft),
+        ],
+        dim=-1,
+    )
+    q = _quat_yzx(total).to(clip.joint_rot.dtype)
+    jr = clip.joint_rot.clone()
+    jr[:, NECK] = _continuous(q)
+    return replace(clip, joint_rot=jr), added.to(clip.root_pos.dtype)
+
+
+# ----------------------------------------------------------------------------------------------
+# Grounding and whole motions
+
+
+def _gauss_smooth(x: Tensor, sigma: float) -> Tensor:
+    """Gaussian smoothing along axis 0 with edge replication; sigma in samples."""
+    if sigma <= 0 or x.shape[0] < 2:
+        return x
+    half = int(math.ceil(3 * sigma))
+    k = torch.exp(-0.5 * (torch.arange(-half, half + 1, dtype=x.dtype) / sigma) ** 2)
+    k = k / k.sum()
+    pad = torch.cat([x[:1].expand(half), x, x[-1:].expand(half)])
+    return torch.nn.functional.conv1d(pad[None, None], k[None, None])[0, 0]
+
+
+def ground_offset(
+    lowest: Tensor,
+    fps: float,
+    *,
+    window_seconds: float = 1.0,
+    contact_margin: float = 0.04,
+    smooth_seconds: float = 0.1,
+) -> Tensor:
+    """(T,) vertical shift that puts the body on the floor, from its per-frame lowest point (T,).
+
+    A frame is in contact when its lowest point is within ``contact_margin`` of the lowest point
+    of the surrounding ``window_seconds``; contact frames are shifted to touch y = 0, frames in
+    flight get the shift interpolated between the contacts around them (so jumps keep their
+    arc); the shift is smoothed over ``smooth_seconds`` and finally raised where needed so that
+    no point of the body is below the floor.
+    """
+    h = lowest.to(torch.float64)
+    n = h.shape[0]
+    half = max(1, int(round(0.5 * window_seconds * fps)))
+    pad = torch.cat([h[:1].expand(half), h, h[-1:].expand(half)])
+    local_min = -torch.nn.functional.max_pool1d(-pad[None, None], 2 * half + 1, stride=1)[0, 0]
+    contact = h <= local_min + contact_margin
+    idx = torch.arange(n, dtype=torch.float64)
+    ci = idx[contact]
+    target = -h[contact]
+    # linear interpolation of the contact shifts across flight frames (held at the ends)
+    j = torch.searchsorted(ci, idx).clamp(1, max(ci.numel() - 1, 1))
+    if ci.numel() == 1:
+        offset = target.expand(n).clone()
+    else:
+        x0, x1 = ci[j - 1], ci[j]
+        w = ((idx - x0) / (x1 - x0).clamp_min(1e-9)).clamp(0.0, 1.0)
+        offset = target[j - 1] * (1 - w) + target[j] * w
+    offset = _gauss_smooth(offset, smooth_seconds * fps)
+    offset = torch.maximum(offset, -h)  # never below the floor
+    return offset.to(lowest.dtype)
+
+
+def ground(clip: Clip, fk, **kwargs) -> tuple[Clip, Tensor]:
+    """Shifts ``clip`` vertically so that the body of ``fk`` (a HumanoidFK) stands on y = 0.
+
+    Returns the grounded clip and the (T,) applied offset (see :func:`ground_offset`).
+    """
+    T = fk.link_transforms(clip)
+    offset = ground_offset(fk.lowest_point(T), clip.fps, **kwargs).to(clip.root_pos.dtype)
+    pos = clip.root_pos.clone()
+    pos[:, 1] = pos[:, 1] + offset.to(pos.device)
+    return replace(clip, root_pos=pos), offset
+
+
+def _leg_ratio(actor: Actor) -> float:
+    from egogeom.synth.humanoid import humanoid_model
+
+    def leg(m) -> float:
+        foot = m.primitive("right_ankle")
+        return -(m.joint("right_knee").origin[1] + m.joint("right_ankle").origin[1] + foot.centre[1] - foot.half_extents[1])
+
+    return leg(humanoid_model(actor)) / leg(humanoid_model(None))
+
+
+def make_motion(
+    rng: np.random.Generator | int,
+    actor: Actor | None = None,
+    clips: Sequence[str] | str | None = None,
+    seconds: float | None = None,
+    *,
+    fps: float = 30.0,
+    speed_range: tuple[float, float] = (0.85, 1.15),
+    speed_wobble: float = 0.08,
+    mirror_prob: float = 0.5,
+    blend_seconds: float = 0.3,
+    translate_range: float = 1.0,
+    head_motion: bool = True,
+    name: str | None = None,
+    fk=None,
+    dtype: torch.dtype = torch.float32,
+) -> Motion:
+    """One action for one actor: clips -> augmented, concatenated, head motion, grounded.
+
+    ``clips``: clip names played in order (default: one clip drawn from :data:`CLIP_NAMES`);
+    when ``seconds`` is given, the list is cycled (looping clips repeat) until the motion is
+    that long, then cut. Each clip is time-warped (speed uniform in ``speed_range`` with a
+    smooth wobble), mirrored with ``mirror_prob``; the whole motion is scaled to the actor's leg
+    length, turned to a random heading, moved by up to ``translate_range`` metres on the floor,
+    given head motion (:func:`add_head_motion`) and grounded (:func:`ground`) with the actor's
+    body. Deterministic for a given ``rng`` seed/state.
+    """
+    from egogeom.synth.humanoid import HumanoidFK
+
+    if not isinstance(rng, np.random.Generator):
+        rng = np.random.default_rng(rng)
+    actor = actor or Actor()
+    if clips is None:
+        clips = [CLIP_NAMES[int(rng.integers(len(CLIP_NAMES)))]]
+    elif isinstance(clips, str):
+        clips = [clips]
+    clips = list(clips)
+    for c in clips:
+        if c not in CLIP_NAMES:
+            raise ValueError(f"clips: expected names from CLIP_NAMES, got {c!r}")
+    if seconds is not None and not seconds > 0:
+        raise ValueError(f"seconds: expected > 0, got {seconds}")
+
+    def one(cname: str) -> Clip:
+        c = load_clip(cname, fps, dtype=dtype)
+        c = time_warp(c, float(rng.uniform(*speed_range)), wobble=speed_wobble, rng=rng)
+        if rng.random() < mirror_prob:
+            c = mirror(c)
+        return c
+
+    parts: list[Clip] = []
+    total = 0.0
+    i = 0
+    while True:
+        cname = clips[i % len(clips)]
+        c = one(cname)
+        if cname in LOOPING_CLIPS and seconds is not None and len(clips) == 1:
+            c = repeat(c, seconds + 0.5)
+        parts.append(c)
+        total += c.duration - (blend_seconds if parts[:-1] else 0.0)
+        i += 1
+        if (seconds is None and i >= len(clips)) or (seconds is not None and total >= seconds and i >= len(clips)):
+            break
+        if i > 1000:  # pragma: no cover - guards a zero-length loop
+            break
+    clip = concatenate(parts, blend_seconds)
+    if seconds is not None:
+        clip = clip.slice(0, min(clip.n_frames, int(round(seconds * fps)) + 1))
+    clip = scale_root(clip, _leg_ratio(actor))
+    clip = set_heading(clip, float(rng.uniform(-math.pi, math.pi)))
+    start = clip.root_pos[0] * torch.tensor([1.0, 0.0, 1.0], dtype=clip.root_pos.dtype)
+    xz = rng.uniform(-translate_range, translate_range, size=2)
+    clip = translate(clip, torch.tensor([xz[0], 0.0, xz[1]], dtype=clip.root_pos.dtype) - start)
+    if head_motion:
+        clip, head = add_head_motion(clip, rng)
+    else:
+        head = torch.zeros(clip.n_frames, 3, dtype=clip.root_pos.dtype)
+    fk = fk or HumanoidFK(actor, dtype=dtype)
+    clip, offset = ground(clip, fk)
+    return Motion(
+        name=name or clip.name,
+        fps=clip.fps,
+        root_pos=clip.root_pos,
+        root_rot=clip.root_rot,
+        joint_rot=clip.joint_rot,
+        sources=clip.sources,
+        segment=clip.segment,
+        actor=actor,
+        head_angles=head,
+        ground_offset=offset,
+    )
