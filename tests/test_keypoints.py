@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from kornia.geometry.subpix import spatial_expectation2d, spatial_softmax2d
 
-from egogeom.cameras import Pinhole
+from egogeom.cameras import KannalaBrandt, Pinhole
 from egogeom.keypoints import (
     Keypoints25D,
     LearnableSoftArgmax,
@@ -443,8 +443,6 @@ KB_K = (0.02, -0.005, 0.001, -0.0002)  # d' > 0 up to beyond 115 degrees
 
 
 def kb_camera(batch=(), f=55.0, size=256, k=KB_K, dtype=F64):
-    from egogeom.cameras.kannala_brandt import KannalaBrandt
-
     ft = torch.full(batch, f, dtype=dtype)
     return KannalaBrandt(
         fx=ft, fy=ft * 1.04, cx=(size - 1) / 2 + 1.0, cy=(size - 1) / 2 - 2.0,
