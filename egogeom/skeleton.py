@@ -92,19 +92,27 @@ class JointSet:
             dup = sorted({x for x in self.names if self.names.count(x) > 1})
             raise ValueError(f"JointSet {self.name!r}: duplicate joint names {dup}")
         if len(self.parents) != n:
-            raise ValueError(f"JointSet {self.name!r}: expected {n} parents, got {len(self.parents)}")
+            raise ValueError(
+                f"JointSet {self.name!r}: expected {n} parents, got {len(self.parents)}"
+            )
         if self.aliases is not None and len(self.aliases) != n:
-            raise ValueError(f"JointSet {self.name!r}: expected {n} aliases, got {len(self.aliases)}")
+            raise ValueError(
+                f"JointSet {self.name!r}: expected {n} aliases, got {len(self.aliases)}"
+            )
         for i, p in enumerate(self.parents):
             if p < -1 or p >= n or p == i:
-                raise ValueError(f"JointSet {self.name!r}: joint {self.names[i]!r} has invalid parent {p}")
+                raise ValueError(
+                    f"JointSet {self.name!r}: joint {self.names[i]!r} has invalid parent {p}"
+                )
         # Reject cycles: every chain must reach a root within J steps.
         for i in range(n):
             j, steps = i, 0
             while j != -1:
                 j, steps = self.parents[j], steps + 1
                 if steps > n:
-                    raise ValueError(f"JointSet {self.name!r}: parent cycle through {self.names[i]!r}")
+                    raise ValueError(
+                        f"JointSet {self.name!r}: parent cycle through {self.names[i]!r}"
+                    )
 
     # ------------------------------------------------------------------ basic queries
     def __len__(self) -> int:
@@ -129,7 +137,9 @@ class JointSet:
         try:
             return self._lookup[name]
         except KeyError:
-            raise ValueError(f"joint {name!r} is not in joint set {self.name!r} ({len(self)} joints)") from None
+            raise ValueError(
+                f"joint {name!r} is not in joint set {self.name!r} ({len(self)} joints)"
+            ) from None
 
     def indices(self, names: Iterable[str]) -> tuple[int, ...]:
         """Indices of several joints; the error lists every missing one."""
@@ -212,7 +222,12 @@ class JointSet:
                 p = self.parents[p]
             parents.append(pos[p] if p != -1 else -1)
         aliases = tuple(self.aliases[j] for j in idx) if self.aliases is not None else None
-        return JointSet(name or f"{self.name}[{len(idx)}]", tuple(self.names[j] for j in idx), tuple(parents), aliases)
+        return JointSet(
+            name or f"{self.name}[{len(idx)}]",
+            tuple(self.names[j] for j in idx),
+            tuple(parents),
+            aliases,
+        )
 
     def with_parents(self, parents: Sequence[int], *, name: str | None = None) -> JointSet:
         """Same joints with another parent list (e.g. to add bones that a subset lost)."""
@@ -237,7 +252,9 @@ class JointSet:
         """
         rows = [list(r) for r in tree]
         if not rows or any(len(r) != 2 for r in rows):
-            raise ValueError("index_tree: expected a non-empty list of [parent | null, joint] pairs")
+            raise ValueError(
+                "index_tree: expected a non-empty list of [parent | null, joint] pairs"
+            )
         n = len(rows)
         by_name = all(isinstance(r[1], str) for r in rows)
         if by_name:
@@ -255,7 +272,9 @@ class JointSet:
             raise ValueError(f"index_tree: joint indices must be 0..{n - 1} exactly once")
         if names is None:
             if n != len(FRAME69):
-                raise ValueError(f"index_tree: {n} joints; pass `names` (defaults exist only for 69)")
+                raise ValueError(
+                    f"index_tree: {n} joints; pass `names` (defaults exist only for 69)"
+                )
             names = FRAME69.names
         if len(names) != n:
             raise ValueError(f"index_tree: {n} joints but {len(names)} names")
@@ -294,7 +313,10 @@ def _build_frame69() -> JointSet:
         add(f"{side}Hand", f"{side}ForeArm")
         for finger in ("Thumb", "Index", "Middle", "Ring", "Pinky"):
             for k in range(1, 5):
-                add(f"{side}Hand{finger}{k}", f"{side}Hand" if k == 1 else f"{side}Hand{finger}{k - 1}")
+                add(
+                    f"{side}Hand{finger}{k}",
+                    f"{side}Hand" if k == 1 else f"{side}Hand{finger}{k - 1}",
+                )
     for side in ("Left", "Right"):
         add(f"{side}UpLeg", "Hips")
         add(f"{side}Leg", f"{side}UpLeg")
@@ -323,10 +345,14 @@ def _mo2cap2(order: Sequence[str], name: str, aliases: Sequence[str] | None = No
         "Neck": None,
         "LeftArm": "Neck", "LeftForeArm": "LeftArm", "LeftHand": "LeftForeArm",
         "RightArm": "Neck", "RightForeArm": "RightArm", "RightHand": "RightForeArm",
-        "LeftUpLeg": "Neck", "LeftLeg": "LeftUpLeg", "LeftFoot": "LeftLeg", "LeftToeBase": "LeftFoot",
-        "RightUpLeg": "Neck", "RightLeg": "RightUpLeg", "RightFoot": "RightLeg", "RightToeBase": "RightFoot",
+        "LeftUpLeg": "Neck", "LeftLeg": "LeftUpLeg",
+        "LeftFoot": "LeftLeg", "LeftToeBase": "LeftFoot",
+        "RightUpLeg": "Neck", "RightLeg": "RightUpLeg",
+        "RightFoot": "RightLeg", "RightToeBase": "RightFoot",
     }  # fmt: skip
-    parents = tuple(-1 if parent_name[n] is None else list(order).index(parent_name[n]) for n in order)
+    parents = tuple(
+        -1 if parent_name[n] is None else list(order).index(parent_name[n]) for n in order
+    )
     return JointSet(name, tuple(order), parents, tuple(aliases) if aliases is not None else None)
 
 
@@ -392,7 +418,9 @@ def get_joint_set(jointset: JointSet | str) -> JointSet:
         return jointset
     if isinstance(jointset, str) and jointset in JOINT_SETS:
         return JOINT_SETS[jointset]
-    raise ValueError(f"jointset: expected a JointSet or one of {sorted(JOINT_SETS)}, got {jointset!r}")
+    raise ValueError(
+        f"jointset: expected a JointSet or one of {sorted(JOINT_SETS)}, got {jointset!r}"
+    )
 
 
 # ---------------------------------------------------------------------- tensor functions
@@ -421,7 +449,9 @@ def convert(joints: Tensor, src: JointSet | str, dst: JointSet | str) -> Tensor:
     return joints.index_select(-2, idx)
 
 
-def mirror_joints(joints: Tensor, jointset: JointSet | str, axis: str | int | Tensor = "x") -> Tensor:
+def mirror_joints(
+    joints: Tensor, jointset: JointSet | str, axis: str | int | Tensor = "x"
+) -> Tensor:
     """Mirrors a pose: reflects positions through a plane and swaps left/right joints.
 
     Args:

@@ -17,11 +17,23 @@ def dataset(seed=0):
     """Three tracks (two sequences share an action) with a frame gap in one."""
     g = torch.Generator().manual_seed(seed)
     tracks = {}
-    for seq, act, n in [("actor01_seq1", "walk", 40), ("actor01_seq1", "jump", 25), ("actor02_seq1", "walk", 30)]:
+    for seq, act, n in [
+        ("actor01_seq1", "walk", 40),
+        ("actor01_seq1", "jump", 25),
+        ("actor02_seq1", "walk", 30),
+    ]:
         t = torch.arange(n, dtype=torch.float64)
-        gt = torch.randn(1, 15, 3, generator=g, dtype=torch.float64) * 0.3 + torch.tensor([0.0, 0.8, 0.0])
-        gt = gt + 0.01 * t[:, None, None] * torch.tensor([1.0, 0.0, 0.0]) + 0.02 * torch.randn(n, 15, 3, generator=g, dtype=torch.float64)
-        gt[:, list(MO2CAP2.feet), 1] = 0.02 + 0.01 * torch.rand(n, 4, generator=g, dtype=torch.float64)
+        gt = torch.randn(1, 15, 3, generator=g, dtype=torch.float64) * 0.3 + torch.tensor(
+            [0.0, 0.8, 0.0]
+        )
+        gt = (
+            gt
+            + 0.01 * t[:, None, None] * torch.tensor([1.0, 0.0, 0.0])
+            + 0.02 * torch.randn(n, 15, 3, generator=g, dtype=torch.float64)
+        )
+        gt[:, list(MO2CAP2.feet), 1] = 0.02 + 0.01 * torch.rand(
+            n, 4, generator=g, dtype=torch.float64
+        )
         pred = gt + 0.04 * torch.randn(n, 15, 3, generator=g, dtype=torch.float64)
         idx = np.arange(n)
         if act == "jump":
@@ -75,7 +87,11 @@ def test_windows_shuffled_and_at_once_agree():
     close(res.to_dict(), ref.to_dict())
     # single frames, shuffled
     ev = Evaluator()
-    frames = [(s, a, int(i), p[k], g[k]) for (s, a), (idx, p, g) in tracks.items() for k, i in enumerate(idx)]
+    frames = [
+        (s, a, int(i), p[k], g[k])
+        for (s, a), (idx, p, g) in tracks.items()
+        for k, i in enumerate(idx)
+    ]
     rng.shuffle(frames)
     for s, a, i, p, g in frames:
         ev.update(p[None, None], g[None, None], sequence=s, action=a, frame_index=i)
@@ -96,9 +112,11 @@ def test_global_values_match_the_functions():
     assert res["MPE"] == pytest.approx(M.mpe(p).item())
     # temporal metrics: per contiguous segment, pooled over samples (never across the gap)
     segs = []
-    for (seq, act), (idx, pp, gg) in tracks.items():
+    for idx, pp, gg in tracks.values():
         cut = np.flatnonzero(np.diff(idx) != 1) + 1
-        for part_p, part_g in zip(np.split(np.arange(len(idx)), cut), np.split(np.arange(len(idx)), cut)):
+        for part_p, part_g in zip(  # noqa: B905
+            np.split(np.arange(len(idx)), cut), np.split(np.arange(len(idx)), cut)
+        ):
             segs.append((pp[part_p], gg[part_g]))
     jit = torch.cat([M.jitter(s[0], reduction="none").flatten() for s in segs]).mean()
     assert res["Jitter"] == pytest.approx(jit.item())
@@ -111,7 +129,14 @@ def test_global_values_match_the_functions():
     # crossing the gap would change jitter: the evaluator must not do it
     idx, pp, _ = tracks[("actor01_seq1", "jump")]
     assert M.jitter(pp).item() != pytest.approx(
-        torch.cat([M.jitter(pp[:10], reduction="none").flatten(), M.jitter(pp[10:], reduction="none").flatten()]).mean().item()
+        torch.cat(
+            [
+                M.jitter(pp[:10], reduction="none").flatten(),
+                M.jitter(pp[10:], reduction="none").flatten(),
+            ]
+        )
+        .mean()
+        .item()
     )
 
 
@@ -143,7 +168,9 @@ def test_duplicates_last_or_first_wins():
     for keep, expected in (("last", 200.0), ("first", 100.0)):
         ev = Evaluator(keep=keep)
         ev.update(p + torch.tensor([0.1, 0, 0]), g, sequence="s", action="a", frame_index=0)
-        ev.update(p + torch.tensor([0.2, 0, 0]), g, sequence="s", action="a", frame_index=[[0, 1, 2]])
+        ev.update(
+            p + torch.tensor([0.2, 0, 0]), g, sequence="s", action="a", frame_index=[[0, 1, 2]]
+        )
         res = ev.compute()
         assert res["MPJPE"] == pytest.approx(expected, rel=1e-6)
         assert res.num_frames == 3

@@ -16,7 +16,9 @@ FEET = MO2CAP2.feet
 
 def motion(seed, shape=(20, 15), dtype=torch.float64):
     g = torch.Generator().manual_seed(seed)
-    return torch.randn(*shape, 3, generator=g, dtype=dtype) * 0.3 + torch.tensor([0.0, 1.0, 0.0], dtype=dtype)
+    return torch.randn(*shape, 3, generator=g, dtype=dtype) * 0.3 + torch.tensor(
+        [0.0, 1.0, 0.0], dtype=dtype
+    )
 
 
 @given(seeds, st.integers(3, 30))
@@ -61,7 +63,9 @@ def test_foot_sliding_known_speed():
     xz = x[..., [0, 2, 1]]
     assert torch.allclose(M.foot_sliding(xz, fps, up="z"), torch.tensor(20.0, dtype=torch.float64))
     # a raised floor puts the feet below it: still contact (height < 5 cm)
-    assert torch.allclose(M.foot_sliding(x, fps, floor_height=0.03), torch.tensor(20.0, dtype=torch.float64))
+    assert torch.allclose(
+        M.foot_sliding(x, fps, floor_height=0.03), torch.tensor(20.0, dtype=torch.float64)
+    )
     # feet above the threshold: no contact, FS = 0
     assert M.foot_sliding(x + torch.tensor([0.0, 0.1, 0.0], dtype=torch.float64), fps) == 0
     # contact needs both frames: lift the feet every third frame
@@ -77,7 +81,9 @@ def test_foot_sliding_known_speed():
 @given(seeds)
 def test_foot_sliding_zero_for_static_feet(seed):
     x = motion(seed)
-    x[:, list(FEET), :] = x[0, list(FEET), :] * torch.tensor([1.0, 0.0, 1.0]) + torch.tensor([0.0, 0.02, 0.0])
+    x[:, list(FEET), :] = x[0, list(FEET), :] * torch.tensor([1.0, 0.0, 1.0]) + torch.tensor(
+        [0.0, 0.02, 0.0]
+    )
     assert M.foot_sliding(x, 30.0) == 0
     # vertical foot motion only: still zero
     x[:, list(FEET), 1] = torch.linspace(0.0, 0.04, x.shape[0], dtype=x.dtype)[:, None]
@@ -93,14 +99,19 @@ def test_npp_mpe_closed_form():
     x[2, 6, 1] = -0.00  # on the floor: not penetrating
     assert torch.allclose(M.npp(x), torch.tensor(50.0, dtype=torch.float64))
     assert torch.allclose(M.mpe(x), torch.tensor(30.0, dtype=torch.float64))
-    assert torch.equal(M.npp(x, reduction="none"), torch.tensor([100.0, 0.0, 0.0, 100.0], dtype=torch.float64))
+    assert torch.equal(
+        M.npp(x, reduction="none"), torch.tensor([100.0, 0.0, 0.0, 100.0], dtype=torch.float64)
+    )
     assert M.mpe(x, reduction="none")[2, 5] == pytest.approx(40.0)
     # floor at y = 0.6: every joint 10 cm below (except the deeper ones)
     assert M.npp(x, floor_height=0.6) == 0
     # a tilted "up" vector works: up along (0, 1, 1)/sqrt2, point at y=z=-0.1 is 0.1*sqrt2 deep
     p = torch.zeros(1, 1, 3, dtype=torch.float64)
     p[..., 1:] = -0.1
-    assert torch.allclose(M.mpe(p, up=torch.tensor([0.0, 1.0, 1.0])), torch.tensor(100 * math.sqrt(2), dtype=torch.float64))
+    assert torch.allclose(
+        M.mpe(p, up=torch.tensor([0.0, 1.0, 1.0])),
+        torch.tensor(100 * math.sqrt(2), dtype=torch.float64),
+    )
 
 
 @given(seeds, st.floats(0.0, 3.0))
@@ -118,7 +129,8 @@ def test_batch_layout_independent(seed, name):
     kw = {"fps": 30.0} if name in ("jerk", "foot_sliding") else {}
     assert torch.allclose(f(x, **kw), f(x.reshape(6, 12, 15, 3), **kw))
     assert torch.allclose(
-        f(x, reduction="none", **kw).flatten(0, 1), f(x.reshape(6, 12, 15, 3), reduction="none", **kw)
+        f(x, reduction="none", **kw).flatten(0, 1),
+        f(x.reshape(6, 12, 15, 3), reduction="none", **kw),
     )
 
 

@@ -22,7 +22,9 @@ def pose(seed, shape=(15,), dtype=torch.float64):
 
 def similarity(seed, n=()):
     rng = np.random.default_rng(seed)
-    r = torch.tensor(Rotation.random(int(np.prod(n)) or 1, random_state=rng).as_matrix()).reshape(*n, 3, 3)
+    r = torch.tensor(Rotation.random(int(np.prod(n)) or 1, random_state=rng).as_matrix()).reshape(
+        *n, 3, 3
+    )
     s = torch.tensor(rng.uniform(0.2, 5.0, size=n))
     t = torch.tensor(rng.normal(size=(*n, 3)) * 3)
     return s, r, t
@@ -135,8 +137,12 @@ def test_pck_range_and_threshold(seed, thr):
 def test_pck_auc_matches_threshold_loop(seed):
     p, g = pose(seed, (6, 15)), pose(seed + 4, (6, 15))
     g = p + (g - p) * 0.2
-    loop = torch.stack([M.pck(p, g, threshold=t) if t > 0 else torch.tensor(0.0, dtype=torch.float64)
-                        for t in np.linspace(0, 0.15, 31)]).mean()
+    loop = torch.stack(
+        [
+            M.pck(p, g, threshold=t) if t > 0 else torch.tensor(0.0, dtype=torch.float64)
+            for t in np.linspace(0, 0.15, 31)
+        ]
+    ).mean()
     assert torch.allclose(M.pck_auc(p, g), loop, atol=1e-9)
     assert 0 <= M.pck_auc(p, g) <= 100
 
@@ -148,7 +154,10 @@ def test_batch_layout_independent(seed, name):
     full = f(p, g)
     flat = f(p.reshape(-1, 15, 3), g.reshape(-1, 15, 3))
     assert torch.allclose(full, flat)
-    assert torch.allclose(f(p, g, reduction="none").reshape(-1, 15), f(p.reshape(-1, 15, 3), g.reshape(-1, 15, 3), reduction="none"))
+    assert torch.allclose(
+        f(p, g, reduction="none").reshape(-1, 15),
+        f(p.reshape(-1, 15, 3), g.reshape(-1, 15, 3), reduction="none"),
+    )
 
 
 def test_float32_close_to_float64():

@@ -1,4 +1,4 @@
-"""Plots: they draw what they are given, accept results and tensors, and name the extra when matplotlib is missing."""
+"""Plots draw what they are given and name the extra when matplotlib is missing."""
 
 import sys
 
@@ -27,7 +27,9 @@ def test_boxplot_merged_and_separate():
     labels = [t.get_text() for t in ax.get_xticklabels()]
     assert labels == list(MO2CAP2.merged)
     # a horizontal line at the median of column 0 ("Neck" box)
-    med_lines = [l for l in ax.lines if len(l.get_xdata()) == 2 and l.get_xdata()[0] != l.get_xdata()[1]]
+    med_lines = [
+        l for l in ax.lines if len(l.get_xdata()) == 2 and l.get_xdata()[0] != l.get_xdata()[1]
+    ]
     assert any(np.isclose(l.get_ydata()[0], np.median(e[:, 0])) for l in med_lines)
     fig2 = joint_error_boxplot(torch.tensor(e), merge_left_right=False)
     assert len(fig2.axes[0].get_xticklabels()) == 15

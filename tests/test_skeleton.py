@@ -24,7 +24,12 @@ def test_sets_are_consistent(js):
         assert js.names[m[i]] == "Right" + js.names[i][4:]
     assert sorted(js.upper + js.lower) == list(range(len(js)))
     assert len(js.feet) == 4
-    assert {js.names[i] for i in js.feet} == {"LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase"}
+    assert {js.names[i] for i in js.feet} == {
+        "LeftFoot",
+        "RightFoot",
+        "LeftToeBase",
+        "RightToeBase",
+    }
 
 
 def test_sizes_and_orders():
@@ -34,7 +39,16 @@ def test_sizes_and_orders():
     assert MO2CAP2_EGOWHOLEBODY.aliases[:2] == ("neck", "right_shoulder")
     assert UNREALEGO16.index("ball_r") == UNREALEGO16.index("RightToeBase")
     # the FRAME joint kinds the dataset documents
-    for n in ["Hips", "Spine", "Spine4", "Neck", "Head", "Head_end", "LeftShoulder", "RightToeBase_end"]:
+    for n in [
+        "Hips",
+        "Spine",
+        "Spine4",
+        "Neck",
+        "Head",
+        "Head_end",
+        "LeftShoulder",
+        "RightToeBase_end",
+    ]:
         assert n in FRAME69
     assert set(MO2CAP2.names) <= set(FRAME69.names)
     assert set(MO2CAP2.lower) == set(range(7, 15))
@@ -98,7 +112,8 @@ def test_mirror_is_involution(axis, seed):
 def test_mirror_vector_normal_matches_axis():
     x = torch.randn(4, 16, 3, dtype=torch.float64)
     assert torch.allclose(
-        sk.mirror_joints(x, UNREALEGO16, torch.tensor([0.0, 0.0, 2.0])), sk.mirror_joints(x, UNREALEGO16, "z")
+        sk.mirror_joints(x, UNREALEGO16, torch.tensor([0.0, 0.0, 2.0])),
+        sk.mirror_joints(x, UNREALEGO16, "z"),
     )
     with pytest.raises(ValueError, match="axis"):
         sk.mirror_joints(x, UNREALEGO16, "w")
@@ -113,7 +128,8 @@ def test_index_tree_round_trip():
     shuffled = tree[::-1]
     assert JointSet.from_index_tree(shuffled, FRAME69.names).parents == FRAME69.parents
     # name form
-    named = [[None if p < 0 else MO2CAP2.names[p], n] for n, p in zip(MO2CAP2.names, MO2CAP2.parents)]
+    pairs = zip(MO2CAP2.names, MO2CAP2.parents, strict=True)
+    named = [[None if p < 0 else MO2CAP2.names[p], n] for n, p in pairs]
     assert JointSet.from_index_tree(named).parents == MO2CAP2.parents
     with pytest.raises(ValueError, match="names"):
         JointSet.from_index_tree(MO2CAP2.to_index_tree())

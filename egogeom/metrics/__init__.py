@@ -18,9 +18,23 @@ function                   unit       reduces (``reduction="mean"``)
 =========================  =========  ==========================================
 """
 
-from egogeom.metrics.evaluator import METRICS, TABLE_COLUMNS, EvaluationResult, Evaluator, format_table
+from egogeom.metrics.evaluator import (
+    METRICS,
+    TABLE_COLUMNS,
+    EvaluationResult,
+    Evaluator,
+    format_table,
+)
 from egogeom.metrics.floor import mpe, npp, penetration, signed_height
-from egogeom.metrics.position import joint_errors, mpjpe, pa_mpjpe, pck, pck_auc, procrustes_align, umeyama
+from egogeom.metrics.position import (
+    joint_errors,
+    mpjpe,
+    pa_mpjpe,
+    pck,
+    pck_auc,
+    procrustes_align,
+    umeyama,
+)
 from egogeom.metrics.temporal import foot_contact, foot_sliding, jerk, jitter
 
 __all__ = [

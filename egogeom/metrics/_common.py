@@ -36,7 +36,9 @@ def check_pair(pred: object, gt: object, *, validate: bool = True) -> tuple[Tens
     pred = check_joints("pred", pred, validate=validate)
     gt = check_joints("gt", gt, validate=validate)
     if pred.shape != gt.shape:
-        raise ValueError(f"pred and gt: expected the same shape, got {tuple(pred.shape)} and {tuple(gt.shape)}")
+        raise ValueError(
+            f"pred and gt: expected the same shape, got {tuple(pred.shape)} and {tuple(gt.shape)}"
+        )
     if pred.device != gt.device:
         raise ValueError(f"pred and gt: expected one device, got {pred.device} and {gt.device}")
     if pred.dtype != gt.dtype:
@@ -47,9 +49,14 @@ def check_pair(pred: object, gt: object, *, validate: bool = True) -> tuple[Tens
 def check_frames(name: str, joints: Tensor, needed: int, metric: str) -> None:
     """Temporal metrics need ``needed`` frames on the time axis ``-3``."""
     if joints.ndim < 3:
-        raise ValueError(f"{name}: {metric} needs a time axis, expected shape (..., T, J, 3), got {tuple(joints.shape)}")
+        raise ValueError(
+            f"{name}: {metric} needs a time axis, expected shape (..., T, J, 3), "
+            f"got {tuple(joints.shape)}"
+        )
     if joints.shape[-3] < needed:
-        raise ValueError(f"{name}: {metric} needs at least {needed} frames (T), got T = {joints.shape[-3]}")
+        raise ValueError(
+            f"{name}: {metric} needs at least {needed} frames (T), got T = {joints.shape[-3]}"
+        )
 
 
 def check_fps(fps: float) -> float:
@@ -66,7 +73,9 @@ def up_vector(up: str | Tensor | object, dtype: torch.dtype, device: torch.devic
         sign = -1.0 if up.startswith("-") else 1.0
         key = up.lstrip("+-")
         if key not in axes:
-            raise ValueError(f"up: expected 'x', 'y', 'z' (optionally signed) or a 3-vector, got {up!r}")
+            raise ValueError(
+                f"up: expected 'x', 'y', 'z' (optionally signed) or a 3-vector, got {up!r}"
+            )
         u = torch.zeros(3, dtype=dtype, device=device)
         u[axes[key]] = sign
         return u

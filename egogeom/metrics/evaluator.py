@@ -1,4 +1,4 @@
-"""Streaming evaluation by sequence and action: the paper's seven metrics, per joint/part/sequence/action.
+"""Streaming evaluation of the paper's seven metrics, per joint, part, sequence and action.
 
 Windows from a data loader arrive in any order and may overlap; frames are keyed by
 ``(sequence, action, frame_index)`` and de-duplicated (the last write wins by default).
@@ -26,7 +26,14 @@ import torch
 from torch import Tensor
 
 from egogeom._checks import as_tensor, check_finite, check_floating
-from egogeom.metrics._common import M_TO_CM, M_TO_MM, check_fps, horizontal, signed_height, up_vector
+from egogeom.metrics._common import (
+    M_TO_CM,
+    M_TO_MM,
+    check_fps,
+    horizontal,
+    signed_height,
+    up_vector,
+)
 from egogeom.metrics.position import joint_errors, procrustes_align
 from egogeom.skeleton import MO2CAP2, JointSet, get_joint_set
 
@@ -75,7 +82,9 @@ class _Pool:
             return empty if key in self.counts else None
         return self.sums[key] / c
 
-    def values(self, keys: Sequence[str], empty_zero: Sequence[str] = ()) -> dict[str, float | None]:
+    def values(
+        self, keys: Sequence[str], empty_zero: Sequence[str] = ()
+    ) -> dict[str, float | None]:
         return {k: self.value(k, empty=0.0 if k in empty_zero else None) for k in keys}
 
 
@@ -152,7 +161,7 @@ class EvaluationResult:
         return _atomic_write(path, json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n")
 
     def to_csv(self, path: str | os.PathLike) -> Path:
-        """One row per scope/key (global, ground_truth, sequence, action, part, joint), atomically."""
+        """One CSV row per scope/key (global, ground_truth, sequence, action, part, joint)."""
         buf = io.StringIO()
         writer = csv.DictWriter(buf, fieldnames=["scope", "key", *METRICS])
         writer.writeheader()
@@ -182,17 +191,27 @@ def _fmt(v: float | None, digits: int) -> str:
     return "—" if v is None or not math.isfinite(v) else f"{v:.{digits}f}"
 
 
-def format_table(results: Mapping[str, EvaluationResult], *, gt_row: bool = True, digits: int = 2) -> str:
+def format_table(
+    results: Mapping[str, EvaluationResult], *, gt_row: bool = True, digits: int = 2
+) -> str:
     """Markdown table of several methods in the paper's column order (MPJPE, PA-MPJPE, 3D-PCK,
     Jitter, NPP, MPE, FS). The ground-truth row comes from the first result."""
     header = "| Method | " + " | ".join(f"{k} ({u})" for k, u in TABLE_COLUMNS) + " |"
     sep = "|---|" + "---:|" * len(TABLE_COLUMNS)
     lines = [header, sep]
     for name, res in results.items():
-        lines.append(f"| {name} | " + " | ".join(_fmt(res.metrics.get(k), digits) for k, _ in TABLE_COLUMNS) + " |")
+        lines.append(
+            f"| {name} | "
+            + " | ".join(_fmt(res.metrics.get(k), digits) for k, _ in TABLE_COLUMNS)
+            + " |"
+        )
     if gt_row and results:
         ref = next(iter(results.values())).gt_reference
-        lines.append("| Ground truth | " + " | ".join(_fmt(ref.get(k), digits) for k, _ in TABLE_COLUMNS) + " |")
+        lines.append(
+            "| Ground truth | "
+            + " | ".join(_fmt(ref.get(k), digits) for k, _ in TABLE_COLUMNS)
+            + " |"
+        )
     return "\n".join(lines)
 
 
@@ -200,7 +219,8 @@ class Evaluator:
     """Streaming evaluator of the paper's metrics.
 
     Args:
-        jointset: the joints of ``pred``/``gt`` (default the 15-joint :data:`~egogeom.skeleton.MO2CAP2`).
+        jointset: the joints of ``pred``/``gt`` (default: 15-joint
+            :data:`~egogeom.skeleton.MO2CAP2`).
         fps: frame rate of the frame indices (jerk, foot sliding).
         up, floor_height: the floor plane (NPP, MPE, FS).
         pck_threshold: 3D-PCK threshold in metres (0.1).
@@ -275,9 +295,14 @@ class Evaluator:
             pred, gt = pred.unsqueeze(0), gt.unsqueeze(0)
         j = len(self.jointset)
         if pred.ndim != 4 or pred.shape[-2:] != (j, 3):
-            raise ValueError(f"pred: expected shape (B, T, {j}, 3) or (T, {j}, 3), got {tuple(pred.shape)}")
+            raise ValueError(
+                f"pred: expected shape (B, T, {j}, 3) or (T, {j}, 3), got {tuple(pred.shape)}"
+            )
         if gt.shape != pred.shape:
-            raise ValueError(f"pred and gt: expected the same shape, got {tuple(pred.shape)} and {tuple(gt.shape)}")
+            raise ValueError(
+                f"pred and gt: expected the same shape, got {tuple(pred.shape)} "
+                f"and {tuple(gt.shape)}"
+            )
         check_finite("pred", pred)
         check_finite("gt", gt)
         b, t = pred.shape[:2]
@@ -317,14 +342,21 @@ class Evaluator:
             return idx[None]
         if idx.shape == (b,):
             return idx[:, None] + np.arange(t)[None]
-        raise ValueError(f"frame_index: expected shape ({b}, {t}), ({b},) or an int, got {idx.shape}")
+        raise ValueError(
+            f"frame_index: expected shape ({b}, {t}), ({b},) or an int, got {idx.shape}"
+        )
 
     def __len__(self) -> int:
         """Number of unique frames stored."""
-        return sum(len(np.unique(np.concatenate([c[0] for c in chunks]))) for chunks in self._tracks.values())
+        return sum(
+            len(np.unique(np.concatenate([c[0] for c in chunks])))
+            for chunks in self._tracks.values()
+        )
 
     # ------------------------------------------------------------------ compute
-    def _track(self, chunks: list[tuple[np.ndarray, Tensor, Tensor]]) -> tuple[np.ndarray, Tensor, Tensor]:
+    def _track(
+        self, chunks: list[tuple[np.ndarray, Tensor, Tensor]]
+    ) -> tuple[np.ndarray, Tensor, Tensor]:
         """Concatenates a track's windows, de-duplicates frames and sorts by frame index."""
         idx = np.concatenate([c[0] for c in chunks])
         pred = torch.cat([c[1] for c in chunks])
@@ -338,81 +370,134 @@ class Evaluator:
         sel = torch.from_numpy(pick.astype(np.int64))
         return uniq, pred.index_select(0, sel), gt.index_select(0, sel)
 
-    def _motion_terms(self, x: Tensor, starts: np.ndarray, ends: np.ndarray, pool: _Pool, feet: Tensor) -> None:
-        """Jitter, jerk, FS of one motion (T, J, 3) over its contiguous segments; NPP and MPE per frame."""
-        s = signed_height(x, self.up, self.floor_height)  # (T, J)
-        pool.add("NPP", float((s >= 0).all(-1).sum()) * 100.0, x.shape[0])
+    def _motion_sums(
+        self, x: Tensor, track: Tensor, step1: Tensor, n_tracks: int, feet: Tensor
+    ) -> dict[str, Tensor]:
+        """Per-track (sum, count) of NPP, MPE, Jitter, Jerk, FS for all frames at once.
+
+        ``x`` is every track's frames, concatenated and sorted; ``step1[t]`` says frames t and
+        t+1 are consecutive frames of one track, so differences never cross a track or a gap.
+        """
+        out: dict[str, Tensor] = {}
+
+        def pool(key: str, values: Tensor, counts: Tensor, owner: Tensor) -> None:
+            total = torch.zeros(n_tracks, dtype=torch.float64).index_add_(0, owner, values.double())
+            num = torch.zeros(n_tracks, dtype=torch.float64).index_add_(0, owner, counts.double())
+            out[key] = torch.stack((total, num), -1)
+
+        s = signed_height(x, self.up, self.floor_height)  # (N, J)
+        ones = torch.ones(x.shape[0], dtype=torch.float64)
+        pool("NPP", (s >= 0).all(-1).double() * 100.0, ones, track)
         below = s < 0
-        pool.add("MPE", float(torch.where(below, -s, torch.zeros_like(s)).sum()) * M_TO_MM, float(below.sum()))
-        pool.add("Jitter", 0.0, 0.0)
-        pool.add("Jerk", 0.0, 0.0)
-        pool.add("FS", 0.0, 0.0)
-        for a, e in zip(starts, ends):
-            seg = x[a:e]
-            n = seg.shape[0]
-            if n >= 2:
-                f = seg.index_select(1, feet)
-                low = signed_height(f, self.up, self.floor_height) < self.contact_threshold
-                contact = low[1:] & low[:-1]
-                speed = torch.linalg.vector_norm(horizontal(f[1:] - f[:-1], self.up), dim=-1) * (self.fps * M_TO_CM)
-                pool.add("FS", float(torch.where(contact, speed, torch.zeros_like(speed)).sum()), float(contact.sum()))
-            if n >= 3:
-                acc = seg[2:] - 2 * seg[1:-1] + seg[:-2]
-                v = torch.linalg.vector_norm(acc, dim=-1)
-                pool.add("Jitter", float(v.sum()) * M_TO_MM, v.numel())
-            if n >= 4:
-                d3 = seg[3:] - 3 * seg[2:-1] + 3 * seg[1:-2] - seg[:-3]
-                v = torch.linalg.vector_norm(d3, dim=-1)
-                pool.add("Jerk", float(v.sum()) * self.fps**3, v.numel())
+        pool(
+            "MPE",
+            torch.where(below, -s, torch.zeros_like(s)).sum(-1).double() * M_TO_MM,
+            below.sum(-1),
+            track,
+        )
+
+        f = x.index_select(1, feet)
+        low = signed_height(f, self.up, self.floor_height) < self.contact_threshold
+        contact = low[1:] & low[:-1] & step1[:, None]
+        speed = torch.linalg.vector_norm(horizontal(f[1:] - f[:-1], self.up), dim=-1) * (
+            self.fps * M_TO_CM
+        )
+        fs = torch.where(contact, speed, torch.zeros_like(speed)).sum(-1)
+        pool("FS", fs, contact.sum(-1), track[:-1])
+
+        nj = x.shape[1]
+        step2 = step1[1:] & step1[:-1]
+        acc = torch.linalg.vector_norm(x[2:] - 2 * x[1:-1] + x[:-2], dim=-1).sum(-1) * M_TO_MM
+        pool(
+            "Jitter",
+            torch.where(step2, acc, torch.zeros_like(acc)),
+            step2.double() * nj,
+            track[:-2],
+        )
+        step3 = step2[1:] & step1[2:]
+        d3 = x[3:] - 3 * x[2:-1] + 3 * x[1:-2] - x[:-3]
+        jerk = torch.linalg.vector_norm(d3, dim=-1).sum(-1) * self.fps**3
+        pool(
+            "Jerk",
+            torch.where(step3, jerk, torch.zeros_like(jerk)),
+            step3.double() * nj,
+            track[:-3],
+        )
+        return out
 
     def compute(self) -> EvaluationResult:
         """Evaluates every stored frame. Raises ``ValueError`` when nothing was added."""
         if not self._tracks:
             raise ValueError("Evaluator.compute: no frames were added (call update() first)")
         js = self.jointset
-        nj = len(js)
         feet = torch.as_tensor(js.feet, dtype=torch.long)
-        glob, glob_gt = _Pool(), _Pool()
-        per_seq: dict[str, _Pool] = {}
-        per_act: dict[str, _Pool] = {}
-        joint_sum = {k: np.zeros(nj) for k in _POSITION}
-        n_frames = 0
-        all_errors: list[np.ndarray] = []
+        keys_sorted = sorted(self._tracks)
+        parts = [self._track(self._tracks[k]) for k in keys_sorted]
+        idx = np.concatenate([p[0] for p in parts])
+        track_np = np.concatenate(
+            [np.full(len(p[0]), k, dtype=np.int64) for k, p in enumerate(parts)]
+        )
+        pred = torch.cat([p[1] for p in parts])
+        gt = torch.cat([p[2] for p in parts])
+        n_tracks, n_frames = len(parts), len(idx)
+        track = torch.from_numpy(track_np)
+        step1 = torch.from_numpy((np.diff(idx) == 1) & (np.diff(track_np) == 0))
+
         auc_steps = 31
         auc_step = 0.15 / (auc_steps - 1)
-        for (seq, act), chunks in sorted(self._tracks.items()):
-            idx, pred, gt = self._track(chunks)
-            n = len(idx)
-            n_frames += n
-            cut = np.flatnonzero(np.diff(idx) != 1) + 1
-            starts = np.concatenate([[0], cut])
-            ends = np.concatenate([cut, [n]])
-            err = joint_errors(pred, gt)  # (n, J) metres
-            pa = joint_errors(procrustes_align(pred, gt, scale=self.pa_scale), gt)
-            ok = (err < self.pck_threshold).to(err.dtype) * 100.0
-            auc = (auc_steps - 1 - torch.floor(err / auc_step)).clamp(0, auc_steps) * (100.0 / auc_steps)
-            per_joint = {"MPJPE": err * M_TO_MM, "PA-MPJPE": pa * M_TO_MM, "3D-PCK": ok, "PCK-AUC": auc}
-            if self.keep_errors:
-                all_errors.append((err * M_TO_MM).double().numpy())
-            pools = (glob, per_seq.setdefault(seq, _Pool()), per_act.setdefault(act, _Pool()))
-            for key, val in per_joint.items():
-                joint_sum[key] += val.double().sum(0).numpy()
-                for pool in pools:
-                    pool.add(key, float(val.double().sum()), val.numel())
-            for pool in pools:
-                self._motion_terms(pred, starts, ends, pool, feet)
-            self._motion_terms(gt, starts, ends, glob_gt, feet)
+        err = joint_errors(pred, gt)  # (N, J) metres
+        pa = joint_errors(procrustes_align(pred, gt, scale=self.pa_scale), gt)
+        per_joint = {
+            "MPJPE": err * M_TO_MM,
+            "PA-MPJPE": pa * M_TO_MM,
+            "3D-PCK": (err < self.pck_threshold).to(err.dtype) * 100.0,
+            "PCK-AUC": (auc_steps - 1 - torch.floor(err / auc_step)).clamp(0, auc_steps)
+            * (100.0 / auc_steps),
+        }
+        joint_sum = {k: v.double().sum(0).numpy() for k, v in per_joint.items()}
+        nj = len(js)
+        sums: dict[str, Tensor] = {}
+        for k, v in per_joint.items():
+            total = torch.zeros(n_tracks, dtype=torch.float64).index_add_(
+                0, track, v.double().sum(-1)
+            )
+            count = torch.bincount(track, minlength=n_tracks).double() * nj
+            sums[k] = torch.stack((total, count), -1)
+        sums.update(self._motion_sums(pred, track, step1, n_tracks, feet))
+        gt_sums = self._motion_sums(gt, track, step1, n_tracks, feet)
+
+        def pooled(table: dict[str, Tensor], rows: list[int] | None) -> _Pool:
+            pool = _Pool()
+            for key, st in table.items():
+                sel = st if rows is None else st[rows]
+                pool.add(key, float(sel[:, 0].sum()), float(sel[:, 1].sum()))
+            return pool
+
+        seq_rows: dict[str, list[int]] = {}
+        act_rows: dict[str, list[int]] = {}
+        for k, (seq, act) in enumerate(keys_sorted):
+            seq_rows.setdefault(seq, []).append(k)
+            act_rows.setdefault(act, []).append(k)
+        glob, glob_gt = pooled(sums, None), pooled(gt_sums, None)
+        per_seq = {name: pooled(sums, rows) for name, rows in seq_rows.items()}
+        per_act = {name: pooled(sums, rows) for name, rows in act_rows.items()}
+        all_errors = [(err * M_TO_MM).double().numpy()] if self.keep_errors else []
 
         keys = list(METRICS)
         zero_if_empty = ("MPE", "FS")  # no penetration / no contact: 0 by definition
 
         def joint_stats(indices: Sequence[int]) -> dict[str, float]:
-            return {k: float(joint_sum[k][list(indices)].sum() / (n_frames * len(indices))) for k in _POSITION}
+            return {
+                k: float(joint_sum[k][list(indices)].sum() / (n_frames * len(indices)))
+                for k in _POSITION
+            }
 
         config = {
             "joint_set": js.name,
             "fps": self.fps,
-            "up": self.up if isinstance(self.up, str) else [float(v) for v in as_tensor("up", self.up)],
+            "up": self.up
+            if isinstance(self.up, str)
+            else [float(v) for v in as_tensor("up", self.up)],
             "floor_height": self.floor_height,
             "pck_threshold_m": self.pck_threshold,
             "pck_auc_thresholds_m": [0.0, 0.15, auc_steps],

@@ -1,4 +1,4 @@
-"""Floor metrics on poses ``(..., J, 3)``: non-penetration percentage (NPP) and mean penetration error (MPE).
+"""Floor metrics on poses ``(..., J, 3)``: non-penetration percentage (NPP), mean penetration (MPE).
 
 The floor is the plane ``p . up = floor_height`` (world y-up, floor y = 0 by default; pass
 ``up="z"`` for z-up data). Signed height ``s = p . up - floor_height`` is negative below it.
@@ -47,7 +47,7 @@ def mpe(
     reduction: Reduction = "mean",
     validate: bool = True,
 ) -> Tensor:
-    """Mean penetration error (HuMoR): mean depth ``-s`` over the (frame, joint) samples below the floor, in mm.
+    """Mean penetration error (HuMoR), in mm: mean depth ``-s`` over samples below the floor.
 
     0 when no joint penetrates.
 

@@ -24,7 +24,9 @@ def _reduce(values: Tensor, reduction: Reduction) -> Tensor:
     return values.mean() if reduction == "mean" else values
 
 
-def mpjpe(pred: Tensor, gt: Tensor, *, reduction: Reduction = "mean", validate: bool = True) -> Tensor:
+def mpjpe(
+    pred: Tensor, gt: Tensor, *, reduction: Reduction = "mean", validate: bool = True
+) -> Tensor:
     """Mean per-joint position error, no alignment, in millimetres.
 
     ``mean ||pred - gt||`` over joints and all leading dims.
@@ -67,7 +69,9 @@ class _TopEigenvector(torch.autograd.Function):
         scale = evals.abs().amax(-1, keepdim=True)
         tol = torch.finfo(evals.dtype).eps ** 0.5 * scale + torch.finfo(evals.dtype).tiny
         ok = gap > tol
-        inv_gap = torch.where(ok, 1.0 / torch.where(ok, gap, torch.ones_like(gap)), torch.zeros_like(gap))
+        inv_gap = torch.where(
+            ok, 1.0 / torch.where(ok, gap, torch.ones_like(gap)), torch.zeros_like(gap)
+        )
         coef = (evecs * grad_v.unsqueeze(-1)).sum(-2) * inv_gap  # (..., n): v_i . g / gap_i
         w = evecs @ coef.unsqueeze(-1)  # (..., n, 1)
         v = evecs[..., -1:]  # (..., n, 1) as a column
@@ -75,15 +79,56 @@ class _TopEigenvector(torch.autograd.Function):
         return 0.5 * (g + g.mT)
 
 
+def _quat_to_matrix_formula(q):
+    """Rotation matrix (9 entries, row-major) of a quaternion (w, x, y, z), homogeneous form."""
+    w, x, y, z = q
+    return (
+        w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y),
+        2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x),
+        2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z,
+    )  # fmt: skip
+
+
+def _horn_formula(m):
+    """Horn's symmetric 4x4 matrix (row-major 16 entries) from m[a][b] = sum_j x_ja y_jb."""
+    (sxx, sxy, sxz), (syx, syy, syz), (szx, szy, szz) = m
+    return (
+        sxx + syy + szz, syz - szy, szx - sxz, sxy - syx,
+        syz - szy, sxx - syy - szz, sxy + syx, szx + sxz,
+        szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy,
+        sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz,
+    )  # fmt: skip
+
+
+def _linear_maps() -> tuple[Tensor, Tensor]:
+    """Both formulas as constant matrices: the kernels become two small matmuls (fast, compilable).
+
+    ``horn (9, 16)``: vec(N) = vec(m) @ horn. ``quat (16, 9)``: vec(R) = vec(q q^T) @ quat.
+    """
+    horn = torch.zeros(9, 16, dtype=torch.float64)
+    for k in range(9):
+        basis = [[1.0 if 3 * a + b == k else 0.0 for b in range(3)] for a in range(3)]
+        horn[k] = torch.tensor(_horn_formula(basis), dtype=torch.float64)
+    quat = torch.zeros(4, 4, 9, dtype=torch.float64)
+    e = torch.eye(4, dtype=torch.float64)
+    for i in range(4):
+        quat[i, i] = torch.tensor(_quat_to_matrix_formula(e[i]), dtype=torch.float64)
+        for j in range(i + 1, 4):
+            both = torch.tensor(_quat_to_matrix_formula(e[i] + e[j]), dtype=torch.float64)
+            cross = (
+                both - quat[i, i] - torch.tensor(_quat_to_matrix_formula(e[j]), dtype=torch.float64)
+            ) / 2
+            quat[i, j] = quat[j, i] = cross
+    return horn, quat.reshape(16, 9)
+
+
+_HORN, _QUAT = _linear_maps()
+
+
 def _quat_to_matrix(q: Tensor) -> Tensor:
     """Unit quaternion ``(..., 4)`` as (w, x, y, z) to a rotation matrix ``(..., 3, 3)``."""
-    w, x, y, z = q.unbind(-1)
-    rows = (
-        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-    )  # fmt: skip
-    return torch.stack(rows, -1).unflatten(-1, (3, 3))
+    outer = (q.unsqueeze(-1) * q.unsqueeze(-2)).flatten(-2)
+    return (outer @ _QUAT.to(q)).unflatten(-1, (3, 3))
 
 
 def umeyama(pred: Tensor, gt: Tensor, *, scale: bool = True) -> tuple[Tensor, Tensor, Tensor]:
@@ -111,18 +156,7 @@ def umeyama(pred: Tensor, gt: Tensor, *, scale: bool = True) -> tuple[Tensor, Te
     x = pred - mu_p
     y = gt - mu_g
     m = x.mT @ y  # (..., 3, 3), m[a, b] = sum_j x_ja y_jb
-    sxx, sxy, sxz = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
-    syx, syy, syz = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
-    szx, szy, szz = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
-    n = torch.stack(
-        (
-            sxx + syy + szz, syz - szy, szx - sxz, sxy - syx,
-            syz - szy, sxx - syy - szz, sxy + syx, szx + sxz,
-            szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy,
-            sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz,
-        ),
-        -1,
-    ).unflatten(-1, (4, 4))  # fmt: skip
+    n = (m.flatten(-2) @ _HORN.to(m)).unflatten(-1, (4, 4))
     q = _TopEigenvector.apply(n)
     r = _quat_to_matrix(q)
     if scale:
@@ -137,13 +171,18 @@ def umeyama(pred: Tensor, gt: Tensor, *, scale: bool = True) -> tuple[Tensor, Te
 
 
 def procrustes_align(pred: Tensor, gt: Tensor, *, scale: bool = True) -> Tensor:
-    """``pred`` after the optimal per-frame similarity (or rigid) alignment onto ``gt``, ``(..., J, 3)``."""
+    """``pred`` after its optimal per-frame similarity (or rigid) fit onto ``gt``: (..., J, 3)."""
     s, r, t = umeyama(pred, gt, scale=scale)
     return s[..., None, None] * (pred @ r.mT) + t.unsqueeze(-2)
 
 
 def pa_mpjpe(
-    pred: Tensor, gt: Tensor, *, scale: bool = True, reduction: Reduction = "mean", validate: bool = True
+    pred: Tensor,
+    gt: Tensor,
+    *,
+    scale: bool = True,
+    reduction: Reduction = "mean",
+    validate: bool = True,
 ) -> Tensor:
     """Procrustes-aligned MPJPE in millimetres.
 
@@ -165,9 +204,14 @@ def pa_mpjpe(
 
 # ---------------------------------------------------------------------- PCK
 def pck(
-    pred: Tensor, gt: Tensor, *, threshold: float = 0.1, reduction: Reduction = "mean", validate: bool = True
+    pred: Tensor,
+    gt: Tensor,
+    *,
+    threshold: float = 0.1,
+    reduction: Reduction = "mean",
+    validate: bool = True,
 ) -> Tensor:
-    """3D percentage of correct keypoints: share of joints with error ``< threshold`` (metres), in %.
+    """3D percentage of correct keypoints: share of joints with error ``< threshold`` (m), in %.
 
     Args:
         pred, gt: ``(..., J, 3)``.
@@ -203,7 +247,9 @@ def pck_auc(
     check_reduction(reduction)
     pred, gt = check_pair(pred, gt, validate=validate)
     if not max_threshold > 0 or steps < 2:
-        raise ValueError(f"pck_auc: expected max_threshold > 0 and steps >= 2, got {max_threshold}, {steps}")
+        raise ValueError(
+            f"pck_auc: expected max_threshold > 0 and steps >= 2, got {max_threshold}, {steps}"
+        )
     k = steps - 1
     step = max_threshold / k
     err = joint_errors(pred, gt)

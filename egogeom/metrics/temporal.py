@@ -48,7 +48,9 @@ def jitter(joints: Tensor, *, reduction: Reduction = "mean", validate: bool = Tr
     return out.mean() if reduction == "mean" else out
 
 
-def jerk(joints: Tensor, fps: float, *, reduction: Reduction = "mean", validate: bool = True) -> Tensor:
+def jerk(
+    joints: Tensor, fps: float, *, reduction: Reduction = "mean", validate: bool = True
+) -> Tensor:
     """Jerk (AGRoL / HMD-Poser "jitter"): norm of the third difference times ``fps^3``, in m/s^3.
 
     ``|| p[t+2] - 3 p[t+1] + 3 p[t] - p[t-1] || * fps^3``. (AGRoL tables print it in 10^2 m/s^3.)
@@ -62,13 +64,20 @@ def jerk(joints: Tensor, fps: float, *, reduction: Reduction = "mean", validate:
     fps = check_fps(fps)
     joints = check_joints("joints", joints, validate=validate)
     check_frames("joints", joints, 4, "jerk")
-    d3 = joints[..., 3:, :, :] - 3 * joints[..., 2:-1, :, :] + 3 * joints[..., 1:-2, :, :] - joints[..., :-3, :, :]
+    d3 = (
+        joints[..., 3:, :, :]
+        - 3 * joints[..., 2:-1, :, :]
+        + 3 * joints[..., 1:-2, :, :]
+        - joints[..., :-3, :, :]
+    )
     out = torch.linalg.vector_norm(d3, dim=-1) * fps**3
     return out.mean() if reduction == "mean" else out
 
 
-def resolve_feet(num_joints: int, feet: Sequence[int] | None, jointset: JointSet | str | None) -> tuple[int, ...]:
-    """Foot joint indices: explicit ``feet``, else ``jointset.feet``, else the predefined set with J joints."""
+def resolve_feet(
+    num_joints: int, feet: Sequence[int] | None, jointset: JointSet | str | None
+) -> tuple[int, ...]:
+    """Foot joint indices: ``feet``, else ``jointset.feet``, else the predefined J-joint set's."""
     if feet is not None:
         idx = tuple(int(i) for i in feet)
         if not idx or any(not -num_joints <= i < num_joints for i in idx):
@@ -77,17 +86,25 @@ def resolve_feet(num_joints: int, feet: Sequence[int] | None, jointset: JointSet
     if jointset is not None:
         js = get_joint_set(jointset)
         if len(js) != num_joints:
-            raise ValueError(f"jointset: {js.name!r} has {len(js)} joints but joints has J = {num_joints}")
+            raise ValueError(
+                f"jointset: {js.name!r} has {len(js)} joints but joints has J = {num_joints}"
+            )
         return js.feet
     if num_joints not in _DEFAULT_SETS:
         raise ValueError(
-            f"foot_sliding: no default joint set has J = {num_joints}; pass feet=[...] or jointset=..."
+            f"foot_sliding: no default joint set has J = {num_joints}; "
+            "pass feet=[...] or jointset=..."
         )
     return _DEFAULT_SETS[num_joints].feet
 
 
 def _sliding_terms(
-    joints: Tensor, fps: float, feet: tuple[int, ...], up, floor_height: float, contact_threshold: float
+    joints: Tensor,
+    fps: float,
+    feet: tuple[int, ...],
+    up,
+    floor_height: float,
+    contact_threshold: float,
 ) -> tuple[Tensor, Tensor]:
     """Horizontal foot speed (cm/s) and contact mask, both ``(..., T-1, F)``."""
     idx = torch.as_tensor(feet, dtype=torch.long, device=joints.device)
@@ -154,7 +171,9 @@ def foot_sliding(
     joints = check_joints("joints", joints, validate=validate)
     check_frames("joints", joints, 2, "foot_sliding")
     if not contact_threshold > 0:
-        raise ValueError(f"contact_threshold: expected a positive height in metres, got {contact_threshold}")
+        raise ValueError(
+            f"contact_threshold: expected a positive height in metres, got {contact_threshold}"
+        )
     idx = resolve_feet(joints.shape[-2], feet, jointset)
     speed, contact = _sliding_terms(joints, fps, idx, up, floor_height, contact_threshold)
     masked = torch.where(contact, speed, torch.zeros_like(speed))

@@ -29,10 +29,12 @@ def _pyplot():
 
 
 def _errors(errors: Any, jointset: JointSet) -> np.ndarray:
-    """Per-frame joint errors in mm as ``(N, J)`` numpy; accepts tensors, arrays, EvaluationResult."""
+    """Per-frame joint errors in mm as ``(N, J)`` numpy (from tensors, arrays, EvaluationResult)."""
     if hasattr(errors, "errors") and hasattr(errors, "joint_names"):
         if errors.errors is None:
-            raise ValueError("errors: the EvaluationResult holds no per-frame errors (keep_errors=False)")
+            raise ValueError(
+                "errors: the EvaluationResult holds no per-frame errors (keep_errors=False)"
+            )
         errors = errors.errors
     if hasattr(errors, "detach"):
         errors = errors.detach().cpu().numpy()
@@ -114,14 +116,28 @@ def part_error_histogram(
     for p in parts:
         if p not in ("upper", "lower"):
             raise ValueError(f"parts: expected 'upper' or 'lower', got {p!r}")
-    hi = max_error if max_error is not None else float(max(np.percentile(a, 99) for a in arrays.values()))
-    edges = np.linspace(0.0, max(hi, 1e-9), bins + 1) if isinstance(bins, int) else np.asarray(bins, dtype=float)
+    hi = (
+        max_error
+        if max_error is not None
+        else float(max(np.percentile(a, 99) for a in arrays.values()))
+    )
+    edges = (
+        np.linspace(0.0, max(hi, 1e-9), bins + 1)
+        if isinstance(bins, int)
+        else np.asarray(bins, dtype=float)
+    )
     fig, ax = _axes(ax, (6.0, 4.0))
     for name, e in arrays.items():
         for part in parts:
             values = e[:, list(getattr(js, part))].ravel()
             label = f"{name} {part} limbs".strip() if name else f"{part} limbs"
-            ax.hist(np.clip(values, edges[0], edges[-1]), bins=edges, density=True, histtype="step", label=label)
+            ax.hist(
+                np.clip(values, edges[0], edges[-1]),
+                bins=edges,
+                density=True,
+                histtype="step",
+                label=label,
+            )
     ax.set_xlabel("error (mm)")
     ax.set_ylabel("density")
     ax.legend()
