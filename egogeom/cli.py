@@ -51,7 +51,9 @@ def _available(module: str) -> bool:
 
 def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
     """The parser; only the ``selected`` command's module is imported to add its arguments."""
-    parser = argparse.ArgumentParser(prog="egogeom", description="Geometry-first egocentric motion capture tools.")
+    parser = argparse.ArgumentParser(
+        prog="egogeom", description="Geometry-first egocentric motion capture tools."
+    )
     sub = parser.add_subparsers(dest="command", metavar="<command>")
     for name, (module, text) in COMMANDS.items():
         if not _available(module):

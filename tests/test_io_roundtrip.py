@@ -10,7 +10,14 @@ import pytest
 import torch
 from PIL import Image
 
-from egogeom.io import FrameDataset, FrameReader, check_dataset, layout, read_action, read_sequence_meta
+from egogeom.io import (
+    FrameDataset,
+    FrameReader,
+    check_dataset,
+    layout,
+    read_action,
+    read_sequence_meta,
+)
 from egogeom.io.reader import decode_jpeg
 from egogeom.io.toy import write_toy_dataset
 from egogeom.skeleton import FRAME69, MO2CAP2
@@ -26,7 +33,15 @@ def toy(tmp_path_factory):
 @pytest.fixture(scope="module")
 def toy_noimg(tmp_path_factory):
     root = tmp_path_factory.mktemp("toy_noimg")
-    written = write_toy_dataset(root, sequences=("actor02_seq1",), actions=("run",), n_frames=7, image_size=None, seed=2, dtype=np.float64)
+    written = write_toy_dataset(
+        root,
+        sequences=("actor02_seq1",),
+        actions=("run",),
+        n_frames=7,
+        image_size=None,
+        seed=2,
+        dtype=np.float64,
+    )
     return root, written
 
 
@@ -81,7 +96,9 @@ def test_round_trip_images_decode_to_what_was_written(toy):
 
 def test_dataset_items_match_written_arrays(toy):
     root, written = toy
-    ds = FrameDataset(root, window=4, undersample=2, stride=3, joints="all", images=True, decoder="pil")
+    ds = FrameDataset(
+        root, window=4, undersample=2, stride=3, joints="all", images=True, decoder="pil"
+    )
     idx = MO2CAP2.names
     for i in range(len(ds)):
         item = ds[i]
@@ -90,19 +107,27 @@ def test_dataset_items_match_written_arrays(toy):
         np.testing.assert_array_equal(item["joints_world"].numpy(), w["joints_3d"][f])
         for j, v in enumerate(layout.VIEWS):
             np.testing.assert_array_equal(item["joints_cam"][:, j].numpy(), w["joints_cam"][v][f])
-            np.testing.assert_array_equal(item["joints_2d"][:, j].numpy(), w["joints_2d"][v][f].astype(np.float32))
+            np.testing.assert_array_equal(
+                item["joints_2d"][:, j].numpy(), w["joints_2d"][v][f].astype(np.float32)
+            )
             np.testing.assert_array_equal(item["masks"][:, j].numpy(), w["masks"][v][f])
             np.testing.assert_array_equal(item["T_world_cam"][:, j].numpy(), w["poses"][v][f])
-            np.testing.assert_array_equal(item["T_world_cam_tracked"][:, j].numpy(), w["on_device_poses"][v][f])
+            np.testing.assert_array_equal(
+                item["T_world_cam_tracked"][:, j].numpy(), w["on_device_poses"][v][f]
+            )
         np.testing.assert_array_equal(item["T_world_middle"].numpy(), w["poses"][layout.MIDDLE][f])
-        np.testing.assert_array_equal(item["T_world_middle_tracked"].numpy(), w["on_device_poses"][layout.MIDDLE][f])
+        np.testing.assert_array_equal(
+            item["T_world_middle_tracked"].numpy(), w["on_device_poses"][layout.MIDDLE][f]
+        )
         assert item["images"].shape == (4, 2, 3, 48, 64)
     # the 15 evaluation joints are picked by name from the stored 69
     ds15 = FrameDataset(root, window=2, joints="mo2cap2")
     item = ds15[0]
     w = written[(item["sequence"], item["action"])]
     sel = [FRAME69.index(n) for n in idx]
-    np.testing.assert_array_equal(item["joints_world"].numpy(), w["joints_3d"][item["frames"].numpy()][:, sel])
+    np.testing.assert_array_equal(
+        item["joints_world"].numpy(), w["joints_3d"][item["frames"].numpy()][:, sel]
+    )
 
 
 def test_conventions_hold_on_items(toy):
@@ -124,7 +149,9 @@ def test_conventions_hold_on_items(toy):
 
 def test_image_size_resizes_images_cameras_and_joints_together(toy):
     root, _ = toy
-    ds = FrameDataset(root, window=2, images=True, image_size=(32, 24), dtype=torch.float64, decoder="pil")
+    ds = FrameDataset(
+        root, window=2, images=True, image_size=(32, 24), dtype=torch.float64, decoder="pil"
+    )
     item = ds[0]
     assert item["images"].shape == (2, 2, 3, 24, 32)
     cams = item["cameras"]
@@ -168,7 +195,9 @@ def handmade(tmp_path_factory):
         Kn = K.copy()
         Kn[0] /= W
         Kn[1] /= H
-        (meta / "intrinsics" / f"{v}.json").write_text(json.dumps({"K": Kn.tolist(), "d": d.tolist()}))
+        (meta / "intrinsics" / f"{v}.json").write_text(
+            json.dumps({"K": Kn.tolist(), "d": d.tolist()})
+        )
     tree = [[None, 0]] + [[i - 1, i] for i in range(1, J)]
     (meta / "skeleton" / "index_tree.json").write_text(json.dumps(tree))
     rig = {}
@@ -178,14 +207,25 @@ def handmade(tmp_path_factory):
         np.savez(meta / "transforms" / f"{v}_to_egocam_middle.npz", rotations=R, translations=tr)
         rig[v] = (R, tr)
     a = root / seq / "actions" / act
-    for sub in ("body_tracking", "poses", "on_device_poses", "videos/egocam_left", "videos/egocam_right"):
+    for sub in (
+        "body_tracking",
+        "poses",
+        "on_device_poses",
+        "videos/egocam_left",
+        "videos/egocam_right",
+    ):
         (a / sub).mkdir(parents=True)
     (a / "n_frames.txt").write_text(f"{n}\n")
     R_down = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # camera z = world -y (looking down)
     head = np.array([[0.0, 1.6, 0.0], [0.05, 1.61, 0.0]])
     Rm = np.stack([_rotation([0.05, 0.1 * i + 0.01, 0.0]) @ R_down for i in range(n)])
     joints = head[:, None] + np.stack(
-        [rng.uniform(-0.4, 0.4, (n, J)), rng.uniform(-1.5, -0.2, (n, J)), rng.uniform(-0.4, 0.4, (n, J))], -1
+        [
+            rng.uniform(-0.4, 0.4, (n, J)),
+            rng.uniform(-1.5, -0.2, (n, J)),
+            rng.uniform(-0.4, 0.4, (n, J)),
+        ],
+        -1,
     )
     np.savez(a / "body_tracking" / "joints_3D.npz", translations=joints)
     for folder in ("poses", "on_device_poses"):
@@ -201,7 +241,9 @@ def handmade(tmp_path_factory):
         masks = (rng.random((n, J)) < 0.7) & (pc[..., 2] > 0)
         np.savez(a / "body_tracking" / f"joints_{v}.npz", joints2D=uv, joints3D_cc=pc, masks=masks)
         for i in range(n):
-            Image.fromarray(rng.integers(0, 255, (H, W, 3), dtype=np.uint8)).save(a / "videos" / v / f"frame_{i:05d}.jpg")
+            Image.fromarray(rng.integers(0, 255, (H, W, 3), dtype=np.uint8)).save(
+                a / "videos" / v / f"frame_{i:05d}.jpg"
+            )
     return root, seq, act, joints, K
 
 
@@ -210,7 +252,10 @@ def test_reads_handmade_public_layout(handmade):
     meta = read_sequence_meta(root, seq)
     for v in layout.VIEWS:
         intr = meta.intrinsics[v]
-        assert intr.normalized_in_file and (intr.width, intr.height) == (40, 30)  # size from the JPEG header
+        assert intr.normalized_in_file and (intr.width, intr.height) == (
+            40,
+            30,
+        )  # size from the JPEG header
         np.testing.assert_allclose(intr.K, K, rtol=1e-12)
     assert meta.joint_names == FRAME69.names  # index-form tree: FRAME's 69 names
     a = read_action(root, seq, act)

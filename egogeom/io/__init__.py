@@ -6,7 +6,14 @@ See ``docs/data.md`` for the layout and the conventions (``poses/<cam>.npz`` hol
 
 from egogeom.io import layout
 from egogeom.io.check import CheckReport, Problem, check_dataset
-from egogeom.io.dataset import FrameDataset, collate, folds_by_actor, num_windows, split_by_action, split_by_actor
+from egogeom.io.dataset import (
+    FrameDataset,
+    collate,
+    folds_by_actor,
+    num_windows,
+    split_by_action,
+    split_by_actor,
+)
 from egogeom.io.reader import (
     ActionArrays,
     DatasetError,

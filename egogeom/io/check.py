@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -31,7 +30,9 @@ from egogeom.io.reader import (
 
 __all__ = ["Problem", "ActionStats", "CheckReport", "check_dataset", "add_arguments", "run", "HELP"]
 
-HELP = "validate a FRAME-layout dataset folder (files, shapes, rigid poses, 2D/3D joint consistency)"
+HELP = (
+    "validate a FRAME-layout dataset folder (files, shapes, rigid poses, 2D/3D joint consistency)"
+)
 
 
 @dataclass(frozen=True)
@@ -92,7 +93,9 @@ def _check_meta(report: CheckReport, meta: SequenceMeta, rigid_tol: float) -> No
         if _check_finite(report, path, "transform", T):
             err, det_ok = _rigidity_error(T)
             if err > rigid_tol or not det_ok:
-                report.add(path, f"rotations not rigid (max |R^T R - I| = {err:.2e}, det > 0: {det_ok})")
+                report.add(
+                    path, f"rotations not rigid (max |R^T R - I| = {err:.2e}, det > 0: {det_ok})"
+                )
 
 
 def _check_action(
@@ -116,7 +119,10 @@ def _check_action(
         report.add(jpath, f"{J} joints but index_tree.json lists {meta.n_joints}")
     finite = _check_finite(report, jpath, "translations", a.joints_3d)
     gt_ok = {}  # GT camera poses usable for the joint checks
-    for table, path_of in ((a.poses, layout.pose_path), (a.on_device_poses, layout.on_device_pose_path)):
+    for table, path_of in (
+        (a.poses, layout.pose_path),
+        (a.on_device_poses, layout.on_device_pose_path),
+    ):
         for cam, T in table.items():
             path = path_of(folder, cam)
             ok = _check_finite(report, path, "pose", T)
@@ -124,17 +130,23 @@ def _check_action(
                 err, det_ok = _rigidity_error(T)
                 ok = err <= rigid_tol and det_ok
                 if not ok:
-                    report.add(path, f"rotations not rigid (max |R^T R - I| = {err:.2e}, det > 0: {det_ok})")
+                    report.add(
+                        path,
+                        f"rotations not rigid (max |R^T R - I| = {err:.2e}, det > 0: {det_ok})",
+                    )
             if table is a.poses:
                 gt_ok[cam] = ok
     if layout.MIDDLE in a.poses and views[0] == layout.VIEWS[0]:
         left = layout.VIEWS[0]
-        pred = a.poses[layout.MIDDLE].astype(np.float64) @ meta.T_middle_cam[left].astype(np.float64)
+        pred = a.poses[layout.MIDDLE].astype(np.float64) @ meta.T_middle_cam[left].astype(
+            np.float64
+        )
         gap = float(np.abs(pred - a.poses[left]).max(initial=0.0))
         if gap > max(cc_tol, 1e-5):
             report.add(
                 layout.pose_path(folder, layout.MIDDLE),
-                f"T_world_middle @ T_middle_left differs from T_world_left by {gap:.2e} (rig inconsistent)",
+                f"T_world_middle @ T_middle_left differs from T_world_left by {gap:.2e} "
+                "(rig inconsistent)",
             )
 
     max_px, max_cc, n_vis = 0.0, 0.0, 0
@@ -156,18 +168,28 @@ def _check_action(
         cc_err = float(np.abs(pc - a.joints_cam[v]).max(initial=0.0))
         max_cc = max(max_cc, cc_err)
         if cc_err > cc_tol:
-            report.add(vpath, f"joints3D_cc differs from inv(T_world_cam) @ joints_3D by {cc_err:.2e} m (tolerance {cc_tol:g})")
+            report.add(
+                vpath,
+                f"joints3D_cc differs from inv(T_world_cam) @ joints_3D by {cc_err:.2e} m "
+                f"(tolerance {cc_tol:g})",
+            )
         try:
             cam = meta.intrinsics[v].camera(torch.float64)
         except ImportError as err:  # pragma: no cover - the camera module ships with egogeom
-            report.add(layout.intrinsics_path(root, a.sequence, v), f"cannot build the camera ({err})")
+            report.add(
+                layout.intrinsics_path(root, a.sequence, v), f"cannot build the camera ({err})"
+            )
             continue
         uv, valid = cam.project(torch.from_numpy(pc))
         uv, valid = uv.numpy(), valid.numpy()
         vis = np.asarray(a.masks[v]).astype(bool)
         bad_model = vis & ~valid
         if bad_model.any():
-            report.add(vpath, f"{int(bad_model.sum())} visible joints lie outside the camera model's field of view")
+            report.add(
+                vpath,
+                f"{int(bad_model.sum())} visible joints lie outside the camera model's "
+                "field of view",
+            )
         sel = vis & valid
         n_vis += int(sel.sum())
         if sel.any():
@@ -181,12 +203,18 @@ def _check_action(
                     f"joints2D differs from the projection of joints_3D by up to {err:.3g} px "
                     f"(frame {worst[0]}, joint {worst[1]}; tolerance {px_tol:g} px)",
                 )
-    report.actions.append(ActionStats(a.sequence, a.action, a.n_frames, max_px if n_vis else float("nan"), max_cc, n_vis))
+    report.actions.append(
+        ActionStats(
+            a.sequence, a.action, a.n_frames, max_px if n_vis else float("nan"), max_cc, n_vis
+        )
+    )
     if images:
         _check_images(report, folder, meta, a.n_frames, views)
 
 
-def _check_images(report: CheckReport, folder: Path, meta: SequenceMeta, n: int, views: tuple[str, ...]) -> None:
+def _check_images(
+    report: CheckReport, folder: Path, meta: SequenceMeta, n: int, views: tuple[str, ...]
+) -> None:
     for v in views:
         vdir = layout.video_dir(folder, v)
         if not vdir.is_dir():
@@ -216,7 +244,11 @@ def _check_images(report: CheckReport, folder: Path, meta: SequenceMeta, n: int,
         intr = meta.intrinsics[v]
         for s in sizes:
             if s != (intr.width, intr.height):
-                report.add(vdir, f"frames are {s[0]}x{s[1]} but the intrinsics are for {intr.width}x{intr.height}")
+                report.add(
+                    vdir,
+                    f"frames are {s[0]}x{s[1]} but the intrinsics are for "
+                    f"{intr.width}x{intr.height}",
+                )
 
 
 def check_dataset(
@@ -274,19 +306,44 @@ def check_dataset(
                 report.add(err.path, err.detail)
                 continue
             _check_action(
-                report, root, meta, arrays, views, px_tol=px_tol, cc_tol=cc_tol, rigid_tol=rigid_tol, images=images
+                report,
+                root,
+                meta,
+                arrays,
+                views,
+                px_tol=px_tol,
+                cc_tol=cc_tol,
+                rigid_tol=rigid_tol,
+                images=images,
             )
     return report
 
 
 # ---------------------------------------------------------------------------------- CLI
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("path", type=Path, help="dataset root (root/<sequence>/...) or one sequence folder")
-    parser.add_argument("--px-tol", type=float, default=1e-3, help="max 2D joint error in pixels (default 1e-3; real data: a few px)")
-    parser.add_argument("--cc-tol", type=float, default=1e-5, help="max joints3D_cc error in metres (default 1e-5)")
-    parser.add_argument("--rigid-tol", type=float, default=1e-4, help="max |R^T R - I| entry (default 1e-4)")
+    parser.add_argument(
+        "path", type=Path, help="dataset root (root/<sequence>/...) or one sequence folder"
+    )
+    parser.add_argument(
+        "--px-tol",
+        type=float,
+        default=1e-3,
+        help="max 2D joint error in pixels (default 1e-3; real data: a few px)",
+    )
+    parser.add_argument(
+        "--cc-tol", type=float, default=1e-5, help="max joints3D_cc error in metres (default 1e-5)"
+    )
+    parser.add_argument(
+        "--rigid-tol", type=float, default=1e-4, help="max |R^T R - I| entry (default 1e-4)"
+    )
     parser.add_argument("--no-images", action="store_true", help="skip the JPEG checks")
-    parser.add_argument("--image-size", type=int, nargs=2, metavar=("W", "H"), help="image size when neither JSON nor JPEG gives it")
+    parser.add_argument(
+        "--image-size",
+        type=int,
+        nargs=2,
+        metavar=("W", "H"),
+        help="image size when neither JSON nor JPEG gives it",
+    )
     parser.add_argument("-q", "--quiet", action="store_true", help="print problems only")
 
 
@@ -302,7 +359,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         for st in report.actions:
             print(
-                f"{st.sequence}/{st.action}: {st.n_frames} frames, max 2D error {st.max_px_error:.3g} px "
+                f"{st.sequence}/{st.action}: {st.n_frames} frames, "
+                f"max 2D error {st.max_px_error:.3g} px "
                 f"over {st.n_visible} visible joints, max joints3D_cc error {st.max_cc_error:.2e} m"
             )
     for p in report.problems:

@@ -29,7 +29,14 @@ from egogeom.io.reader import (
     resolve_joints,
 )
 
-__all__ = ["FrameDataset", "collate", "split_by_actor", "split_by_action", "folds_by_actor", "num_windows"]
+__all__ = [
+    "FrameDataset",
+    "collate",
+    "split_by_actor",
+    "split_by_action",
+    "folds_by_actor",
+    "num_windows",
+]
 
 ActionKey = tuple[str, str]
 
@@ -104,10 +111,14 @@ class FrameDataset(Dataset):
         self.stride = _pos_int("stride", stride)
         if image_size is not None:
             if len(image_size) != 2 or any(not isinstance(s, int) or s <= 0 for s in image_size):
-                raise ValueError(f"image_size: expected (W, H) positive integers, got {image_size!r}")
+                raise ValueError(
+                    f"image_size: expected (W, H) positive integers, got {image_size!r}"
+                )
         self.views = tuple(layout.view_name(v) for v in views)
         if not self.views or any(v not in layout.VIEWS for v in self.views):
-            raise ValueError(f"views: expected a non-empty subset of {layout.VIEWS}, got {tuple(views)}")
+            raise ValueError(
+                f"views: expected a non-empty subset of {layout.VIEWS}, got {tuple(views)}"
+            )
         self.reader = FrameReader(root, self.views, image_size=calib_size, cache_size=cache_size)
         self.joints, self.joint_names = joints, joint_names
         self.images, self.image_size, self.transform = images, image_size, transform
@@ -127,7 +138,10 @@ class FrameDataset(Dataset):
                 if pairs is None or a in pairs or (s, a) in pairs:
                     keys.append((s, a))
         self.keys = keys
-        counts = [num_windows(self.reader.n_frames(s, a), self.window, self.undersample, self.stride) for s, a in keys]
+        counts = [
+            num_windows(self.reader.n_frames(s, a), self.window, self.undersample, self.stride)
+            for s, a in keys
+        ]
         self.counts = np.asarray(counts, dtype=np.int64)
         self._ends = np.cumsum(self.counts)
 
@@ -159,9 +173,13 @@ class FrameDataset(Dataset):
         V = self.views
         rig = np.stack([meta.T_middle_cam[v] for v in V])
         gt_middle = a.poses.get(layout.MIDDLE)
-        if gt_middle is None:  # the rig defines the middle frame: T_world_middle = T_world_left inv(T_middle_left)
+        if (
+            gt_middle is None
+        ):  # the rig defines the middle frame: T_world_middle = T_world_left inv(T_middle_left)
             left = layout.VIEWS[0]
-            gt_middle = a.poses[left].astype(np.float64) @ np.linalg.inv(meta.T_middle_cam[left].astype(np.float64))
+            gt_middle = a.poses[left].astype(np.float64) @ np.linalg.inv(
+                meta.T_middle_cam[left].astype(np.float64)
+            )
         out = {
             "joints_world": t(a.joints_3d[:, idx]),
             "joints_cam": t(np.stack([a.joints_cam[v][:, idx] for v in V], 1)),
@@ -175,7 +193,9 @@ class FrameDataset(Dataset):
         }
         if self.image_size is not None:
             W0, H0 = meta.intrinsics[V[0]].width, meta.intrinsics[V[0]].height
-            scale = torch.tensor([self.image_size[0] / W0, self.image_size[1] / H0], dtype=self.dtype)
+            scale = torch.tensor(
+                [self.image_size[0] / W0, self.image_size[1] / H0], dtype=self.dtype
+            )
             out["joints_2d"] = (out["joints_2d"] + 0.5) * scale - 0.5  # pixel-centre convention
         self._prepared[key] = out
         while len(self._prepared) > self.reader.cache_size:
@@ -192,13 +212,17 @@ class FrameDataset(Dataset):
         return self._cams[sequence]
 
     def _load_images(self, sequence: str, action: str, frames: np.ndarray) -> Tensor:
-        imgs = torch.from_numpy(self.reader.images(sequence, action, frames, self.decoder))  # (T, V, H, W, 3)
+        imgs = torch.from_numpy(
+            self.reader.images(sequence, action, frames, self.decoder)
+        )  # (T, V, H, W, 3)
         imgs = imgs.permute(0, 1, 4, 2, 3)
         if self.image_size is not None and tuple(imgs.shape[-1:-3:-1]) != tuple(self.image_size):
             T, V = imgs.shape[:2]
             W, H = self.image_size
             x = imgs.reshape(T * V, *imgs.shape[2:]).float()
-            x = torch.nn.functional.interpolate(x, size=(H, W), mode="bilinear", antialias=True, align_corners=False)
+            x = torch.nn.functional.interpolate(
+                x, size=(H, W), mode="bilinear", antialias=True, align_corners=False
+            )
             imgs = x.round_().clamp_(0, 255).to(torch.uint8).reshape(T, V, 3, H, W)
         return imgs.contiguous()
 
@@ -206,7 +230,9 @@ class FrameDataset(Dataset):
         sequence, action, frames = self.locate(index)
         arrays = self._prepare(sequence, action)
         f = torch.from_numpy(frames)
-        item: dict[str, Any] = {k: (v if k == "T_middle_cam" else v.index_select(0, f)) for k, v in arrays.items()}
+        item: dict[str, Any] = {
+            k: (v if k == "T_middle_cam" else v.index_select(0, f)) for k, v in arrays.items()
+        }
         if self.with_cameras:
             item["cameras"] = self.cameras(sequence)
         if self.images:
@@ -240,7 +266,9 @@ def _actor_key(actor: str | int) -> str:
     return f"actor{actor:02d}" if isinstance(actor, (int, np.integer)) else str(actor)
 
 
-def split_by_actor(root: Path | str, test_actors: Sequence[str | int]) -> tuple[list[str], list[str]]:
+def split_by_actor(
+    root: Path | str, test_actors: Sequence[str | int]
+) -> tuple[list[str], list[str]]:
     """``(train_sequences, test_sequences)``: every sequence of a test actor goes to test.
 
     Args:
@@ -251,7 +279,9 @@ def split_by_actor(root: Path | str, test_actors: Sequence[str | int]) -> tuple[
     wanted = {_actor_key(a) for a in test_actors}
     unknown = sorted(wanted - set(actors.values()))
     if unknown:
-        raise ValueError(f"test_actors: {unknown} not in {Path(root)} (actors: {sorted(set(actors.values()))})")
+        raise ValueError(
+            f"test_actors: {unknown} not in {Path(root)} (actors: {sorted(set(actors.values()))})"
+        )
     test = [s for s in seqs if actors[s] in wanted]
     return [s for s in seqs if s not in test], test
 
@@ -269,7 +299,9 @@ def split_by_action(
     return [p for p in pairs if p[1] not in wanted], [p for p in pairs if p[1] in wanted]
 
 
-def folds_by_actor(root: Path | str, k: int, sequences: Sequence[str] | None = None) -> list[list[str]]:
+def folds_by_actor(
+    root: Path | str, k: int, sequences: Sequence[str] | None = None
+) -> list[list[str]]:
     """``k`` disjoint lists of sequences, each actor in exactly one fold (actors dealt round-robin
     in sorted order), for cross-training caching."""
     k = _pos_int("k", k)

@@ -10,7 +10,7 @@ disagree::
     root/<sequence>/actions/<action>/videos/<view>/frame_00000.jpg
     root/<sequence>/actions/<action>/body_tracking/joints_3D.npz        translations (T, J, 3)
     root/<sequence>/actions/<action>/body_tracking/joints_<view>.npz    joints2D, joints3D_cc, masks
-    root/<sequence>/actions/<action>/on_device_poses/<cam>.npz          rotations (T,3,3), translations (T,3)
+    root/<sequence>/actions/<action>/on_device_poses/<cam>.npz   rotations, translations
     root/<sequence>/actions/<action>/poses/<cam>.npz                    same, ground truth
 
 ``<view>`` is ``egocam_left`` or ``egocam_right``; ``<cam>`` adds ``egocam_middle``.
@@ -48,7 +48,11 @@ __all__ = [
 #: The two body-facing cameras, in the order of the view axis V of every tensor.
 VIEWS: tuple[str, str] = ("egocam_left", "egocam_right")
 #: Short names accepted wherever a view is named.
-VIEW_ALIASES: dict[str, str] = {"left": "egocam_left", "right": "egocam_right", "middle": "egocam_middle"}
+VIEW_ALIASES: dict[str, str] = {
+    "left": "egocam_left",
+    "right": "egocam_right",
+    "middle": "egocam_middle",
+}
 #: The device ("middle") frame M: the average of the two camera frames.
 MIDDLE = "egocam_middle"
 JPEG_SUFFIX = ".jpg"
@@ -78,7 +82,7 @@ def index_tree_path(root: Path | str, sequence: str) -> Path:
 
 
 def transform_path(root: Path | str, sequence: str, view: str) -> Path:
-    """The rig extrinsic ``T_middle_<view>`` (maps points of the view's camera to the middle frame)."""
+    """The rig extrinsic ``T_middle_<view>`` (view-camera points -> middle frame)."""
     return meta_dir(root, sequence) / "transforms" / f"{view_name(view)}_to_{MIDDLE}.npz"
 
 

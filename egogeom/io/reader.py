@@ -81,12 +81,16 @@ def load_npz(path: Path, keys: Sequence[str]) -> dict[str, np.ndarray]:
         with np.load(path, allow_pickle=False) as data:
             missing = [k for k in keys if k not in data.files]
             if missing:
-                raise DatasetError(path, f"missing key(s) {missing}; the file has {sorted(data.files)}")
+                raise DatasetError(
+                    path, f"missing key(s) {missing}; the file has {sorted(data.files)}"
+                )
             return {k: np.asarray(data[k]) for k in keys}
     except DatasetError:
         raise
     except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as err:
-        raise DatasetError(path, f"corrupt or unreadable npz ({type(err).__name__}: {err})") from err
+        raise DatasetError(
+            path, f"corrupt or unreadable npz ({type(err).__name__}: {err})"
+        ) from err
 
 
 def load_json(path: Path) -> Any:
@@ -147,7 +151,8 @@ def pil_or_error() -> Any:
         from PIL import Image
     except ImportError as err:  # pragma: no cover - Pillow is in the dev environment
         raise ImportError(
-            'reading or writing JPEG frames needs Pillow: pip install -e ".[synth]" (or ".[models]")'
+            "reading or writing JPEG frames needs Pillow: "
+            'pip install -e ".[synth]" (or ".[models]")'
         ) from err
     return Image
 
@@ -202,14 +207,16 @@ def decode_jpeg(path: Path, decoder: Decoder = "auto") -> np.ndarray:
 
 # ---------------------------------------------------------------------------------- discovery
 def list_sequences(root: Path | str) -> list[str]:
-    """Sorted names of the sequence folders under ``root`` (those with ``meta/`` or ``actions/``)."""
+    """Sorted names of the sequence folders (with ``meta/`` or ``actions/``) under ``root``."""
     root = Path(root)
     if not root.is_dir():
         raise DatasetError(root, "dataset root is not a folder")
     return sorted(
         p.name
         for p in root.iterdir()
-        if p.is_dir() and not layout.is_hidden(p.name) and ((p / "meta").is_dir() or (p / "actions").is_dir())
+        if p.is_dir()
+        and not layout.is_hidden(p.name)
+        and ((p / "meta").is_dir() or (p / "actions").is_dir())
     )
 
 
@@ -249,7 +256,10 @@ class Intrinsics:
 
         dt = dtype or torch.get_default_dtype()
         return KannalaBrandt.from_K_d(
-            torch.as_tensor(self.K, dtype=dt), torch.as_tensor(self.d, dtype=dt), self.width, self.height
+            torch.as_tensor(self.K, dtype=dt),
+            torch.as_tensor(self.d, dtype=dt),
+            self.width,
+            self.height,
         )
 
 
@@ -265,7 +275,9 @@ def parse_intrinsics(data: Any, path: Path, image_size: tuple[int, int] | None) 
     if K.shape != (3, 3):
         raise DatasetError(path, f"K: expected shape (3, 3), got {K.shape}")
     if d.shape != (4,):
-        raise DatasetError(path, f"d: expected 4 Kannala-Brandt coefficients k1..k4, got {d.shape[0]}")
+        raise DatasetError(
+            path, f"d: expected 4 Kannala-Brandt coefficients k1..k4, got {d.shape[0]}"
+        )
     if not (np.isfinite(K).all() and np.isfinite(d).all()):
         raise DatasetError(path, "K or d contains NaN or infinite values")
     if image_size is None:
@@ -274,7 +286,11 @@ def parse_intrinsics(data: Any, path: Path, image_size: tuple[int, int] | None) 
         elif "image_size" in data:
             image_size = (int(data["image_size"][0]), int(data["image_size"][1]))
     if image_size is None:
-        raise DatasetError(path, "image size unknown: no JPEG frames and no 'width'/'height' keys; pass image_size=(W, H)")
+        raise DatasetError(
+            path,
+            "image size unknown: no JPEG frames and no 'width'/'height' keys; "
+            "pass image_size=(W, H)",
+        )
     W, H = int(image_size[0]), int(image_size[1])
     if W <= 0 or H <= 0:
         raise DatasetError(path, f"image size must be positive, got {W}x{H}")
@@ -282,7 +298,9 @@ def parse_intrinsics(data: Any, path: Path, image_size: tuple[int, int] | None) 
     if normalized:
         K = np.diag([float(W), float(H), 1.0]) @ K
     if K[0, 0] <= 0 or K[1, 1] <= 0:
-        raise DatasetError(path, f"K: focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}")
+        raise DatasetError(
+            path, f"K: focal lengths must be positive, got fx={K[0, 0]}, fy={K[1, 1]}"
+        )
     return Intrinsics(K=K, d=d, width=W, height=H, normalized_in_file=bool(normalized))
 
 
@@ -350,7 +368,9 @@ def _first_jpeg(root: Path, sequence: str, view: str) -> Path | None:
     folder = layout.actions_dir(root, sequence)
     if not folder.is_dir():
         return None
-    for action in sorted(p for p in folder.iterdir() if p.is_dir() and not layout.is_hidden(p.name)):
+    for action in sorted(
+        p for p in folder.iterdir() if p.is_dir() and not layout.is_hidden(p.name)
+    ):
         first = layout.frame_path(action, view, 0)
         if first.is_file():
             return first
@@ -384,7 +404,14 @@ def read_sequence_meta(
         rig[v] = rigid_from_npz(load_npz(tpath, ("rotations", "translations")), tpath, None)
     tree_path = layout.index_tree_path(root, sequence)
     tree, names = parse_index_tree(load_json(tree_path), tree_path)
-    return SequenceMeta(name=sequence, folder=layout.sequence_dir(root, sequence), intrinsics=intr, T_middle_cam=rig, index_tree=tree, joint_names=names)
+    return SequenceMeta(
+        name=sequence,
+        folder=layout.sequence_dir(root, sequence),
+        intrinsics=intr,
+        T_middle_cam=rig,
+        index_tree=tree,
+        joint_names=names,
+    )
 
 
 def resolve_joints(
@@ -448,14 +475,20 @@ class ActionArrays:
 
 def _check_shape(path: Path, name: str, arr: np.ndarray, want: tuple[int, ...]) -> None:
     if arr.shape != want:
-        raise DatasetError(path, f"{name}: expected shape {want} (n_frames.txt, joints_3D), got {arr.shape}")
+        raise DatasetError(
+            path, f"{name}: expected shape {want} (n_frames.txt, joints_3D), got {arr.shape}"
+        )
 
 
-def _read_poses(folder: Path, cams: Iterable[str], n: int, on_device: bool, optional: Iterable[str] = ()) -> dict[str, np.ndarray]:
+def _read_poses(
+    folder: Path, cams: Iterable[str], n: int, on_device: bool, optional: Iterable[str] = ()
+) -> dict[str, np.ndarray]:
     out = {}
     opt = set(optional)
     for cam in cams:
-        path = layout.on_device_pose_path(folder, cam) if on_device else layout.pose_path(folder, cam)
+        path = (
+            layout.on_device_pose_path(folder, cam) if on_device else layout.pose_path(folder, cam)
+        )
         if cam in opt and not path.is_file():
             continue
         out[cam] = rigid_from_npz(load_npz(path, ("rotations", "translations")), path, n)
@@ -478,7 +511,9 @@ def read_action(
     jpath = layout.joints_3d_path(folder)
     j3d = load_npz(jpath, ("translations",))["translations"]
     if j3d.ndim != 3 or j3d.shape[0] != n or j3d.shape[2] != 3:
-        raise DatasetError(jpath, f"translations: expected shape ({n}, J, 3) (n_frames.txt = {n}), got {j3d.shape}")
+        raise DatasetError(
+            jpath, f"translations: expected shape ({n}, J, 3) (n_frames.txt = {n}), got {j3d.shape}"
+        )
     J = j3d.shape[1]
     j2d, jcc, masks = {}, {}, {}
     for v in views:
@@ -536,7 +571,9 @@ class FrameReader:
 
     def meta(self, sequence: str) -> SequenceMeta:
         if sequence not in self._meta:
-            self._meta[sequence] = read_sequence_meta(self.root, sequence, self.views, self.image_size)
+            self._meta[sequence] = read_sequence_meta(
+                self.root, sequence, self.views, self.image_size
+            )
         return self._meta[sequence]
 
     def action(self, sequence: str, action: str) -> ActionArrays:
@@ -558,7 +595,10 @@ class FrameReader:
         self, sequence: str, action: str, frames: Sequence[int], decoder: Decoder = "auto"
     ) -> np.ndarray:
         """``(T, V, H, W, 3)`` uint8 frames of the reader's views."""
-        out = [[decode_jpeg(self.frame_path(sequence, action, v, int(f)), decoder) for v in self.views] for f in frames]
+        out = [
+            [decode_jpeg(self.frame_path(sequence, action, v, int(f)), decoder) for v in self.views]
+            for f in frames
+        ]
         try:
             return np.stack([np.stack(row) for row in out])
         except ValueError as err:

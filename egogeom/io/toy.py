@@ -48,17 +48,30 @@ def toy_rig(rng: np.random.Generator, width: int = 128, height: int = 128) -> di
     from egogeom.cameras.kannala_brandt import KannalaBrandt
 
     cams, rig = {}, {}
-    for v, side in zip(layout.VIEWS, (-1.0, 1.0)):
+    for v, side in zip(layout.VIEWS, (-1.0, 1.0), strict=True):
         f = width / 3.2 * (1 + 0.05 * rng.standard_normal())
-        K = np.array([[f, 0.0, (width - 1) / 2 + rng.normal(0, 1)], [0.0, f * 1.01, (height - 1) / 2 + rng.normal(0, 1)], [0, 0, 1]])
+        K = np.array(
+            [
+                [f, 0.0, (width - 1) / 2 + rng.normal(0, 1)],
+                [0.0, f * 1.01, (height - 1) / 2 + rng.normal(0, 1)],
+                [0, 0, 1],
+            ]
+        )
         d = rng.uniform(-0.02, 0.02, 4)
         cams[v] = KannalaBrandt.from_K_d(torch.from_numpy(K), torch.from_numpy(d), width, height)
-        rig[v] = _rigid(_rot(np.array([0.1, side * 0.15, 0.02]) + rng.normal(0, 0.01, 3)), np.array([side * 0.04, 0.0, 0.02]))
+        rig[v] = _rigid(
+            _rot(np.array([0.1, side * 0.15, 0.02]) + rng.normal(0, 0.01, 3)),
+            np.array([side * 0.04, 0.0, 0.02]),
+        )
     return {"cameras": cams, "T_middle_cam": rig}
 
 
 def toy_action(
-    rng: np.random.Generator, rig: dict[str, Any], n_frames: int, n_joints: int = 69, dtype: Any = np.float32
+    rng: np.random.Generator,
+    rig: dict[str, Any],
+    n_frames: int,
+    n_joints: int = 69,
+    dtype: Any = np.float32,
 ) -> dict[str, Any]:
     """Arrays for :func:`egogeom.io.write_action`, mutually consistent (see module docstring)."""
     n, J = n_frames, n_joints
@@ -67,7 +80,14 @@ def toy_action(
     R_wm = _rot(rng.normal(0, 0.15, (n, 3))) @ _R_DOWN
     T_wm = _rigid(R_wm, head)
     # joints: a cloud below the head, 0.1-1.6 m down, within +-0.45 m horizontally
-    off = np.stack([rng.uniform(-0.45, 0.45, (n, J)), rng.uniform(-1.6, -0.1, (n, J)), rng.uniform(-0.45, 0.45, (n, J))], -1)
+    off = np.stack(
+        [
+            rng.uniform(-0.45, 0.45, (n, J)),
+            rng.uniform(-1.6, -0.1, (n, J)),
+            rng.uniform(-0.45, 0.45, (n, J)),
+        ],
+        -1,
+    )
     joints = (head[:, None] + off).astype(dtype)
     poses, tracked, j2d, jcc, masks = {}, {}, {}, {}, {}
     drift = _rigid(_rot(rng.normal(0, 0.005, (n, 3))), rng.normal(0, 0.01, (n, 3)))
@@ -94,7 +114,9 @@ def toy_action(
     }
 
 
-def toy_images(rng: np.random.Generator, n_frames: int, width: int, height: int) -> list[tuple[np.ndarray, np.ndarray]]:
+def toy_images(
+    rng: np.random.Generator, n_frames: int, width: int, height: int
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """Smooth random (left, right) RGB frames (smooth so that JPEG keeps them close)."""
     yy, xx = np.mgrid[0:height, 0:width] / max(width, height)
     out = []
@@ -118,7 +140,7 @@ def write_toy_dataset(
     jpeg_quality: int = 95,
     dtype: Any = np.float32,
 ) -> dict[tuple[str, str], dict[str, Any]]:
-    """Writes a toy dataset; returns the arrays written per ``(sequence, action)`` (with ``images``).
+    """Writes a toy dataset; returns the arrays written per ``(sequence, action)``.
 
     ``image_size=None`` writes no JPEGs (the intrinsics JSON then carries the size: 128 x 128).
     """

@@ -31,7 +31,13 @@ import numpy as np
 from egogeom.io import layout
 from egogeom.io.reader import pil_or_error
 
-__all__ = ["write_sequence_meta", "write_action", "write_frames", "ActionWriter", "atomic_write_bytes"]
+__all__ = [
+    "write_sequence_meta",
+    "write_action",
+    "write_frames",
+    "ActionWriter",
+    "atomic_write_bytes",
+]
 
 # Rotations further than this from orthonormal (max |R^T R - I|, det) are rejected.
 _RIGID_TOL = 1e-4
@@ -54,7 +60,9 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
     try:
         with open(tmp, "wb") as f:
-            f.write(data)  # no fsync: rename keeps a killed process atomic, power loss is out of scope
+            f.write(
+                data
+            )  # no fsync: rename keeps a killed process atomic, power loss is out of scope
         os.replace(tmp, path)
     finally:
         if tmp.exists():
@@ -85,7 +93,9 @@ def _check_rigid(name: str, T: np.ndarray) -> None:
     det = np.linalg.det(R) if R.size else np.ones(1)
     bottom = np.abs(T[..., 3, :] - np.array([0, 0, 0, 1], dtype=T.dtype)).max(initial=0.0)
     if err > _RIGID_TOL or (det <= 0).any() or bottom > 0:
-        raise ValueError(f"{name}: not a rigid transform (max |R^T R - I| = {err:.2e}, last row must be 0 0 0 1)")
+        raise ValueError(
+            f"{name}: not a rigid transform (max |R^T R - I| = {err:.2e}, last row must be 0 0 0 1)"
+        )
 
 
 def _pose_arrays(name: str, T: Any, n: int | None) -> dict[str, np.ndarray]:
@@ -94,7 +104,10 @@ def _pose_arrays(name: str, T: Any, n: int | None) -> dict[str, np.ndarray]:
     if T.shape != want:
         raise ValueError(f"{name}: expected shape {want}, got {T.shape}")
     _check_rigid(name, T)
-    return {"rotations": np.ascontiguousarray(T[..., :3, :3]), "translations": np.ascontiguousarray(T[..., :3, 3])}
+    return {
+        "rotations": np.ascontiguousarray(T[..., :3, :3]),
+        "translations": np.ascontiguousarray(T[..., :3, 3]),
+    }
 
 
 def _replace_dir(staging: Path, final: Path, overwrite: bool) -> None:
@@ -136,8 +149,10 @@ def _by_view(name: str, value: Any, views: Sequence[str]) -> dict[str, Any]:
     else:
         seq = list(value)
         if len(seq) != len(views):
-            raise ValueError(f"{name}: expected {len(views)} entries (one per view), got {len(seq)}")
-        out = dict(zip(views, seq))
+            raise ValueError(
+                f"{name}: expected {len(views)} entries (one per view), got {len(seq)}"
+            )
+        out = dict(zip(views, seq, strict=True))
     missing = [v for v in views if v not in out]
     if missing:
         raise ValueError(f"{name}: missing view(s) {missing}")
@@ -177,7 +192,9 @@ def write_sequence_meta(
     staging = final.with_name(f".meta.partial-{uuid.uuid4().hex[:8]}")
     try:
         for v in views:
-            _write_json(staging / "intrinsics" / f"{v}.json", _intrinsics_json(v, cams[v], normalized))
+            _write_json(
+                staging / "intrinsics" / f"{v}.json", _intrinsics_json(v, cams[v], normalized)
+            )
             T = _pose_arrays(f"T_middle_cams[{v!r}]", rig[v], None)
             _write_npz(staging / "transforms" / f"{v}_to_{layout.MIDDLE}.npz", **T)
         _write_json(staging / "skeleton" / "index_tree.json", tree)
@@ -214,7 +231,8 @@ class ActionWriter:
 
         w = ActionWriter(root, "actor00_seq1", "walk")
         w.write_frames(w.frames_written(), frames)   # resumable: (left, right) uint8 per frame
-        w.finish(joints_3d=..., joints_2d=..., joints_cam=..., masks=..., poses=..., on_device_poses=...)
+        w.finish(joints_3d=..., joints_2d=..., joints_cam=..., masks=...,
+                 poses=..., on_device_poses=...)
     """
 
     def __init__(
@@ -248,7 +266,7 @@ class ActionWriter:
         return n
 
     def write_frames(self, start: int, frames: Iterable[Sequence[Any]]) -> int:
-        """Writes frames ``start, start+1, ...``: each item holds one (H, W, 3) uint8 image per view.
+        """Writes frames ``start, start+1, ...``; each item: one (H, W, 3) uint8 image per view.
 
         Returns the index after the last frame written.
         """
@@ -256,10 +274,14 @@ class ActionWriter:
         for item in frames:
             imgs = list(item)
             if len(imgs) != len(self.views):
-                raise ValueError(f"frame {i}: expected {len(self.views)} images (one per view), got {len(imgs)}")
-            for v, img in zip(self.views, imgs):
+                raise ValueError(
+                    f"frame {i}: expected {len(self.views)} images (one per view), got {len(imgs)}"
+                )
+            for v, img in zip(self.views, imgs, strict=True):
                 arr = _as_image(f"frame {i} {v}", img)
-                atomic_write_bytes(layout.frame_path(self.staging, v, i), _jpeg_bytes(arr, self.quality))
+                atomic_write_bytes(
+                    layout.frame_path(self.staging, v, i), _jpeg_bytes(arr, self.quality)
+                )
             i += 1
         return i
 
@@ -289,21 +311,33 @@ class ActionWriter:
             raise ValueError(f"joints_3d: expected shape (T, J, 3), got {j3d.shape}")
         n, J = j3d.shape[:2]
         per_view = {}
-        for name, value, tail in (("joints_2d", joints_2d, (2,)), ("joints_cam", joints_cam, (3,)), ("masks", masks, ())):
+        for name, value, tail in (
+            ("joints_2d", joints_2d, (2,)),
+            ("joints_cam", joints_cam, (3,)),
+            ("masks", masks, ()),
+        ):
             if not isinstance(value, Mapping):
                 arr = _np(name, value)
                 if arr.ndim < 3 or arr.shape[1] != len(self.views):
-                    raise ValueError(f"{name}: expected a mapping by view or shape (T, V={len(self.views)}, J, ...), got {arr.shape}")
+                    raise ValueError(
+                        f"{name}: expected a mapping by view or shape "
+                        f"(T, V={len(self.views)}, J, ...), got {arr.shape}"
+                    )
                 value = {v: arr[:, k] for k, v in enumerate(self.views)}
             by_view = _by_view(name, value, self.views)
             for v in self.views:
                 arr = _np(f"{name}[{v!r}]", by_view[v])
                 if arr.shape != (n, J, *tail):
-                    raise ValueError(f"{name}[{v!r}]: expected shape {(n, J, *tail)}, got {arr.shape}")
+                    raise ValueError(
+                        f"{name}[{v!r}]: expected shape {(n, J, *tail)}, got {arr.shape}"
+                    )
                 per_view.setdefault(v, {})[name] = arr
         gt = {layout.view_name(k): v for k, v in poses.items()}
         vr = {layout.view_name(k): v for k, v in on_device_poses.items()}
-        for label, table, need in (("poses", gt, self.views), ("on_device_poses", vr, (*self.views, layout.MIDDLE))):
+        for label, table, need in (
+            ("poses", gt, self.views),
+            ("on_device_poses", vr, (*self.views, layout.MIDDLE)),
+        ):
             missing = [c for c in need if c not in table]
             if missing:
                 raise ValueError(f"{label}: missing camera(s) {missing}")
@@ -312,17 +346,27 @@ class ActionWriter:
             require_images = n_imgs > 0
         if require_images and n_imgs < n:
             missing_frame = layout.frame_path(self.staging, self.views[0], n_imgs)
-            raise ValueError(f"images: {n_imgs} of {n} frames written (first missing: {missing_frame.name})")
+            raise ValueError(
+                f"images: {n_imgs} of {n} frames written (first missing: {missing_frame.name})"
+            )
 
         s = self.staging
         _write_npz(layout.joints_3d_path(s), translations=j3d)
         for v in self.views:
             a = per_view[v]
-            _write_npz(layout.joints_view_path(s, v), joints2D=a["joints_2d"], joints3D_cc=a["joints_cam"], masks=a["masks"])
+            _write_npz(
+                layout.joints_view_path(s, v),
+                joints2D=a["joints_2d"],
+                joints3D_cc=a["joints_cam"],
+                masks=a["masks"],
+            )
         for cam, T in gt.items():
             _write_npz(layout.pose_path(s, cam), **_pose_arrays(f"poses[{cam!r}]", T, n))
         for cam, T in vr.items():
-            _write_npz(layout.on_device_pose_path(s, cam), **_pose_arrays(f"on_device_poses[{cam!r}]", T, n))
+            _write_npz(
+                layout.on_device_pose_path(s, cam),
+                **_pose_arrays(f"on_device_poses[{cam!r}]", T, n),
+            )
         # n_frames.txt last: its presence inside the staging folder marks the arrays complete.
         atomic_write_bytes(layout.n_frames_path(s), f"{n}\n".encode())
         _replace_dir(s, self.final, self.overwrite)
@@ -377,7 +421,9 @@ def write_action(
     Returns:
         The action folder.
     """
-    w = ActionWriter(root, sequence, action, views=views, jpeg_quality=jpeg_quality, overwrite=overwrite)
+    w = ActionWriter(
+        root, sequence, action, views=views, jpeg_quality=jpeg_quality, overwrite=overwrite
+    )
     try:
         if images is not None:
             w.write_frames(0, images)
