@@ -1,0 +1,372 @@
+"""Ray-cast fisheye rendering of a posed body in a room with embree (through trimesh).
+
+Every pixel gets the ray that the egogeom camera model unprojects it to (``pixel_rays()``), so a
+rendered image and the ``project``-ed 2D joints agree exactly: a 3D point seen at pixel (u, v) is
+the point ``project`` maps to (u, v). Rays are moved to the world by the camera pose
+``T_world_cam`` and cast against the room (one intersector, built once, reused for every frame)
+and the posed body (one intersector per frame); the nearer hit wins.
+
+Shading: albedo (the body's per-face colour, or the room's procedural texture at the hit point)
+times ambient + Lambert from a point light, with a hard shadow ray toward the light (the body's
+shadow on the floor). Pixels outside the image circle -- where the model's unprojection is invalid
+or the ray is further than the lens's ``max_angle`` from the optical axis -- are black. Optional
+vignetting and Gaussian sensor noise. Output: ``uint8 (H, W, 3)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import trimesh
+from torch import Tensor
+
+from egogeom.cameras.base import CameraModel
+from egogeom.synth.scene import Room
+
+__all__ = [
+    "require_embree",
+    "RayScene",
+    "CameraRays",
+    "camera_rays",
+    "RenderResult",
+    "Renderer",
+    "FrameScene",
+    "ROOM",
+    "BODY",
+    "save_jpeg",
+]
+
+# Shadow and secondary rays start this far (m) off the surface to not hit it again.
+_SURFACE_EPS = 1e-4
+# Share of the point light that reaches a shadowed point (soft, fake indirect light).
+_SHADOW = 0.25
+
+
+def require_embree() -> Any:
+    """The ``embreex`` modules (scene, mesh construction, device); a clear ImportError if missing.
+
+    Without embree trimesh falls back to a pure-numpy ray test that takes seconds per image.
+    """
+    try:
+        from embreex import mesh_construction, rtcore, rtcore_scene
+    except ImportError as err:  # pragma: no cover - depends on the environment
+        raise ImportError(
+            "egogeom.synth rendering needs embree (trimesh's fast ray engine): pip install embreex "
+            '(or pip install -e ".[synth]")'
+        ) from err
+    return rtcore_scene, mesh_construction, rtcore
+
+
+_DEVICE: list[Any] = []
+
+
+def _device() -> Any:
+    """One embree device for the process: creating a device per scene costs ~10 ms."""
+    if not _DEVICE:
+        _DEVICE.append(require_embree()[2].EmbreeDevice())
+    return _DEVICE[0]
+
+
+class RayScene:
+    """One embree scene holding several triangle meshes; geometry id = position in ``meshes``.
+
+    This is the engine behind trimesh's ``RayMeshIntersector`` (embreex), used directly: one
+    shared device, several meshes in one BVH (the room and the posed body: the nearest hit over
+    both in one query), hit distances from embree, and occlusion-only queries for shadows.
+    Building costs ~1.5 us per triangle (a 6k-face body: ~9 ms), so build once per frame and
+    share the scene between the two views.
+    """
+
+    def __init__(self, meshes: Sequence[trimesh.Trimesh]) -> None:
+        scene_mod, mesh_mod, _ = require_embree()
+        self.meshes = tuple(meshes)
+        self._scene = scene_mod.EmbreeScene(_device())
+        self._normals = []
+        self._empty = True
+        for m in self.meshes:
+            faces = np.asarray(m.faces, dtype=np.int32)
+            if len(faces):
+                mesh_mod.TriangleMesh(self._scene, np.asarray(m.vertices, dtype=np.float32), faces)
+                self._empty = False
+            else:  # keep geometry ids aligned with the mesh order: a degenerate placeholder triangle
+                mesh_mod.TriangleMesh(self._scene, np.full((1, 3, 3), 1e9, dtype=np.float32))
+            self._normals.append(np.asarray(m.face_normals, dtype=np.float64))
+
+    def face_normals(self, geom: int) -> np.ndarray:
+        """``(F, 3)`` unit face normals of mesh ``geom``."""
+        return self._normals[geom]
+
+    def first_hit(
+        self, origins: np.ndarray, dirs: np.ndarray, max_dist: np.ndarray | float | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Nearest hit of rays ``origins, dirs (N, 3)`` (unit dirs).
+
+        Returns:
+            geom ``(N,)`` mesh index (-1: miss), face ``(N,)`` face index in that mesh (-1: miss),
+            dist ``(N,)`` float64 distance along the ray (inf: miss).
+        """
+        n = len(dirs)
+        if n == 0 or self._empty:
+            return np.full(n, -1, np.int64), np.full(n, -1, np.int64), np.full(n, np.inf)
+        o = np.ascontiguousarray(np.broadcast_to(origins, dirs.shape), dtype=np.float32)
+        d = np.ascontiguousarray(dirs, dtype=np.float32)
+        kw = {} if max_dist is None else {"dists": np.ascontiguousarray(np.broadcast_to(max_dist, (n,)), dtype=np.float32)}
+        out = self._scene.run(o, d, output=1, **kw)
+        geom = out["geomID"].astype(np.int64)
+        hit = geom >= 0
+        face = np.where(hit, out["primID"], -1).astype(np.int64)
+        dist = np.where(hit, out["tfar"].astype(np.float64), np.inf)
+        return geom, face, dist
+
+    def occluded(self, origins: np.ndarray, dirs: np.ndarray, max_dist: np.ndarray | float) -> np.ndarray:
+        """``(N,)`` bool: some surface lies on the ray before ``max_dist``."""
+        n = len(dirs)
+        if n == 0 or self._empty:
+            return np.zeros(n, dtype=bool)
+        o = np.ascontiguousarray(np.broadcast_to(origins, dirs.shape), dtype=np.float32)
+        d = np.ascontiguousarray(dirs, dtype=np.float32)
+        t = np.ascontiguousarray(np.broadcast_to(max_dist, (n,)), dtype=np.float32)
+        return np.asarray(self._scene.run(o, d, dists=t, query="OCCLUDED")) != -1
+
+    def all_hits(
+        self, origins: np.ndarray, dirs: np.ndarray, max_dist: np.ndarray | float = np.inf, max_hits: int = 64
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every hit before ``max_dist`` along each ray (repeated nearest-hit queries).
+
+        Returns flat arrays over the hits: ray index, geom, face, distance (each ``(M,)``).
+        """
+        n = len(dirs)
+        origins = np.broadcast_to(origins, dirs.shape).astype(np.float64)
+        limit = np.broadcast_to(np.asarray(max_dist, dtype=np.float64), (n,))
+        start = np.zeros(n)
+        live = np.arange(n)
+        rays, geoms, faces, dists = [], [], [], []
+        for _ in range(max_hits):
+            if len(live) == 0:
+                break
+            o = origins[live] + dirs[live] * start[live, None]
+            g, f, d = self.first_hit(o, dirs[live])
+            d = d + start[live]
+            ok = (g >= 0) & (d < limit[live])
+            rays.append(live[ok]), geoms.append(g[ok]), faces.append(f[ok]), dists.append(d[ok])
+            live = live[ok]
+            # step past the surface just hit (relative step: float32 inside embree)
+            start[live] = d[ok] + np.maximum(1e-5, 1e-6 * d[ok])
+        cat = lambda xs, dt: np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt)  # noqa: E731
+        return cat(rays, np.int64), cat(geoms, np.int64), cat(faces, np.int64), cat(dists, np.float64)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class CameraRays:
+    """The unit rays (camera frame) of the pixels inside a camera's image circle.
+
+    Attributes:
+        rays: ``(P, 3)`` float64 unit rays of the valid pixels, row-major pixel order.
+        index: ``(P,)`` flat pixel index (row * width + column) of each ray.
+        angle: ``(P,)`` angle of each ray to the optical axis (radians).
+        width, height: image size.
+    """
+
+    rays: np.ndarray
+    index: np.ndarray
+    angle: np.ndarray
+    width: int
+    height: int
+
+    @property
+    def mask(self) -> np.ndarray:
+        """``(H, W)`` bool image-circle mask."""
+        m = np.zeros(self.width * self.height, dtype=bool)
+        m[self.index] = True
+        return m.reshape(self.height, self.width)
+
+
+def camera_rays(camera: CameraModel, max_angle: float = math.pi) -> CameraRays:
+    """Rays of an unbatched ``camera``'s pixel centres that are valid and within ``max_angle``.
+
+    The rays are the camera model's own ``pixel_rays()`` (exact agreement with ``project``).
+    """
+    if len(camera.batch_shape) != 0:
+        raise ValueError(f"camera_rays: expected an unbatched camera, got batch_shape {tuple(camera.batch_shape)}")
+    rays, valid = camera.pixel_rays()
+    rays = rays.detach().to(torch.float64).reshape(-1, 3).cpu().numpy()
+    angle = np.arccos(np.clip(rays[:, 2], -1.0, 1.0))
+    ok = valid.reshape(-1).cpu().numpy() & (angle <= max_angle)
+    index = np.flatnonzero(ok)
+    return CameraRays(rays=rays[index], index=index, angle=angle[index], width=camera.width, height=camera.height)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class RenderResult:
+    """One rendered view.
+
+    Attributes:
+        image: ``(H, W, 3)`` uint8.
+        depth: ``(H, W)`` float32 range (distance along the ray, m); inf where nothing was hit.
+        body_face: ``(H, W)`` int64 index of the body face seen (-1: room, miss or outside).
+        mask: ``(H, W)`` bool image circle.
+    """
+
+    image: np.ndarray
+    depth: np.ndarray
+    body_face: np.ndarray
+    mask: np.ndarray
+
+
+def _as_pose(name: str, T: Tensor | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    T = T.detach().cpu().numpy() if isinstance(T, Tensor) else np.asarray(T)
+    if T.shape != (4, 4):
+        raise ValueError(f"{name}: expected shape (4, 4), got {tuple(T.shape)}")
+    return T[:3, :3].astype(np.float64), T[:3, 3].astype(np.float64)
+
+
+def face_colors_of(mesh: trimesh.Trimesh) -> np.ndarray:
+    """``(F, 3)`` per-face colours in [0, 1] from a mesh's ``visual.face_colors``."""
+    return np.asarray(mesh.visual.face_colors, dtype=np.float64)[:, :3] / 255.0
+
+
+ROOM, BODY = 0, 1  # geometry ids in a frame's RayScene
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FrameScene:
+    """Everything one frame's views are cast against: the room (geometry ``ROOM``) and the posed
+    body (geometry ``BODY``) in one embree scene, and the body's per-face colours ``(F, 3)``."""
+
+    rays: RayScene
+    body_colors: np.ndarray
+
+
+class Renderer:
+    """Renders bodies in one static room.
+
+    Args:
+        room: the static scene, or None for a body in empty space.
+        ambient: share of light that is ambient (not from the point light, never shadowed).
+        shadows: cast a shadow ray per lit pixel toward the light (the body's shadow on the floor).
+        light: point light position (defaults to the room's, else 3 m above the origin).
+        background: RGB in [0, 1] for rays that hit nothing.
+    """
+
+    def __init__(
+        self,
+        room: Room | None = None,
+        ambient: float = 0.35,
+        shadows: bool = True,
+        light: np.ndarray | None = None,
+        background: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ) -> None:
+        require_embree()
+        self.room = room
+        self._room_mesh = room.mesh if room is not None else trimesh.Trimesh()
+        self.ambient = float(ambient)
+        self.shadows = bool(shadows)
+        if light is None:
+            light = room.light if room is not None else np.array([0.0, 3.0, 0.0])
+        self.light = np.asarray(light, dtype=np.float64)
+        self.background = np.asarray(background, dtype=np.float64)
+
+    def prepare(self, body: trimesh.Trimesh | None, face_colors: np.ndarray | None = None) -> FrameScene:
+        """Builds one frame's ray scene (do it once per frame, render both views from it).
+
+        Args:
+            body: the posed body mesh (world coordinates) or None.
+            face_colors: ``(F, 3)`` RGB in [0, 1]; default: the mesh's ``visual.face_colors``.
+        """
+        body = body if body is not None else trimesh.Trimesh()
+        if len(body.faces) == 0:
+            colors = np.zeros((0, 3))
+        else:
+            colors = face_colors_of(body) if face_colors is None else np.asarray(face_colors, dtype=np.float64)
+        if colors.shape != (len(body.faces), 3):
+            raise ValueError(f"face_colors: expected shape ({len(body.faces)}, 3), got {colors.shape}")
+        return FrameScene(rays=RayScene([self._room_mesh, body]), body_colors=colors)
+
+    def render(
+        self,
+        frame: FrameScene | trimesh.Trimesh | None,
+        T_world_cam: Tensor | np.ndarray,
+        rays: CameraRays,
+        vignetting: float = 0.0,
+        noise_std: float = 0.0,
+        rng: np.random.Generator | None = None,
+    ) -> RenderResult:
+        """Renders one view.
+
+        Args:
+            frame: :meth:`prepare` output, or a posed body mesh (then prepared here), or None.
+            T_world_cam: ``(4, 4)`` camera pose.
+            rays: the camera's :func:`camera_rays` (compute them once per camera).
+            vignetting: brightness loss at the edge of the image circle (0 = none), quadratic in
+                the ray angle.
+            noise_std: Gaussian sensor noise in grey levels of 255 (needs ``rng``).
+        """
+        if not isinstance(frame, FrameScene):
+            frame = self.prepare(frame)
+        if noise_std > 0.0 and rng is None:
+            raise ValueError("render: noise_std > 0 needs an rng (np.random.Generator)")
+        R, t = _as_pose("T_world_cam", T_world_cam)
+        dirs = rays.rays @ R.T
+        geom, face, dist = frame.rays.first_hit(t, dirs)
+        hit = geom >= 0
+        on_body, on_room = geom == BODY, geom == ROOM
+
+        points = t + dirs * np.where(hit, dist, 0.0)[:, None]
+        albedo = np.broadcast_to(self.background, dirs.shape).copy()
+        normal = np.zeros_like(dirs)
+        if on_body.any():
+            albedo[on_body] = frame.body_colors[face[on_body]]
+            normal[on_body] = frame.rays.face_normals(BODY)[face[on_body]]
+        if on_room.any():
+            assert self.room is not None
+            albedo[on_room] = self.room.shade(points[on_room], face[on_room])
+            normal[on_room] = frame.rays.face_normals(ROOM)[face[on_room]]
+        # two-sided surfaces: use the side that faces the camera
+        normal *= np.where(np.einsum("ij,ij->i", normal, dirs) > 0, -1.0, 1.0)[:, None]
+
+        to_light = self.light - points
+        light_dist = np.linalg.norm(to_light, axis=-1)
+        to_light /= np.maximum(light_dist, 1e-9)[:, None]
+        lambert = np.clip(np.einsum("ij,ij->i", normal, to_light), 0.0, 1.0)
+        if self.shadows:
+            idx = np.flatnonzero(hit & (lambert > 0))
+            start = points[idx] + normal[idx] * _SURFACE_EPS
+            blocked = frame.rays.occluded(start, to_light[idx], light_dist[idx] - 2 * _SURFACE_EPS)
+            lambert[idx[blocked]] *= _SHADOW
+        shade = np.where(hit, self.ambient + (1.0 - self.ambient) * lambert, 1.0)
+        color = albedo * shade[:, None]
+        if vignetting > 0.0:
+            top = max(float(rays.angle.max(initial=0.0)), 1e-9)
+            color *= (1.0 - vignetting * (rays.angle / top) ** 2)[:, None]
+        color = color * 255.0
+        if noise_std > 0.0:
+            color = color + rng.normal(0.0, noise_std, color.shape)  # type: ignore[union-attr]
+
+        H, W = rays.height, rays.width
+        image = np.zeros((H * W, 3), dtype=np.uint8)
+        image[rays.index] = np.clip(np.rint(color), 0, 255).astype(np.uint8)
+        depth = np.full(H * W, np.inf, dtype=np.float32)
+        depth[rays.index] = dist
+        body_face = np.full(H * W, -1, dtype=np.int64)
+        body_face[rays.index] = np.where(on_body, face, -1)
+        return RenderResult(
+            image=image.reshape(H, W, 3), depth=depth.reshape(H, W), body_face=body_face.reshape(H, W), mask=rays.mask
+        )
+
+
+def save_jpeg(path: str | Path, image: np.ndarray, quality: int = 90) -> None:
+    """Writes ``image (H, W, 3) uint8`` as a JPEG (Pillow), atomically (temp file + rename)."""
+    from PIL import Image
+
+    path = Path(path)
+    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[-1] != 3:
+        raise ValueError(f"save_jpeg: expected a uint8 (H, W, 3) image, got {image.dtype} {image.shape}")
+    tmp = path.with_name(path.name + ".tmp")
+    Image.fromarray(image).save(tmp, format="JPEG", quality=quality)
+    tmp.replace(path)
