@@ -108,8 +108,11 @@ def test_known_rotation_closed_form():
 
 
 def test_frame_reference_code_pa_mpjpe_can_exceed_mpjpe():
-    """The FRAME reference code applies the transpose of the optimal rotation and no scale."""
-    g = pose(11)
+    """The FRAME reference code applies the transpose of the optimal rotation and no scale.
+
+    The example of docs/metrics.md, with its numbers.
+    """
+    g = 0.5 * torch.tensor([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=torch.float64)
     r = torch.tensor(Rotation.from_rotvec([0, math.radians(40), 0]).as_matrix())
     p = (g - g.mean(0)) @ r.mT + g.mean(0)
 
@@ -118,9 +121,13 @@ def test_frame_reference_code_pa_mpjpe_can_exceed_mpjpe():
         u, _, vt = torch.linalg.svd(yc.T @ xc)
         return xc @ (u @ vt) + y.mean(0)
 
-    wrong = M.mpjpe(frame_style(p, g), g)
-    assert wrong > M.mpjpe(p, g)  # "aligned" error above the unaligned one
+    assert M.mpjpe(p, g).item() == pytest.approx(195.66, abs=0.01)
+    assert M.mpjpe(frame_style(p, g), g).item() == pytest.approx(367.71, abs=0.01)
     assert M.pa_mpjpe(p, g) < 1e-9
+    p2 = 1.2 * p
+    assert M.mpjpe(frame_style(p2, g), g).item() == pytest.approx(410.18, abs=0.01)
+    assert M.pa_mpjpe(p2, g) < 1e-9
+    assert M.pa_mpjpe(p2, g, scale=False).item() == pytest.approx(73.01, abs=0.01)
 
 
 @given(seeds, st.floats(0.01, 0.5))
