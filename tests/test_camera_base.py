@@ -77,3 +77,35 @@ def test_points_behind_are_invalid_and_finite():
     cam = make()
     uv, valid = cam.project(torch.tensor([[0.0, 0.0, -1.0], [0.0, 0.0, 0.0]], dtype=torch.float64))
     assert not valid.any() and torch.isfinite(uv).all()
+
+
+def test_indexing_with_ellipsis_keeps_vector_params():
+    from egogeom.cameras import KannalaBrandt
+
+    k = torch.arange(24, dtype=torch.float64).reshape(2, 3, 4) * 1e-3
+    cams = KannalaBrandt(fx=100.0, fy=100.0, cx=32.0, cy=32.0, k=k, skew=0.0, width=64, height=64)
+    sub = cams[..., 1]
+    assert sub.batch_shape == (2,) and sub.k.shape == (2, 4)
+    torch.testing.assert_close(sub.k, k[:, 1])
+    torch.testing.assert_close(cams[1].k, k[1])
+    torch.testing.assert_close(cams[:, 2].k, k[:, 2])
+    with pytest.raises(IndexError):
+        cams.stack([cams, cams], dim=5)
+
+
+def test_depth_shape_must_match_the_point_axis():
+    cams = make((3,))
+    uv = torch.full((3, 3, 2), 30.0, dtype=torch.float64)
+    with pytest.raises(ValueError, match="depth"):
+        cams.unproject_depth(uv, torch.ones(3, 3, 1, dtype=torch.float64))
+    pts, _ = cams.unproject_depth(uv, torch.ones(3, dtype=torch.float64))  # broadcasts over N only
+    assert pts.shape == (3, 3, 3)
+
+
+def test_dtype_survives_dict_and_numpy():
+    import numpy as np
+
+    cam = make()
+    assert camera_from_dict(cam.to_dict()).dtype == torch.float64
+    cam_np = Pinhole(fx=np.float64(100.0) * np.ones(2), fy=100.0, cx=1.0, cy=1.0, width=4, height=4)
+    assert cam_np.dtype == torch.float64

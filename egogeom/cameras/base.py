@@ -27,6 +27,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from typing import Any, ClassVar, Literal, TypeVar
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -38,6 +39,7 @@ DepthKind = Literal["range", "z"]
 C = TypeVar("C", bound="CameraModel")
 
 _REGISTRY: dict[str, type[CameraModel]] = {}
+_PARAM_NAMES: dict[type, tuple[str, ...]] = {}
 
 # Rays with z below this (relative) are not given a "z" depth: the plane z = const misses them.
 _Z_DEPTH_EPS = 1e-6
@@ -77,7 +79,10 @@ class CameraModel(ABC):
         """Converts every parameter to a tensor of one dtype/device and broadcasts the batch."""
         names = self.param_names()
         raw = {n: getattr(self, n) for n in names}
+        # The first floating tensor (or float64 numpy array) decides dtype and device for all.
         ref = next((v for v in raw.values() if isinstance(v, Tensor) and v.is_floating_point()), None)
+        if ref is None:
+            ref = next((torch.as_tensor(v) for v in raw.values() if isinstance(v, np.ndarray) and v.dtype.kind == "f"), None)
         dtype = ref.dtype if ref is not None else torch.get_default_dtype()
         device = ref.device if ref is not None else None
         tensors = {n: as_tensor(f"{type(self).__name__}.{n}", v, dtype=dtype, device=device) for n, v in raw.items()}
@@ -117,8 +122,12 @@ class CameraModel(ABC):
 
     @classmethod
     def param_names(cls) -> tuple[str, ...]:
-        """Names of the tensor parameters, in field order."""
-        return tuple(f.name for f in dataclasses.fields(cls) if f.name not in cls.meta_fields)  # type: ignore[arg-type]
+        """Names of the tensor parameters, in field order (cached per class)."""
+        names = _PARAM_NAMES.get(cls)
+        if names is None:
+            names = tuple(f.name for f in dataclasses.fields(cls) if f.name not in cls.meta_fields)  # type: ignore[arg-type]
+            _PARAM_NAMES[cls] = names
+        return names
 
     # ------------------------------------------------------------------ tensor container
     @property
@@ -152,10 +161,20 @@ class CameraModel(ABC):
         """Indexes the camera batch, e.g. ``cams[0]`` or ``cams[:, 1]``."""
         if len(self.batch_shape) == 0:
             raise IndexError(f"{type(self).__name__}: cannot index a single (unbatched) camera")
+        # Index the batch dims only: vector parameters keep their trailing dim, so an index
+        # containing Ellipsis must not reach it (hence the explicit trailing slice).
+        nb = len(self.batch_shape)
         out = {}
         for n, t in self.params().items():
-            out[n] = t[index] if n not in self.vector_params else t[(index, Ellipsis) if not isinstance(index, tuple) else index + (Ellipsis,)]
-        return self.replace(**out)
+            if n in self.vector_params:
+                t = t.movedim(-1, 0)
+                out[n] = t[(slice(None),) + (index if isinstance(index, tuple) else (index,))].movedim(0, -1)
+            else:
+                out[n] = t[index]
+        cam = self.replace(**out)
+        if len(cam.batch_shape) > nb:
+            raise IndexError(f"{type(self).__name__}: index {index!r} adds batch dims; use unsqueeze")
+        return cam
 
     def unsqueeze(self: C, dim: int) -> C:
         """Inserts a batch dim (negative dims count from the end of ``batch_shape``)."""
@@ -182,6 +201,8 @@ class CameraModel(ABC):
                 raise ValueError(f"stack: batch shapes differ ({tuple(first.batch_shape)} vs {tuple(c.batch_shape)})")
         nb = len(first.batch_shape)
         d = dim if dim >= 0 else dim + nb + 1
+        if not 0 <= d <= nb:
+            raise IndexError(f"stack: dim {dim} out of range for batch_shape {tuple(first.batch_shape)}")
         return first.replace(**{n: torch.stack([getattr(c, n) for c in cameras], d) for n in first.param_names()})
 
     def __repr__(self) -> str:
@@ -234,6 +255,13 @@ class CameraModel(ABC):
         check_floating("depth", depth)
         if kind not in ("range", "z"):
             raise ValueError(f"unproject_depth: kind must be 'range' or 'z', got {kind!r}")
+        check_trailing("uv", uv, (None, 2))
+        # depth is per pixel: its last dim is the point axis N (or 1), never a batch dim.
+        if depth.ndim == 0 or depth.shape[-1] not in (1, uv.shape[-2]):
+            raise ValueError(
+                f"depth: expected shape (..., {uv.shape[-2]}) matching uv (..., N, 2) = {tuple(uv.shape)}, "
+                f"got {tuple(depth.shape)}"
+            )
         rays, valid = self.unproject(uv)
         depth = depth.to(rays.dtype)
         if kind == "range":
@@ -333,22 +361,31 @@ class CameraModel(ABC):
     # ------------------------------------------------------------------ serialisation
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict: ``model``, image size and each parameter as (nested) lists."""
-        out: dict[str, Any] = {"model": self.model, "width": self.width, "height": self.height}
+        out: dict[str, Any] = {
+            "model": self.model,
+            "width": self.width,
+            "height": self.height,
+            "dtype": str(self.dtype).removeprefix("torch."),
+        }
         for n, t in self.params().items():
             out[n] = t.detach().cpu().tolist()
         return out
 
     @classmethod
     def from_dict(cls: type[C], data: dict[str, Any], dtype: torch.dtype | None = None) -> C:
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of :meth:`to_dict` (dtype: argument, else the dict's ``dtype``, else default)."""
         if data.get("model") != cls.model:
             raise ValueError(f"{cls.__name__}.from_dict: expected model {cls.model!r}, got {data.get('model')!r}")
         missing = [n for n in (*cls.param_names(), "width", "height") if n not in data]
         if missing:
             raise ValueError(f"{cls.__name__}.from_dict: missing keys {missing}")
-        dtype = dtype or torch.get_default_dtype()
+        if dtype is None:
+            dtype = _DTYPES.get(data.get("dtype", ""), torch.get_default_dtype())
         kwargs = {n: torch.as_tensor(data[n], dtype=dtype) for n in cls.param_names()}
         return cls(width=int(data["width"]), height=int(data["height"]), **kwargs)  # type: ignore[call-arg]
+
+
+_DTYPES = {"float16": torch.float16, "bfloat16": torch.bfloat16, "float32": torch.float32, "float64": torch.float64}
 
 
 def _check_positive(name: str, value: float) -> None:
