@@ -98,7 +98,7 @@ def test_depth_shape_must_match_the_point_axis():
     uv = torch.full((3, 3, 2), 30.0, dtype=torch.float64)
     with pytest.raises(ValueError, match="depth"):
         cams.unproject_depth(uv, torch.ones(3, 3, 1, dtype=torch.float64))
-    pts, _ = cams.unproject_depth(uv, torch.ones(3, dtype=torch.float64))  # broadcasts over N only
+    pts, _ = cams.unproject_depth(uv, torch.ones(3, dtype=torch.float64))  # last dim = point axis N
     assert pts.shape == (3, 3, 3)
 
 

@@ -255,14 +255,19 @@ class CameraModel(ABC):
         check_floating("depth", depth)
         if kind not in ("range", "z"):
             raise ValueError(f"unproject_depth: kind must be 'range' or 'z', got {kind!r}")
-        check_trailing("uv", uv, (None, 2))
-        # depth is per pixel: its last dim is the point axis N (or 1), never a batch dim.
-        if depth.ndim == 0 or depth.shape[-1] not in (1, uv.shape[-2]):
-            raise ValueError(
-                f"depth: expected shape (..., {uv.shape[-2]}) matching uv (..., N, 2) = {tuple(uv.shape)}, "
-                f"got {tuple(depth.shape)}"
-            )
         rays, valid = self.unproject(uv)
+        # depth is per pixel: its last dim aligns with the point axis N (size N, or 1 to share one
+        # depth); a trailing 1 that would add a dim (depth (..., N, 1)) is refused as ambiguous.
+        n = rays.shape[-2]
+        try:
+            torch.broadcast_shapes(depth.shape, rays.shape[:-1])
+            ok_shape = depth.ndim == 0 or depth.shape[-1] == n or (depth.shape[-1] == 1 and depth.ndim < rays.ndim)
+        except RuntimeError:
+            ok_shape = False
+        if not ok_shape:
+            raise ValueError(
+                f"depth: expected shape (..., {n}) broadcastable to the rays' {tuple(rays.shape[:-1])}, got {tuple(depth.shape)}"
+            )
         depth = depth.to(rays.dtype)
         if kind == "range":
             return rays * depth[..., None], valid
