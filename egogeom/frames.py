@@ -62,14 +62,18 @@ _AXES = {"x": 0, "y": 1, "z": 2}
 DEFAULT_CONE_DEG = 10.0
 
 
-def resolve_up(up: UpLike, dtype: torch.dtype | None = None, device: torch.device | str | None = None) -> Tensor:
-    """The unit up vector ``(3,)`` (or ``(..., 3)``) from ``"x"``, ``"y"``, ``"z"``, ``"-y"``, ... or a vector."""
+def resolve_up(
+    up: UpLike, dtype: torch.dtype | None = None, device: torch.device | str | None = None
+) -> Tensor:
+    """The unit up vector ``(3,)`` from ``"y"``, ``"z"``, ``"-y"``, ... or a 3-vector."""
     if isinstance(up, str):
         key = up.strip().lower()
         sign = -1.0 if key.startswith("-") else 1.0
         key = key.lstrip("+-")
         if key not in _AXES:
-            raise ValueError(f"up: expected 'x', 'y', 'z' (optionally signed) or a 3-vector, got {up!r}")
+            raise ValueError(
+                f"up: expected 'x', 'y', 'z' (optionally signed) or a 3-vector, got {up!r}"
+            )
         out = torch.zeros(3, dtype=dtype or torch.get_default_dtype(), device=device)
         out[_AXES[key]] = sign
         return out
@@ -106,7 +110,8 @@ def middle_frame(T_world_left: Tensor, T_world_right: Tensor, *, check: bool = T
     Returns:
         ``(..., 4, 4)`` ``T_world_middle``: translation ``(t_L + t_R) / 2``, rotation
         ``R_L exp(0.5 log(R_L^T R_R))``. Differentiable (no SVD of ``R_L + R_R``, whose repeated
-        singular values break its gradient); equivariant: ``middle(A @ L, A @ R) = A @ middle(L, R)``.
+        singular values break its gradient); equivariant:
+        ``middle(A @ L, A @ R) = A @ middle(L, R)``.
     """
     T_world_left = _check_pose("T_world_left", T_world_left, check)
     T_world_right = _check_pose("T_world_right", T_world_right, check).to(T_world_left.dtype)
@@ -140,7 +145,9 @@ def _floor_heading(R: Tensor, up: Tensor, cone_deg: float) -> Tensor:
     blend = ((1.5 - 0.5 * q) / s0) * h + (1.0 - q).square() * a_hat
     bn2 = (blend * blend).sum(-1, keepdim=True)
     b_ok = bn2 > 1e-12
-    blend = torch.where(b_ok, blend / torch.sqrt(torch.where(b_ok, bn2, torch.ones_like(bn2))), a_hat)
+    blend = torch.where(
+        b_ok, blend / torch.sqrt(torch.where(b_ok, bn2, torch.ones_like(bn2))), a_hat
+    )
     return torch.where(outside, exact, blend)
 
 
@@ -202,14 +209,14 @@ def floor_frame(
 
 # --------------------------------------------------------------------------- rig transforms
 def camera_poses(T_world_device: Tensor, T_device_cams: Tensor) -> Tensor:
-    """``(..., V, 4, 4)`` camera poses ``T_world_device @ T_device_cam`` for ``T_device_cams: (..., V, 4, 4)``."""
+    """``(..., V, 4, 4)`` poses ``T_world_device @ T_device_cam``."""
     check_trailing("T_world_device", T_world_device, (4, 4))
     check_trailing("T_device_cams", T_device_cams, (None, 4, 4))
     return T_world_device[..., None, :, :] @ T_device_cams.to(T_world_device.dtype)
 
 
 def floor_camera_transforms(T_world_floor: Tensor, T_world_cams: Tensor) -> Tensor:
-    """``(..., V, 4, 4)`` ``T_floor_cam = inv(T_world_floor) @ T_world_cam`` for ``T_world_cams: (..., V, 4, 4)``."""
+    """``(..., V, 4, 4)`` ``inv(T_world_floor) @ T_world_cam``; ``T_world_cams: (..., V, 4, 4)``."""
     check_trailing("T_world_floor", T_world_floor, (4, 4))
     check_trailing("T_world_cams", T_world_cams, (None, 4, 4))
     return se3.inverse(T_world_floor)[..., None, :, :] @ T_world_cams.to(T_world_floor.dtype)
@@ -246,7 +253,7 @@ def align_to_latest_floor(
     Args:
         points_cam: ``(..., T, V, J, 3)`` predictions of step s and view v in that camera's frame.
         T_world_device: ``(..., T, 4, 4)`` (tracked) device poses of the T steps, oldest first.
-        T_device_cams: ``(V, 4, 4)`` or ``(..., V, 4, 4)`` device-to-camera extrinsics ``T_device_cam``.
+        T_device_cams: ``(V, 4, 4)`` or ``(..., V, 4, 4)`` extrinsics ``T_device_cam``.
         T_device_middle: ``(4, 4)`` or ``(..., 4, 4)`` pose of M in the device frame; None: M is
             the middle frame of views 0 and 1 (requires V = 2). Pass the identity when the device
             frame is M (as in the FRAME dataset).
@@ -279,11 +286,17 @@ def align_to_latest_floor(
     if T_device_middle is None:
         if n_views != 2:
             raise ValueError(f"T_device_middle: required when V != 2 (got V = {n_views})")
-        T_world_middle = middle_frame(T_world_cams[..., -1, 0, :, :], T_world_cams[..., -1, 1, :, :], check=False)
+        T_world_middle = middle_frame(
+            T_world_cams[..., -1, 0, :, :], T_world_cams[..., -1, 1, :, :], check=False
+        )
     else:
-        T_device_middle = _check_pose("T_device_middle", as_tensor("T_device_middle", T_device_middle, dtype=dt), check)
+        T_device_middle = _check_pose(
+            "T_device_middle", as_tensor("T_device_middle", T_device_middle, dtype=dt), check
+        )
         T_world_middle = T_world_device[..., -1, :, :] @ T_device_middle
-    T_world_floor = floor_frame(T_world_middle, up, floor_height, offset, cone_deg=cone_deg, check=False)
+    T_world_floor = floor_frame(
+        T_world_middle, up, floor_height, offset, cone_deg=cone_deg, check=False
+    )
     T_floor_cam = se3.inverse(T_world_floor)[..., None, None, :, :] @ T_world_cams
     points = se3.transform_points(T_floor_cam, points_cam.to(dt))
     return AlignedHistory(points, T_floor_cam, T_world_floor)
@@ -303,7 +316,7 @@ class EgoRig:
     Every method is a thin wrapper over the pure functions of this module.
 
     Attributes:
-        T_device_left: ``(4, 4)`` (or batched ``(..., 4, 4)``) pose of the left camera in the device frame.
+        T_device_left: ``(4, 4)`` (or ``(..., 4, 4)``) pose of the left camera in the device frame.
         T_device_right: same for the right camera.
         cameras: ``(left, right)`` :class:`egogeom.cameras.CameraModel` or None.
         up: world up (``"y"``, ``"z"``, ... or a 3-vector); floor_height: floor plane along up;
@@ -327,7 +340,9 @@ class EgoRig:
 
             cams = tuple(self.cameras)
             if len(cams) != 2 or not all(isinstance(c, CameraModel) for c in cams):
-                raise TypeError("EgoRig.cameras: expected a (left, right) tuple of CameraModel or None")
+                raise TypeError(
+                    "EgoRig.cameras: expected a (left, right) tuple of CameraModel or None"
+                )
             object.__setattr__(self, "cameras", cams)
         if not isinstance(self.up, str):
             object.__setattr__(self, "up", tuple(float(v) for v in resolve_up(self.up).tolist()))
@@ -347,14 +362,14 @@ class EgoRig:
 
     @property
     def T_device_middle(self) -> Tensor:
-        """``(..., 4, 4)`` M in the device frame (M is equivariant: ``T_world_M = T_world_device @ this``)."""
+        """``(..., 4, 4)`` M in the device frame: ``T_world_middle = T_world_device @ this``."""
         return middle_frame(self.T_device_left, self.T_device_right, check=False)
 
     def _pose(self, T_world_device: Tensor) -> Tensor:
         return se3.check_rigid("T_world_device", T_world_device).to(self.T_device_left.dtype)
 
     def camera_poses(self, T_world_device: Tensor) -> tuple[Tensor, Tensor]:
-        """``(T_world_left, T_world_right)``, each ``(..., 4, 4)``, for ``T_world_device: (..., 4, 4)``."""
+        """``(T_world_left, T_world_right)``, each ``(..., 4, 4)``, for a ``(..., 4, 4)`` pose."""
         T = self._pose(T_world_device)
         return T @ self.T_device_left, T @ self.T_device_right
 
@@ -365,19 +380,38 @@ class EgoRig:
 
     def T_world_floor(self, T_world_device: Tensor) -> Tensor:
         """``(..., 4, 4)`` pose of F."""
-        return floor_frame(self.T_world_middle(T_world_device), self.up, self.floor_height, self.offset, check=False)
+        return floor_frame(
+            self.T_world_middle(T_world_device),
+            self.up,
+            self.floor_height,
+            self.offset,
+            check=False,
+        )
 
     def T_floor_camera(self, T_world_device: Tensor) -> Tensor:
         """``(..., 2, 4, 4)`` ``T_F_L`` and ``T_F_R`` (F of the same step)."""
         left, right = self.camera_poses(T_world_device)
-        T_world_floor = floor_frame(middle_frame(left, right, check=False), self.up, self.floor_height, self.offset, check=False)
+        T_world_floor = floor_frame(
+            middle_frame(left, right, check=False),
+            self.up,
+            self.floor_height,
+            self.offset,
+            check=False,
+        )
         return floor_camera_transforms(T_world_floor, torch.stack([left, right], -3))
 
-    def align_history(self, points_cam: Tensor, T_world_device: Tensor, *, check: bool = True) -> AlignedHistory:
-        """:func:`align_to_latest_floor` with this rig: ``points_cam: (..., T, 2, J, 3)``, ``T_world_device: (..., T, 4, 4)``."""
+    def align_history(
+        self, points_cam: Tensor, T_world_device: Tensor, *, check: bool = True
+    ) -> AlignedHistory:
+        """:func:`align_to_latest_floor` with this rig.
+
+        ``points_cam: (..., T, 2, J, 3)``, ``T_world_device: (..., T, 4, 4)``.
+        """
         return align_to_latest_floor(
             points_cam,
-            T_world_device.to(self.T_device_left.dtype) if isinstance(T_world_device, Tensor) else T_world_device,
+            T_world_device.to(self.T_device_left.dtype)
+            if isinstance(T_world_device, Tensor)
+            else T_world_device,
             self.T_device_cams,
             up=self.up,
             floor_height=self.floor_height,
@@ -468,13 +502,17 @@ class EgoRig:
                     K = torch.as_tensor(calib["K"], dtype=dtype)
                     d = torch.as_tensor(calib["d"], dtype=dtype).reshape(-1)
                 except (OSError, KeyError, ValueError, TypeError) as err:
-                    raise ValueError(f"EgoRig.from_frame_dataset: cannot read {path}: {err}") from err
+                    raise ValueError(
+                        f"EgoRig.from_frame_dataset: cannot read {path}: {err}"
+                    ) from err
                 if K.shape != (3, 3) or d.shape != (4,):
                     raise ValueError(
                         f"EgoRig.from_frame_dataset: {path}: expected K (3, 3) and d (4,), "
                         f"got {tuple(K.shape)} and {tuple(d.shape)}"
                     )
-                norm = bool(K[0, 2] <= 1.0) if normalized_intrinsics is None else normalized_intrinsics
+                norm = (
+                    bool(K[0, 2] <= 1.0) if normalized_intrinsics is None else normalized_intrinsics
+                )
                 if norm:
                     K = K * torch.tensor([[width], [height], [1.0]], dtype=dtype)
                 loaded.append(KannalaBrandt.from_K_d(K, d, width, height))

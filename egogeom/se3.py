@@ -56,13 +56,15 @@ DEFAULT_RIGID_ATOL = 1e-4
 
 
 # --------------------------------------------------------------------------- basic SE(3)
-def identity(*batch: int, dtype: torch.dtype | None = None, device: torch.device | str | None = None) -> Tensor:
+def identity(
+    *batch: int, dtype: torch.dtype | None = None, device: torch.device | str | None = None
+) -> Tensor:
     """``(*batch, 4, 4)`` identity transforms."""
     return torch.eye(4, dtype=dtype, device=device).expand(*batch, 4, 4).clone()
 
 
 def from_Rt(R: Tensor, t: Tensor) -> Tensor:
-    """Builds ``(..., 4, 4)`` transforms from rotations ``R: (..., 3, 3)`` and translations ``t: (..., 3)``.
+    """Builds ``(..., 4, 4)`` transforms from ``R: (..., 3, 3)`` and translations ``t: (..., 3)``.
 
     Leading dims of ``R`` and ``t`` broadcast.
     """
@@ -184,7 +186,8 @@ def check_rigid(name: str, T: object, atol: float = DEFAULT_RIGID_ATOL) -> Tenso
         bad = (~ok).nonzero()[0].tolist() if ok.ndim else []
         idx = tuple(bad)
         raise ValueError(
-            f"{name}: expected rigid transforms [[R, t], [0, 0, 0, 1]] with R orthonormal and det(R) = +1 "
+            f"{name}: expected rigid transforms [[R, t], [0, 0, 0, 1]] with R orthonormal "
+            f"and det(R) = +1 "
             f"(atol {atol:g}); at index {idx} got max|R^T R - I| = {float(ortho[idx]):.3g}, "
             f"det(R) = {float(det[idx]):.6g}, last-row error {float(row[idx]):.3g} "
             f"(shape {tuple(T.shape)}). Clean noisy rotations with egogeom.se3.project_to_so3."
@@ -259,7 +262,7 @@ def axis_angle_to_matrix(axis_angle: Tensor) -> Tensor:
 
 
 def matrix_to_axis_angle(R: Tensor) -> Tensor:
-    """``(..., 3, 3)`` rotations to ``(..., 3)`` axis-angle with angle in [0, pi] (kornia, via quaternions).
+    """``(..., 3, 3)`` rotations to ``(..., 3)`` axis-angle, angle in [0, pi] (kornia).
 
     At exactly pi the sign of the axis is arbitrary (both are the same rotation).
     """
@@ -269,14 +272,14 @@ def matrix_to_axis_angle(R: Tensor) -> Tensor:
 
 
 def quaternion_to_matrix(q: Tensor) -> Tensor:
-    """``(..., 4)`` ``(w, x, y, z)`` quaternions (normalized first) to ``(..., 3, 3)`` rotations (kornia)."""
+    """``(..., 4)`` ``(w, x, y, z)`` quaternions (normalized first) to ``(..., 3, 3)`` (kornia)."""
     check_floating("q", q)
     check_trailing("q", q, (4,))
     return _kc.quaternion_to_rotation_matrix(q)
 
 
 def matrix_to_quaternion(R: Tensor) -> Tensor:
-    """``(..., 3, 3)`` rotations to unit ``(w, x, y, z)`` quaternions with ``w >= 0`` (kornia + sign).
+    """``(..., 3, 3)`` rotations to unit ``(w, x, y, z)`` quaternions with ``w >= 0`` (kornia).
 
     The sign canonicalization is a (harmless) jump at half turns, where ``w`` crosses 0.
     """
@@ -303,7 +306,9 @@ def _safe_norm(v: Tensor, dim: int = -1, keepdim: bool = False) -> Tensor:
     """Euclidean norm with a zero (not NaN) gradient at the zero vector ("double where")."""
     sq = (v * v).sum(dim, keepdim=keepdim)
     pos = sq > 0
-    return torch.where(pos, torch.sqrt(torch.where(pos, sq, torch.ones_like(sq))), torch.zeros_like(sq))
+    return torch.where(
+        pos, torch.sqrt(torch.where(pos, sq, torch.ones_like(sq))), torch.zeros_like(sq)
+    )
 
 
 def geodesic_angle(R1: Tensor, R2: Tensor) -> Tensor:
@@ -314,7 +319,9 @@ def geodesic_angle(R1: Tensor, R2: Tensor) -> Tensor:
     check_trailing("R1", R1, (3, 3))
     check_trailing("R2", R2, (3, 3))
     R = R1.transpose(-1, -2) @ R2
-    skew = torch.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    skew = torch.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
+    )
     s = 0.5 * _safe_norm(skew)
     c = 0.5 * (R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0)
     return torch.atan2(s, c)
@@ -322,10 +329,14 @@ def geodesic_angle(R1: Tensor, R2: Tensor) -> Tensor:
 
 # --------------------------------------------------------------------------- averaging
 def _normalize_weights(name: str, weights: Tensor | None, like: Tensor, n_dim: int) -> Tensor:
-    """``(..., N)`` weights (ones when None) in ``like``'s dtype/device; ``n_dim`` = index of N in ``like``."""
+    """``(..., N)`` weights (ones when None), N being ``like``'s dim ``n_dim``."""
     n = like.shape[n_dim]
     if weights is None:
-        return torch.ones(like.shape[: n_dim + 1 if n_dim >= 0 else like.ndim + n_dim + 1], dtype=like.dtype, device=like.device)
+        return torch.ones(
+            like.shape[: n_dim + 1 if n_dim >= 0 else like.ndim + n_dim + 1],
+            dtype=like.dtype,
+            device=like.device,
+        )
     w = as_tensor(name, weights, dtype=like.dtype, device=like.device)
     if w.ndim == 0 or w.shape[-1] != n:
         raise ValueError(f"{name}: expected shape (..., {n}), got {tuple(w.shape)}")
@@ -333,7 +344,7 @@ def _normalize_weights(name: str, weights: Tensor | None, like: Tensor, n_dim: i
 
 
 def quaternion_average(q: Tensor, weights: Tensor | None = None) -> Tensor:
-    """Weighted quaternion mean (Markley et al. 2007): the top eigenvector of ``sum_i w_i q_i q_i^T``.
+    """Weighted quaternion mean (Markley et al. 2007): top eigenvector of ``sum_i w_i q_i q_i^T``.
 
     Invariant to the sign of each input quaternion; equals the chordal L2 mean of the rotations.
 
@@ -342,7 +353,8 @@ def quaternion_average(q: Tensor, weights: Tensor | None = None) -> Tensor:
         weights: ``(..., N)`` non-negative weights, or None for equal weights.
 
     Returns:
-        ``(..., 4)`` unit quaternion with ``w >= 0``. Differentiable where the top eigenvalue is simple.
+        ``(..., 4)`` unit quaternion with ``w >= 0``. Differentiable where the top eigenvalue is
+        simple.
     """
     check_floating("q", q)
     check_trailing("q", q, (None, 4))
@@ -390,7 +402,8 @@ def slerp(q0: Tensor, q1: Tensor, t: Tensor | float) -> Tensor:
     Args:
         q0, q1: ``(..., 4)`` quaternions ``(w, x, y, z)`` (normalized here); ``q1`` is flipped into
             ``q0``'s hemisphere, so the result is the rotation-space geodesic.
-        t: ``(...)`` or a number; 0 gives ``q0``, 1 gives ``q1`` (up to sign); constant angular speed.
+        t: ``(...)`` or a number; 0 gives ``q0``, 1 gives ``q1`` (up to sign); constant angular
+            speed.
 
     Returns:
         ``(..., 4)`` unit quaternions.
@@ -416,7 +429,7 @@ def slerp(q0: Tensor, q1: Tensor, t: Tensor | float) -> Tensor:
 
 
 def interpolate_rotations(R0: Tensor, R1: Tensor, t: Tensor | float) -> Tensor:
-    """Geodesic interpolation ``R0 exp(t log(R0^T R1))`` of ``(..., 3, 3)`` rotations; ``t: (...)``."""
+    """Geodesic interpolation ``R0 exp(t log(R0^T R1))`` of ``(..., 3, 3)`` rotations."""
     check_trailing("R0", R0, (3, 3))
     check_trailing("R1", R1, (3, 3))
     t = as_tensor("t", t, dtype=R0.dtype, device=R0.device)

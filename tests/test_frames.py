@@ -23,7 +23,9 @@ FWD = torch.tensor([0.0, 0.0, 1.0], dtype=D64)
 
 
 def rot(axis, deg) -> torch.Tensor:
-    return torch.tensor(Rotation.from_rotvec(np.asarray(axis, float) * math.radians(deg)).as_matrix(), dtype=D64)
+    return torch.tensor(
+        Rotation.from_rotvec(np.asarray(axis, float) * math.radians(deg)).as_matrix(), dtype=D64
+    )
 
 
 # Level head, body-facing rig as FRAME uses it for F: M's x axis forward, z down at the body.
@@ -31,13 +33,14 @@ R_LEVEL = torch.stack([FWD, torch.tensor([-1.0, 0, 0], dtype=D64), -UP], -1)
 
 
 def head(yaw=0.0, pitch_down=0.0, roll=0.0, pos=(0.3, 1.6, -0.2)) -> torch.Tensor:
-    """``T_world_middle`` of a head yawed about up, pitched down about the side axis, rolled about x_M."""
+    """``T_world_middle`` of yawed about up, pitched down about its side axis, rolled about x_M."""
     R = rot([0, 1, 0], yaw) @ rot([1, 0, 0], pitch_down) @ R_LEVEL @ rot([1, 0, 0], roll)
     return se3.from_Rt(R, torch.tensor(pos, dtype=D64))
 
 
 def heads(yaw, pitch_down, roll) -> torch.Tensor:
     """Vectorized :func:`head` at the origin for arrays of angles (degrees): ``(N, 4, 4)``."""
+
     def r(axis, deg):
         a = torch.as_tensor(np.radians(np.asarray(deg, float)), dtype=D64).reshape(-1, 1)
         return se3.exp_so3(a * torch.tensor(axis, dtype=D64))
@@ -47,7 +50,9 @@ def heads(yaw, pitch_down, roll) -> torch.Tensor:
 
 
 def heading(yaw_deg: float) -> torch.Tensor:
-    return torch.tensor([math.sin(math.radians(yaw_deg)), 0.0, math.cos(math.radians(yaw_deg))], dtype=D64)
+    return torch.tensor(
+        [math.sin(math.radians(yaw_deg)), 0.0, math.cos(math.radians(yaw_deg))], dtype=D64
+    )
 
 
 def reference_floor_relpose(T_world_middle: torch.Tensor, y_offset: float) -> torch.Tensor:
@@ -70,7 +75,9 @@ def poses(draw, n: int = 1) -> torch.Tensor:
     q = np.asarray(draw(st.lists(st.floats(-1, 1), min_size=4 * n, max_size=4 * n))).reshape(n, 4)
     q[np.linalg.norm(q, axis=1) < 1e-3] = [1, 0, 0, 0]
     R = torch.tensor(Rotation.from_quat(q).as_matrix(), dtype=D64)
-    t = torch.tensor(draw(st.lists(st.floats(-3, 3), min_size=3 * n, max_size=3 * n)), dtype=D64).reshape(n, 3)
+    t = torch.tensor(
+        draw(st.lists(st.floats(-3, 3), min_size=3 * n, max_size=3 * n)), dtype=D64
+    ).reshape(n, 3)
     return se3.from_Rt(R, t)
 
 
@@ -107,7 +114,9 @@ def test_middle_frame_of_identical_cameras_and_batching():
     T = head(pitch_down=30.0).expand(3, 4, 4)
     assert torch.allclose(frames.middle_frame(T, T), T, atol=1e-12)
     L = head(yaw=10.0)
-    R = se3.from_Rt(torch.tensor(Rotation.random(5, random_state=0).as_matrix()), torch.zeros(5, 3, dtype=D64))
+    R = se3.from_Rt(
+        torch.tensor(Rotation.random(5, random_state=0).as_matrix()), torch.zeros(5, 3, dtype=D64)
+    )
     assert frames.middle_frame(L, R).shape == (5, 4, 4)
 
 
@@ -183,7 +192,9 @@ def test_floor_height_and_offset():
     T_floor_middle = se3.inverse(F) @ T
     assert abs(float(T_floor_middle[1, 3]) - (1.7 - 0.75)) < 1e-12
     # batched floor heights
-    Fb = frames.floor_frame(T.expand(3, 4, 4), floor_height=torch.tensor([0.0, 0.1, -0.2], dtype=D64))
+    Fb = frames.floor_frame(
+        T.expand(3, 4, 4), floor_height=torch.tensor([0.0, 0.1, -0.2], dtype=D64)
+    )
     assert torch.allclose(Fb[:, 1, 3], torch.tensor([0.0, 0.1, -0.2], dtype=D64))
 
 
@@ -201,7 +212,9 @@ def test_up_conventions_z_up_world_and_vectors():
     # "-y": the floor frame of an upside-down world
     flip = se3.from_Rt(rot([0, 0, 1], 180.0), torch.zeros(3, dtype=D64))
     T = head(20.0, 10.0, 0.0)
-    assert torch.allclose(frames.floor_frame(flip @ T, up="-y"), flip @ frames.floor_frame(T), atol=1e-12)
+    assert torch.allclose(
+        frames.floor_frame(flip @ T, up="-y"), flip @ frames.floor_frame(T), atol=1e-12
+    )
     with pytest.raises(ValueError, match="up"):
         frames.floor_frame(T, up="w")
     with pytest.raises(ValueError, match="up"):
@@ -209,7 +222,9 @@ def test_up_conventions_z_up_world_and_vectors():
 
 
 # --------------------------------------------------------------------------- F: invariances
-@given(poses(4), st.floats(-180, 180), st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-5, 5)))
+@given(
+    poses(4), st.floats(-180, 180), st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(-5, 5))
+)
 def test_floor_frame_yaw_translation_equivariance(T, yaw, shift):
     A = yaw_move(yaw, shift)
     assert torch.allclose(frames.floor_frame(A @ T), A @ frames.floor_frame(T), atol=1e-9)
@@ -224,7 +239,10 @@ def test_floor_frame_equivariance_for_any_up(T, yaw, upv):
     if float(u.norm()) < 0.1:
         u = UP
     u = u / u.norm()
-    A = se3.from_Rt(torch.tensor(Rotation.from_rotvec(u.numpy() * math.radians(yaw)).as_matrix()), torch.zeros(3, dtype=D64))
+    A = se3.from_Rt(
+        torch.tensor(Rotation.from_rotvec(u.numpy() * math.radians(yaw)).as_matrix()),
+        torch.zeros(3, dtype=D64),
+    )
     F = frames.floor_frame(T, up=u)
     assert torch.allclose(frames.floor_frame(A @ T, up=u), A @ F, atol=1e-9)
     assert torch.allclose(F[:, :3, 1], u.expand(3, 3), atol=1e-12)
@@ -251,7 +269,11 @@ def test_floor_frame_continuous_when_looking_straight_down_or_up(yaw, roll, sign
     assert float(jumps.max()) < 60.0 * math.radians(step)  # Lipschitz, no jump
     assert torch.isfinite(z).all()
     # exact outside the cone, and the fallback at the pole
-    assert torch.allclose(z[angles * sign < 79.9], heading(yaw).expand(int((angles * sign < 79.9).sum()), 3), atol=1e-12)
+    assert torch.allclose(
+        z[angles * sign < 79.9],
+        heading(yaw).expand(int((angles * sign < 79.9).sum()), 3),
+        atol=1e-12,
+    )
 
 
 def test_floor_frame_continuous_spinning_at_the_pole():
@@ -337,7 +359,7 @@ def test_floor_frame_rejects_bad_input():
 
 # --------------------------------------------------------------------------- history alignment
 def _rig_extrinsics() -> torch.Tensor:
-    """``(2, 4, 4)`` T_device_cam: cameras 4 cm either side of M along y_M, turned +-10 deg about it."""
+    """``(2, 4, 4)`` T_device_cam: cameras 4 cm either side of M along y_M, turned +-10 deg."""
     left = se3.from_Rt(rot([0, 1, 0], 10.0), torch.tensor([0.0, 0.04, 0.0], dtype=D64))
     right = se3.from_Rt(rot([0, 1, 0], -10.0), torch.tensor([0.0, -0.04, 0.0], dtype=D64))
     return torch.stack([left, right])
@@ -350,7 +372,15 @@ def _trajectory(B: int, T: int, seed: int) -> torch.Tensor:
         yaw0 = g.uniform(-180, 180)
         out.append(
             torch.stack(
-                [head(yaw0 + 3 * s, g.uniform(-20, 60), g.uniform(-10, 10), (0.1 * s, 1.6 + g.normal() * 0.02, 0.05 * s)) for s in range(T)]
+                [
+                    head(
+                        yaw0 + 3 * s,
+                        g.uniform(-20, 60),
+                        g.uniform(-10, 10),
+                        (0.1 * s, 1.6 + g.normal() * 0.02, 0.05 * s),
+                    )
+                    for s in range(T)
+                ]
             )
         )
     return torch.stack(out)
@@ -373,13 +403,19 @@ def test_align_to_latest_floor_matches_definition():
             for v in range(V):
                 T_fc = torch.linalg.inv(F) @ T_wd[b, s] @ T_dc[v]
                 assert torch.allclose(out.T_floor_cam[b, s, v], T_fc, atol=1e-10)
-                assert torch.allclose(out.points[b, s, v], se3.transform_points(T_fc, pts[b, s, v]), atol=1e-10)
+                assert torch.allclose(
+                    out.points[b, s, v], se3.transform_points(T_fc, pts[b, s, v]), atol=1e-10
+                )
     # per-batch extrinsics give the same result
     out2 = frames.align_to_latest_floor(pts, T_wd, T_dc.expand(B, V, 4, 4), offset=-0.75)
     assert torch.allclose(out2.points, out.points, atol=1e-12)
 
 
-@given(st.floats(-180, 180), st.tuples(st.floats(-10, 10), st.floats(-10, 10), st.floats(-10, 10)), st.integers(0, 100))
+@given(
+    st.floats(-180, 180),
+    st.tuples(st.floats(-10, 10), st.floats(-10, 10), st.floats(-10, 10)),
+    st.integers(0, 100),
+)
 def test_align_history_invariant_to_world_yaw_and_translation(yaw, shift, seed):
     T_wd = _trajectory(2, 4, seed)
     pts = torch.randn(2, 4, 2, 3, 3, generator=torch.Generator().manual_seed(seed), dtype=D64)
@@ -425,12 +461,16 @@ def test_align_history_errors_and_gradients():
     with pytest.raises(ValueError, match=r"points_cam: expected shape"):
         frames.align_to_latest_floor(pts[..., :2], T_wd, T_dc)
     p = pts[:, :, :, :2].clone().requires_grad_()
-    assert gradcheck(lambda p: frames.align_to_latest_floor(p, T_wd, T_dc, check=False).points, (p,))
+    assert gradcheck(
+        lambda p: frames.align_to_latest_floor(p, T_wd, T_dc, check=False).points, (p,)
+    )
     v = torch.randn(3, 3, dtype=D64, requires_grad=True)
     t = torch.randn(3, 3, dtype=D64)
 
     def f(v):
-        return frames.align_to_latest_floor(pts, se3.from_Rt(se3.exp_so3(v), t)[None], T_dc, check=False).points
+        return frames.align_to_latest_floor(
+            pts, se3.from_Rt(se3.exp_so3(v), t)[None], T_dc, check=False
+        ).points
 
     assert gradcheck(f, (v,))
 
@@ -438,7 +478,10 @@ def test_align_history_errors_and_gradients():
 # --------------------------------------------------------------------------- EgoRig
 def _rig(**kw) -> frames.EgoRig:
     T_dc = _rig_extrinsics()
-    cams = (Pinhole(200.0, 200.0, 128.0, 128.0, width=256, height=256), Pinhole(210.0, 205.0, 127.0, 129.0, width=256, height=256))
+    cams = (
+        Pinhole(200.0, 200.0, 128.0, 128.0, width=256, height=256),
+        Pinhole(210.0, 205.0, 127.0, 129.0, width=256, height=256),
+    )
     return frames.EgoRig(T_dc[0], T_dc[1], cams, **kw)
 
 
@@ -490,7 +533,9 @@ def test_egorig_dict_round_trip():
     assert torch.allclose(back.T_device_left, rig.T_device_left)
     assert torch.allclose(back.T_device_right, rig.T_device_right)
     assert back.up == rig.up and back.floor_height == 0.1 and back.offset == -0.5
-    assert back.cameras is not None and torch.allclose(back.cameras[1].fx, rig.cameras[1].fx.double())
+    assert back.cameras is not None and torch.allclose(
+        back.cameras[1].fx, rig.cameras[1].fx.double()
+    )
     T_wd = _trajectory(1, 1, 3)[0, 0]
     assert torch.allclose(back.T_world_floor(T_wd), rig.T_world_floor(T_wd), atol=1e-12)
     plain = frames.EgoRig.from_dict(frames.EgoRig(rig.T_device_left, rig.T_device_right).to_dict())
@@ -508,14 +553,23 @@ def test_egorig_from_frame_dataset(tmp_path):
             rotations=T_dc[i, :3, :3].numpy().astype(np.float32),
             translations=T_dc[i, :3, 3].numpy().astype(np.float32),
         )
-        K = [[300.0 / 640, 0.0, 320.0 / 640], [0.0, 300.0 / 480, 240.0 / 480], [0.0, 0.0, 1.0]]  # normalized
-        (seq / "meta" / "intrinsics" / f"egocam_{side}.json").write_text(json.dumps({"K": K, "d": [0.01, -0.002, 0.0, 0.0]}))
+        K = [
+            [300.0 / 640, 0.0, 320.0 / 640],
+            [0.0, 300.0 / 480, 240.0 / 480],
+            [0.0, 0.0, 1.0],
+        ]  # normalized
+        (seq / "meta" / "intrinsics" / f"egocam_{side}.json").write_text(
+            json.dumps({"K": K, "d": [0.01, -0.002, 0.0, 0.0]})
+        )
     rig = frames.EgoRig.from_frame_dataset(seq, dtype=D64)
     assert rig.cameras is None
     assert torch.allclose(rig.T_device_left, T_dc[0], atol=1e-6)
     rig = frames.EgoRig.from_frame_dataset(seq, image_size=(640, 480), dtype=D64, offset=-0.75)
     assert isinstance(rig.cameras[0], KannalaBrandt)
-    assert abs(float(rig.cameras[0].fx) - 300.0) < 1e-9 and abs(float(rig.cameras[0].cy) - 240.0) < 1e-9
+    assert (
+        abs(float(rig.cameras[0].fx) - 300.0) < 1e-9
+        and abs(float(rig.cameras[0].cy) - 240.0) < 1e-9
+    )
     assert rig.offset == -0.75
     (seq / "meta" / "transforms" / "egocam_right_to_egocam_middle.npz").unlink()
     with pytest.raises(FileNotFoundError, match="egocam_right_to_egocam_middle.npz"):

@@ -45,7 +45,9 @@ def rotations(draw, n: int = 1, angle=angles) -> torch.Tensor:
 @st.composite
 def transforms(draw, n: int = 1) -> torch.Tensor:
     R = draw(rotations(n))
-    t = torch.tensor(draw(st.lists(st.floats(-5, 5), min_size=3 * n, max_size=3 * n)), dtype=D64).reshape(n, 3)
+    t = torch.tensor(
+        draw(st.lists(st.floats(-5, 5), min_size=3 * n, max_size=3 * n)), dtype=D64
+    ).reshape(n, 3)
     return se3.from_Rt(R, t)
 
 
@@ -73,14 +75,19 @@ def test_transform_associativity(T, seed):
     lhs = se3.transform_points(se3.compose(A, B, C), p)
     rhs = se3.transform_points(A, se3.transform_points(B, se3.transform_points(C, p)))
     assert torch.allclose(lhs, rhs, atol=1e-10)
-    assert torch.allclose(se3.compose(se3.compose(A, B), C), se3.compose(A, se3.compose(B, C)), atol=1e-12)
+    assert torch.allclose(
+        se3.compose(se3.compose(A, B), C), se3.compose(A, se3.compose(B, C)), atol=1e-12
+    )
     # directions ignore translation
     d = se3.transform_directions(A, p)
     assert torch.allclose(d, se3.transform_points(A, p) - A[:3, 3], atol=1e-10)
 
 
 def test_transform_points_broadcasts_and_matches_homogeneous():
-    T = se3.from_Rt(torch.tensor(Rotation.random(6, random_state=1).as_matrix()).reshape(2, 3, 3, 3), torch.randn(2, 3, 3, dtype=D64))
+    T = se3.from_Rt(
+        torch.tensor(Rotation.random(6, random_state=1).as_matrix()).reshape(2, 3, 3, 3),
+        torch.randn(2, 3, 3, dtype=D64),
+    )
     p = torch.randn(2, 3, 5, 3, dtype=D64)
     out = se3.transform_points(T, p)
     homo = torch.cat([p, torch.ones_like(p[..., :1])], -1) @ T.transpose(-1, -2)
@@ -103,7 +110,9 @@ def test_from_to_Rt_roundtrip_and_broadcast():
 
 
 def test_is_rigid_and_check_rigid():
-    T = se3.from_Rt(torch.tensor(Rotation.random(5, random_state=3).as_matrix()), torch.randn(5, 3, dtype=D64))
+    T = se3.from_Rt(
+        torch.tensor(Rotation.random(5, random_state=3).as_matrix()), torch.randn(5, 3, dtype=D64)
+    )
     assert se3.is_rigid(T).all()
     bad = T.clone()
     bad[1, :3, :3] *= 1.1  # scaled
@@ -143,7 +152,9 @@ def test_project_to_so3_is_nearest_rotation(R, seed):
 
 
 def test_project_to_so3_reflection_input():
-    M = torch.diag(torch.tensor([1.0, 1.0, -1.0], dtype=D64)) @ torch.tensor(Rotation.random(random_state=4).as_matrix())
+    M = torch.diag(torch.tensor([1.0, 1.0, -1.0], dtype=D64)) @ torch.tensor(
+        Rotation.random(random_state=4).as_matrix()
+    )
     P = se3.project_to_so3(M)
     assert torch.linalg.det(P) > 0.999
 
@@ -172,7 +183,11 @@ def test_axis_angle_matches_scipy_and_round_trips(v):
     assert torch.allclose(se3.exp_so3(back), R, atol=1e-12)
     if float(vt.norm()) < math.pi - 1e-3:
         assert torch.allclose(back, vt, atol=1e-12)
-    assert torch.allclose(se3.log_so3(R).norm(), torch.tensor(min(float(np.linalg.norm(v)), math.pi), dtype=D64), atol=1e-9)
+    assert torch.allclose(
+        se3.log_so3(R).norm(),
+        torch.tensor(min(float(np.linalg.norm(v)), math.pi), dtype=D64),
+        atol=1e-9,
+    )
 
 
 @given(rotvecs())
@@ -201,7 +216,9 @@ def test_conversions_nan_free_gradients_at_identity_and_pi(dtype, angle):
     Rd = R.detach().clone().requires_grad_()
     for f in (se3.log_so3, se3.matrix_to_quaternion):
         out = f(Rd)
-        (g,) = torch.autograd.grad((out * torch.arange(1, out.shape[-1] + 1, dtype=dtype)).sum(), Rd)
+        (g,) = torch.autograd.grad(
+            (out * torch.arange(1, out.shape[-1] + 1, dtype=dtype)).sum(), Rd
+        )
         assert torch.isfinite(out).all() and torch.isfinite(g).all()
     q = se3.matrix_to_quaternion(R.detach()).requires_grad_()
     (g,) = torch.autograd.grad(se3.quaternion_to_matrix(q).sum(), q)
@@ -216,7 +233,9 @@ def test_conversions_nan_free_gradients_at_identity_and_pi(dtype, angle):
 @given(rotations(2))
 def test_geodesic_angle_matches_scipy(R):
     ang = se3.geodesic_angle(R[0], R[1])
-    ref = (Rotation.from_matrix(R[0].numpy()).inv() * Rotation.from_matrix(R[1].numpy())).magnitude()
+    ref = (
+        Rotation.from_matrix(R[0].numpy()).inv() * Rotation.from_matrix(R[1].numpy())
+    ).magnitude()
     assert abs(float(ang) - ref) < 1e-9
     assert abs(float(se3.geodesic_angle(R[1], R[0])) - ref) < 1e-9
     assert float(se3.geodesic_angle(R[0], R[0])) < 1e-12
@@ -225,7 +244,9 @@ def test_geodesic_angle_matches_scipy(R):
 @pytest.mark.parametrize("angle", [1e-7, 1e-3, 1.0, math.pi - 1e-7])
 def test_geodesic_angle_accuracy_near_0_and_pi(angle):
     R = torch.tensor(Rotation.from_rotvec([0.0, angle, 0.0]).as_matrix())
-    assert abs(float(se3.geodesic_angle(torch.eye(3, dtype=D64), R)) - angle) < 1e-14 + 1e-12 * angle
+    assert (
+        abs(float(se3.geodesic_angle(torch.eye(3, dtype=D64), R)) - angle) < 1e-14 + 1e-12 * angle
+    )
 
 
 def test_hat_is_cross_product():
@@ -245,14 +266,20 @@ def test_quaternion_average_matches_scipy_mean(R, w):
     assert torch.allclose(se3.rotation_average(R, wt), torch.tensor(ref), atol=1e-8)
 
 
-@given(rotations(6, angle=st.floats(0.0, 1.2)), rotations(1), st.lists(st.booleans(), min_size=6, max_size=6))
+@given(
+    rotations(6, angle=st.floats(0.0, 1.2)),
+    rotations(1),
+    st.lists(st.booleans(), min_size=6, max_size=6),
+)
 def test_average_invariances(R, A, flips):
     A = A[0]
     q = se3.matrix_to_quaternion(R)
     mean = se3.quaternion_to_matrix(se3.quaternion_average(q))
     # sign flips of the inputs do not matter
     sign = torch.tensor([-1.0 if f else 1.0 for f in flips], dtype=D64)[:, None]
-    assert torch.allclose(se3.quaternion_to_matrix(se3.quaternion_average(q * sign)), mean, atol=1e-9)
+    assert torch.allclose(
+        se3.quaternion_to_matrix(se3.quaternion_average(q * sign)), mean, atol=1e-9
+    )
     # left/right multiplication moves the mean the same way
     qa = se3.matrix_to_quaternion(A @ R)
     assert torch.allclose(se3.quaternion_to_matrix(se3.quaternion_average(qa)), A @ mean, atol=1e-8)
@@ -262,7 +289,9 @@ def test_average_invariances(R, A, flips):
     w = torch.tensor([1.0, 2.0, 0.5, 1.0, 0.0, 3.0], dtype=D64)
     assert torch.allclose(se3.rotation_average(R, 7 * w), se3.rotation_average(R, w), atol=1e-10)
     keep = [0, 1, 2, 3, 5]
-    assert torch.allclose(se3.rotation_average(R, w), se3.rotation_average(R[keep], w[keep]), atol=1e-10)
+    assert torch.allclose(
+        se3.rotation_average(R, w), se3.rotation_average(R[keep], w[keep]), atol=1e-10
+    )
 
 
 @given(rotations(6, angle=st.floats(0.0, 1.0)))
@@ -271,14 +300,20 @@ def test_geodesic_refinement_reaches_karcher_mean(R):
     residual = se3.log_so3(mean.transpose(-1, -2) @ R).mean(0)
     assert float(residual.norm()) < 1e-10  # first-order condition of the geodesic L2 mean
     chordal = se3.rotation_average(R)
-    assert float(se3.log_so3(chordal.transpose(-1, -2) @ R).mean(0).norm()) >= float(residual.norm())
+    assert float(se3.log_so3(chordal.transpose(-1, -2) @ R).mean(0).norm()) >= float(
+        residual.norm()
+    )
 
 
 def test_average_of_identical_and_two_rotations():
     R = torch.tensor(Rotation.random(random_state=7).as_matrix())
     same = R.expand(4, 3, 3)
     assert torch.allclose(se3.rotation_average(same), R, atol=1e-12)
-    assert torch.allclose(se3.quaternion_to_matrix(se3.quaternion_average(se3.matrix_to_quaternion(same))), R, atol=1e-12)
+    assert torch.allclose(
+        se3.quaternion_to_matrix(se3.quaternion_average(se3.matrix_to_quaternion(same))),
+        R,
+        atol=1e-12,
+    )
     two = torch.tensor(Rotation.random(2, random_state=8).as_matrix())
     mid = se3.interpolate_rotations(two[0], two[1], 0.5)
     assert torch.allclose(se3.rotation_average(two), mid, atol=1e-10)
@@ -292,7 +327,9 @@ def test_slerp_matches_scipy_and_endpoints(R, t, flip):
         q1 = -q1  # the shorter arc does not depend on the sign
     out = se3.slerp(q0, q1, t)
     ref = Slerp([0.0, 1.0], Rotation.from_matrix(R.numpy()))([t]).as_matrix()[0]
-    if float(se3.geodesic_angle(R[0], R[1])) < math.pi - 1e-6:  # scipy and we agree off the cut locus
+    if (
+        float(se3.geodesic_angle(R[0], R[1])) < math.pi - 1e-6
+    ):  # scipy and we agree off the cut locus
         assert torch.allclose(se3.quaternion_to_matrix(out), torch.tensor(ref), atol=1e-9)
     assert torch.allclose(se3.quaternion_to_matrix(se3.slerp(q0, q1, 0.0)), R[0], atol=1e-12)
     assert torch.allclose(se3.quaternion_to_matrix(se3.slerp(q0, q1, 1.0)), R[1], atol=1e-12)
@@ -324,7 +361,9 @@ def test_interpolate_transforms(T, t):
     assert se3.is_rigid(Tt, atol=1e-9)
     assert torch.allclose(Tt[:3, 3], (1 - t) * T0[:3, 3] + t * T1[:3, 3], atol=1e-12)
     # equivariance: interpolating A T0, A T1 rotates the rotation part by A
-    A = se3.from_Rt(torch.tensor(Rotation.random(random_state=9).as_matrix()), torch.zeros(3, dtype=D64))
+    A = se3.from_Rt(
+        torch.tensor(Rotation.random(random_state=9).as_matrix()), torch.zeros(3, dtype=D64)
+    )
     left = se3.interpolate_transforms(A @ T0, A @ T1, t)
     assert not unique or torch.allclose(left[:3, :3], A[:3, :3] @ Tt[:3, :3], atol=1e-9)
 
@@ -349,24 +388,41 @@ def test_gradcheck_float64():
     assert gradcheck(se3.quaternion_to_matrix, (q,))
     q0 = se3.matrix_to_quaternion(R.detach())
     t = torch.rand(4, generator=g, dtype=D64, requires_grad=True)
-    assert gradcheck(lambda a, b, t: se3.slerp(a, b, t), (q0.clone().requires_grad_(), q0.flip(0).clone().requires_grad_(), t))
+    assert gradcheck(
+        lambda a, b, t: se3.slerp(a, b, t),
+        (q0.clone().requires_grad_(), q0.flip(0).clone().requires_grad_(), t),
+    )
     # near-identical quaternions: the small-angle branch
     q1 = se3.matrix_to_quaternion(se3.exp_so3(v.detach() + 1e-5)).requires_grad_()
     assert gradcheck(lambda b: se3.slerp(q0, b, 0.3), (q1,))
-    assert gradcheck(lambda a, b: se3.geodesic_angle(se3.exp_so3(a), se3.exp_so3(b)), (v, v.detach().flip(0).clone().requires_grad_()))
-    qs = se3.matrix_to_quaternion(se3.exp_so3(0.5 * torch.randn(6, 3, generator=g, dtype=D64))).requires_grad_()
+    assert gradcheck(
+        lambda a, b: se3.geodesic_angle(se3.exp_so3(a), se3.exp_so3(b)),
+        (v, v.detach().flip(0).clone().requires_grad_()),
+    )
+    qs = se3.matrix_to_quaternion(
+        se3.exp_so3(0.5 * torch.randn(6, 3, generator=g, dtype=D64))
+    ).requires_grad_()
     w = torch.rand(6, generator=g, dtype=D64).add(0.5).requires_grad_()
     assert gradcheck(se3.quaternion_average, (qs, w))
     Rs = se3.exp_so3(0.5 * torch.randn(6, 3, generator=g, dtype=D64)).requires_grad_()
     assert gradcheck(lambda R, w: se3.rotation_average(R, w), (Rs, w))
     assert gradcheck(lambda R: se3.rotation_average(R, geodesic_iters=2), (Rs,))
     T0, T1 = pose(v.detach(), tr.detach()), pose(v.detach().flip(0), tr.detach().flip(0))
-    assert gradcheck(lambda a, b, t: se3.interpolate_transforms(a, b, t), (T0.requires_grad_(), T1.requires_grad_(), t))
+    assert gradcheck(
+        lambda a, b, t: se3.interpolate_transforms(a, b, t),
+        (T0.requires_grad_(), T1.requires_grad_(), t),
+    )
 
 
 def test_float32_and_dtype_preserved():
     R = torch.tensor(Rotation.random(3, random_state=12).as_matrix(), dtype=torch.float32)
     T = se3.from_Rt(R, torch.ones(3, 3))
-    for out in (se3.inverse(T), se3.project_to_so3(R), se3.rotation_average(R), se3.log_so3(R), se3.matrix_to_quaternion(R)):
+    for out in (
+        se3.inverse(T),
+        se3.project_to_so3(R),
+        se3.rotation_average(R),
+        se3.log_so3(R),
+        se3.matrix_to_quaternion(R),
+    ):
         assert out.dtype == torch.float32
     assert torch.allclose(se3.compose(T, se3.inverse(T)), torch.eye(4).expand(3, 4, 4), atol=1e-5)
