@@ -277,3 +277,15 @@ def test_decode_jpeg_matches_pil(handmade):
     p = layout.frame_path(layout.action_dir(root, seq, act), "left", 0)
     with Image.open(p) as im:
         np.testing.assert_array_equal(decode_jpeg(p, "pil"), np.asarray(im.convert("RGB")))
+
+
+def test_image_cache_gives_same_images_and_stays_bounded(toy):
+    root, _ = toy
+    plain = FrameDataset(root, window=3, images=True, decoder="pil")
+    cached = FrameDataset(root, window=3, images=True, decoder="pil", image_cache_mb=0.05)
+    for i in (0, 1, 2, 1, 0, len(plain) - 1):
+        torch.testing.assert_close(cached[i]["images"], plain[i]["images"], rtol=0, atol=0)
+    r = cached.reader
+    assert 0 < r._image_bytes <= r.image_cache_bytes and len(r._images) == r._image_bytes // (
+        64 * 48 * 3
+    )

@@ -73,6 +73,8 @@ class FrameDataset(Dataset):
         calib_size: ``(W, H)`` of the stored images, used only when neither the intrinsics JSON
             nor a JPEG tells it.
         cache_size: actions whose arrays stay cached per worker (LRU).
+        image_cache_mb: budget per worker for decoded frames (LRU), so that overlapping windows
+            decode each JPEG once; 0 (default) decodes every time.
         decoder: JPEG decoder, ``"auto"``, ``"pil"`` or ``"torchvision"``.
 
     Item (a dict):
@@ -103,6 +105,7 @@ class FrameDataset(Dataset):
         joint_names: Sequence[str] | None = None,
         calib_size: tuple[int, int] | None = None,
         cache_size: int = 64,
+        image_cache_mb: float = 0.0,
         decoder: Decoder = "auto",
         cameras: bool = True,
     ) -> None:
@@ -119,7 +122,13 @@ class FrameDataset(Dataset):
             raise ValueError(
                 f"views: expected a non-empty subset of {layout.VIEWS}, got {tuple(views)}"
             )
-        self.reader = FrameReader(root, self.views, image_size=calib_size, cache_size=cache_size)
+        self.reader = FrameReader(
+            root,
+            self.views,
+            image_size=calib_size,
+            cache_size=cache_size,
+            image_cache_mb=image_cache_mb,
+        )
         self.joints, self.joint_names = joints, joint_names
         self.images, self.image_size, self.transform = images, image_size, transform
         self.dtype, self.decoder, self.with_cameras = dtype, decoder, cameras

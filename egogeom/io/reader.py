@@ -200,7 +200,7 @@ def decode_jpeg(path: Path, decoder: Decoder = "auto") -> np.ndarray:
             return img.permute(1, 2, 0).numpy()
         Image = pil_or_error()
         with Image.open(path) as im:
-            return np.asarray(im.convert("RGB"))
+            return np.array(im if im.mode == "RGB" else im.convert("RGB"))
     except (OSError, RuntimeError, SyntaxError, ValueError) as err:
         raise DatasetError(path, f"corrupt or unreadable JPEG ({err})") from err
 
@@ -543,6 +543,7 @@ class FrameReader:
         views: Sequence[str] = layout.VIEWS,
         image_size: tuple[int, int] | None = None,
         cache_size: int = 32,
+        image_cache_mb: float = 0.0,
     ) -> None:
         self.root = Path(root)
         if not self.root.is_dir():
@@ -554,10 +555,15 @@ class FrameReader:
         self.cache_size = cache_size
         self._meta: dict[str, SequenceMeta] = {}
         self._actions: OrderedDict[tuple[str, str], ActionArrays] = OrderedDict()
+        # decoded frames, LRU within a byte budget: overlapping windows decode each JPEG once
+        self.image_cache_bytes = int(max(0.0, image_cache_mb) * 2**20)
+        self._images: OrderedDict[tuple[str, str, str, int], np.ndarray] = OrderedDict()
+        self._image_bytes = 0
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_meta"], state["_actions"] = {}, OrderedDict()
+        state["_images"], state["_image_bytes"] = OrderedDict(), 0
         return state
 
     def sequences(self) -> list[str]:
@@ -591,13 +597,30 @@ class FrameReader:
     def frame_path(self, sequence: str, action: str, view: str, frame: int) -> Path:
         return layout.frame_path(layout.action_dir(self.root, sequence, action), view, frame)
 
+    def _image(
+        self, sequence: str, action: str, view: str, frame: int, decoder: Decoder
+    ) -> np.ndarray:
+        key = (sequence, action, view, frame)
+        hit = self._images.get(key)
+        if hit is not None:
+            self._images.move_to_end(key)
+            return hit
+        img = decode_jpeg(self.frame_path(sequence, action, view, frame), decoder)
+        if img.nbytes <= self.image_cache_bytes:
+            img.setflags(write=False)  # shared by later windows
+            self._images[key] = img
+            self._image_bytes += img.nbytes
+            while self._image_bytes > self.image_cache_bytes:
+                _, old = self._images.popitem(last=False)
+                self._image_bytes -= old.nbytes
+        return img
+
     def images(
         self, sequence: str, action: str, frames: Sequence[int], decoder: Decoder = "auto"
     ) -> np.ndarray:
-        """``(T, V, H, W, 3)`` uint8 frames of the reader's views."""
+        """``(T, V, H, W, 3)`` uint8 frames of the reader's views (through the image cache)."""
         out = [
-            [decode_jpeg(self.frame_path(sequence, action, v, int(f)), decoder) for v in self.views]
-            for f in frames
+            [self._image(sequence, action, v, int(f), decoder) for v in self.views] for f in frames
         ]
         try:
             return np.stack([np.stack(row) for row in out])
