@@ -574,3 +574,36 @@ def test_egorig_from_frame_dataset(tmp_path):
     (seq / "meta" / "transforms" / "egocam_right_to_egocam_middle.npz").unlink()
     with pytest.raises(FileNotFoundError, match="egocam_right_to_egocam_middle.npz"):
         frames.EgoRig.from_frame_dataset(seq)
+
+
+def test_worked_example_in_docs():
+    # docs/frames.md, "Worked example": keep the printed numbers true.
+    T_wd = se3.from_Rt(
+        rot([0, 1, 0], 30.0) @ rot([1, 0, 0], 25.0) @ R_LEVEL,
+        torch.tensor([1.0, 1.6, 2.0], dtype=D64),
+    )
+    left = se3.from_Rt(rot([1, 0, 0], 15.0), torch.tensor([0.0, -0.04, 0.0], dtype=D64))
+    right = se3.from_Rt(rot([1, 0, 0], -15.0), torch.tensor([0.0, 0.04, 0.0], dtype=D64))
+    rig = frames.EgoRig(left, right)
+    F = rig.T_world_floor(T_wd)
+    expected_F = [
+        [0.8660, 0.0, 0.5, 1.0],
+        [0.0, 1.0, 0.0, 0.0],
+        [-0.5, 0.0, 0.8660, 2.0],
+        [0, 0, 0, 1],
+    ]
+    assert torch.allclose(F, torch.tensor(expected_F, dtype=D64), atol=1e-4)
+    assert torch.allclose(
+        rig.T_world_middle(T_wd)[:3, 0],
+        torch.tensor([0.4532, -0.4226, 0.7849], dtype=D64),
+        atol=1e-4,
+    )
+    p = torch.tensor([[0.0, 0.0, 1.0]], dtype=D64)
+    got = se3.transform_points(rig.T_floor_camera(T_wd)[0], p)
+    assert torch.allclose(got, torch.tensor([[0.2988, 0.7246, -0.4082]], dtype=D64), atol=1e-4)
+    shifted = frames.EgoRig(left, right, offset=-0.75).T_floor_camera(T_wd)[0]
+    assert torch.allclose(
+        se3.transform_points(shifted, p),
+        torch.tensor([[0.2988, -0.0254, -0.4082]], dtype=D64),
+        atol=1e-4,
+    )
