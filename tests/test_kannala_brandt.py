@@ -248,6 +248,36 @@ def test_gradcheck_unproject_and_depth():
     )
 
 
+def test_safeguard_bisects_when_newton_leaves_the_bracket():
+    from egogeom.cameras.kannala_brandt import _coefs, _newton_safe
+
+    k = torch.tensor([[-0.05, 0.0, 0.0, 0.0]], dtype=F64)
+    root = math.sqrt(1 / 0.15)  # d'(root) = 0: a Newton step from there is 0/0 or inf
+    ks = _coefs(k)
+    dks = tuple(c * (2 * i + 3) for i, c in enumerate(ks))
+    th = torch.tensor([[root, 0.2]], dtype=F64)
+    lo = torch.tensor([[0.0, 0.1]], dtype=F64)
+    hi = torch.tensor([[root, 0.3]], dtype=F64)
+    td = kb_distort(torch.tensor([[1.0, 0.25]], dtype=F64), k)
+    new, lo2, hi2 = _newton_safe(th, lo, hi, -td, ks, dks)
+    assert torch.isfinite(new).all()
+    assert new[0, 0].item() == pytest.approx(root / 2)  # bisection of the updated bracket [0, root]
+    assert lo2[0, 0] <= 1.0 <= hi2[0, 0]
+    assert abs(new[0, 1].item() - 0.25) < 1e-2  # an ordinary Newton step
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, F64])
+def test_more_newton_steps_do_not_change_the_result(dtype):
+    from egogeom.cameras.kannala_brandt import kb_unproject
+
+    cam = random_cam([-0.05, 0.0, 0.0, 0.0], dtype)
+    uv = cam.project(rays_at(torch.linspace(0, 0.98 * cam.theta_max.item(), 200), 0.4).to(dtype))[0]
+    args = (cam.fx, cam.fy, cam.cx, cam.cy, cam.skew, cam.k, cam.theta_max, cam.d_max, cam._table)
+    r_default, _ = cam.unproject(uv)
+    r_many, _ = kb_unproject(uv, *args, newton_steps=12)
+    assert angle(r_default, r_many).max() < (1e-12 if dtype == F64 else 2e-5)
+
+
 def test_implicit_gradient_matches_inverse_derivative():
     cam = lens()
     k = torch.tensor(LENS_K, dtype=F64)

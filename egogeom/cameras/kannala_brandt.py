@@ -39,9 +39,6 @@ __all__ = [
     "kb_project", "kb_unproject",
 ]  # fmt: skip
 
-# Points with r^2 <= _AXIS_T2 * z^2 (angle below ~1e-3 rad) use a series for theta / r: exact
-# values and correct gradients on the optical axis, where atan2(r, z) / r is 0 / 0.
-_AXIS_T2 = 1e-6
 # Samples of d'(theta) on (0, pi] to find its first root, then bisection steps to refine it.
 _ROOT_SAMPLES = 2048
 _ROOT_BISECTIONS = 40
@@ -49,7 +46,7 @@ _ROOT_BISECTIONS = 40
 _TABLE_SIZE = 1024
 _TABLE_BISECTIONS = 56
 # Newton steps after the seed (the final differentiable step comes on top).
-_NEWTON_STEPS = {torch.float16: 2, torch.bfloat16: 2, torch.float32: 2, torch.float64: 4}
+_NEWTON_STEPS = {torch.float16: 1, torch.bfloat16: 1, torch.float32: 1, torch.float64: 2}
 
 
 # ---------------------------------------------------------------------------------- functional core
@@ -101,20 +98,23 @@ def kb_theta_max(k: Tensor, theta_limit: Tensor | float = math.pi) -> Tensor:
 
 
 def kb_inverse_table(k: Tensor, theta_max: Tensor, size: int = _TABLE_SIZE) -> tuple[Tensor, Tensor]:
-    """Inverse of ``d`` on ``size`` uniform nodes of ``theta_d`` in ``[0, d(theta_max)]``.
+    """Inverse of ``d`` on ``size`` uniform nodes of ``w = sqrt(1 - theta_d / d_max)`` in [0, 1].
 
-    ``d`` is increasing on ``[0, theta_max]``, so consecutive nodes bracket every root: the
-    solver starts from the linear interpolation inside that bracket. Float64 bisection, no
+    ``d`` is increasing on ``[0, theta_max]``, so consecutive nodes bracket every root; ``theta(w)``
+    is smooth even where ``d'(theta_max) = 0`` (``theta_d`` has a square-root singularity there),
+    so linear interpolation in ``w`` is an accurate seed everywhere. Float64 bisection, no
     gradient, sync-free.
 
     Returns:
-        d_max ``(*batch,)`` and table ``(*batch, size)`` (theta at each node), in ``k``'s dtype.
+        d_max ``(*batch,)`` and table ``(*batch, size)`` (theta at node ``i``, ``w = i / (size - 1)``),
+        in ``k``'s dtype.
     """
     with torch.no_grad():
         k64 = k.detach().to(torch.float64)
         tmax = theta_max.detach().to(torch.float64)[..., None]
         dmax = kb_distort(tmax, k64)
-        target = dmax * torch.linspace(0.0, 1.0, size, dtype=torch.float64, device=k.device)
+        w = torch.linspace(0.0, 1.0, size, dtype=torch.float64, device=k.device)
+        target = dmax * (1 - w * w)
         lo = torch.zeros_like(target)
         hi = tmax.expand_as(target)
         for _ in range(_TABLE_BISECTIONS):
@@ -123,9 +123,23 @@ def kb_inverse_table(k: Tensor, theta_max: Tensor, size: int = _TABLE_SIZE) -> t
             hi = torch.where(above, mid, hi)
             lo = torch.where(above, lo, mid)
         table = 0.5 * (lo + hi)
-        table[..., 0] = 0.0
-        table[..., -1] = tmax[..., 0]
+        table[..., 0] = tmax[..., 0]
+        table[..., -1] = 0.0
         return dmax[..., 0].to(k.dtype), table.to(k.dtype)
+
+
+def _coefs(k: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """``(*batch, 4)`` -> four ``(*batch, 1)`` tensors that broadcast against ``(..., N)``."""
+    k1, k2, k3, k4 = k[..., None, :].unbind(-1)
+    return k1, k2, k3, k4
+
+
+def _poly(t2: Tensor, k1: Tensor, k2: Tensor, k3: Tensor, k4: Tensor) -> Tensor:
+    """``1 + k1 t2 + k2 t2^2 + k3 t2^3 + k4 t2^4`` by fused Horner steps."""
+    p = torch.addcmul(k3, t2, k4)
+    p = torch.addcmul(k2, t2, p)
+    p = torch.addcmul(k1, t2, p)
+    return torch.addcmul(torch.ones_like(k1), t2, p)
 
 
 def kb_project(
@@ -133,34 +147,46 @@ def kb_project(
 ) -> tuple[Tensor, Tensor]:
     """Kannala-Brandt projection kernel.
 
+    ``theta / r`` is evaluated at ``r_c^2 = r^2 + eps^2 z^2 + tiny`` (``eps`` the dtype's epsilon):
+    it is an even, smooth function of ``r``, so the shift changes values by a relative ``eps^2 / 3``
+    (below rounding) while keeping ``atan2(r_c, z) / r_c`` and its gradient finite on the optical
+    axis, where the gradient keeps its true value ``f / z`` (no series branch, no ``where``).
+
     Args:
         points: ``(..., N, 3)``; fx, fy, cx, cy, skew, theta_max: ``(*batch,)``; k: ``(*batch, 4)``.
 
     Returns:
         uv ``(..., N, 2)`` (zeros where invalid), valid ``(..., N)``.
     """
+    info = torch.finfo(points.dtype)
     x, y, z = points.unbind(-1)
-    r2 = x * x + y * y
-    zz = z * z
-    axis = (r2 <= _AXIS_T2 * zz) & (z > 0)
-    # Double-where: the unused branch never sees a 0 / 0 or sqrt(0), so gradients stay finite.
-    r = torch.sqrt(torch.where(axis | (r2 == 0), torch.ones_like(r2), r2))
-    s_far = torch.atan2(r, z) / r
-    zs = torch.where(axis, z, torch.ones_like(z))
-    t2 = r2 / (zs * zs)
-    s_axis = (1 - t2 * (1 / 3 - t2 * 0.2)) / zs  # atan(t) / t series, t = r / z
-    s = torch.where(axis, s_axis, s_far)  # theta / r
-    th2 = s * s * r2  # theta^2
-    k1, k2, k3, k4 = (c[..., None] for c in k.unbind(-1))
-    scale = s * (1 + th2 * (k1 + th2 * (k2 + th2 * (k3 + th2 * k4))))  # d / r
-    mx = scale * x
-    my = scale * y
-    u = fx[..., None] * mx + skew[..., None] * my + cx[..., None]
-    v = fy[..., None] * my + cy[..., None]
-    tm = theta_max[..., None]
-    valid = (th2 <= tm * tm) & ((r2 > 0) | (z > 0))
-    uv = torch.stack([u, v], -1)
-    return torch.where(valid[..., None], uv, torch.zeros_like(uv)), valid
+    r2 = torch.addcmul(x * x, y, y)
+    rc2 = torch.addcmul(r2, z, z, value=info.eps * info.eps).add_(info.tiny)
+    r = torch.sqrt(rc2)
+    theta = torch.atan2(r, z)
+    s = theta / r  # theta / r, smooth through r = 0
+    k1, k2, k3, k4 = _coefs(k)
+    scale = s * _poly(theta * theta, k1, k2, k3, k4)  # d / r
+    valid = (theta <= theta_max[..., None]) & (torch.maximum(r2, z) > 0)  # not on the axis behind / at 0
+    f2 = torch.stack([fx, fy], -1)[..., None, :]
+    c2 = torch.stack([cx, cy], -1)[..., None, :]
+    m = points[..., :2] * scale[..., None]
+    uv = torch.addcmul(c2, m, f2)
+    uv[..., 0].addcmul_(m[..., 1], skew[..., None])  # skew: u += K[0, 1] my
+    return torch.where(valid[..., None], uv, 0.0), valid
+
+
+def _newton_safe(th: Tensor, lo: Tensor, hi: Tensor, neg_td: Tensor, ks: tuple[Tensor, ...], dks: tuple[Tensor, ...]):  # type: ignore[no-untyped-def]
+    """One safeguarded Newton step on ``d(theta) - theta_d``: bisect when it leaves ``[lo, hi]``."""
+    t2 = th * th
+    f = torch.addcmul(neg_td, th, _poly(t2, *ks))
+    dp = _poly(t2, *dks)
+    above = f > 0
+    hi = torch.where(above, th, hi)
+    lo = torch.where(above, lo, th)
+    new = torch.addcdiv(th, f, dp, value=-1.0)
+    inside = (new >= lo) & (new <= hi)  # False for NaN/inf from d' = 0
+    return torch.where(inside, new, 0.5 * (lo + hi)), lo, hi
 
 
 def kb_unproject(
@@ -180,60 +206,54 @@ def kb_unproject(
 
     Args:
         uv: ``(..., N, 2)``; fx, fy, cx, cy, skew, theta_max, d_max: ``(*batch,)``; k: ``(*batch, 4)``;
-        table: ``(*batch, T)`` inverse table (:func:`kb_inverse_table`); newton_steps: solver steps (default by dtype).
+        table: ``(*batch, T)`` inverse table (:func:`kb_inverse_table`); newton_steps: safeguarded
+            solver steps before the final differentiable one (default by dtype).
 
     Returns:
         rays ``(..., N, 3)`` (``(0, 0, 1)`` where invalid), valid ``(..., N)``.
     """
     steps = _NEWTON_STEPS.get(uv.dtype, 4) if newton_steps is None else newton_steps
+    info = torch.finfo(uv.dtype)
     u, v = uv.unbind(-1)
     my = (v - cy[..., None]) / fy[..., None]
-    mx = (u - cx[..., None] - skew[..., None] * my) / fx[..., None]
-    td2 = mx * mx + my * my
+    mx = torch.addcmul((u - cx[..., None]) / fx[..., None], my, (skew / fx)[..., None], value=-1.0)
+    td2 = torch.addcmul(mx * mx, my, my)
     dm = d_max[..., None]
     # A few ulps of slack so that project(theta_max) unprojects as valid.
-    valid = td2 <= dm * dm * (1 + 16 * torch.finfo(uv.dtype).eps)
-    nz = td2 > 0
-    td = torch.sqrt(torch.where(nz, td2, torch.ones_like(td2)))
-    td = torch.where(nz, td, torch.zeros_like(td))
-    td = torch.minimum(td, dm)  # invalid pixels solve at the edge: finite, no gradient
-    tm = theta_max[..., None]
+    valid = td2 <= dm * dm * (1 + 16 * info.eps)
+    # + tiny keeps sqrt's gradient finite at the centre; its effect on theta_d is ~1e-19.
+    td = torch.minimum(torch.sqrt(td2 + info.tiny), dm)  # invalid pixels solve at the edge
+    n = table.shape[-1]
     with torch.no_grad():
         tdn = td.detach()
         kd = k.detach()
-        # Seed and bracket from the table: nodes i, i + 1 around theta_d.
-        n = table.shape[-1]
-        pos = tdn * ((n - 1) / dm)
-        idx = torch.clamp(pos.floor(), 0, n - 2)
+        # Seed and bracket from the table in w = sqrt(1 - theta_d / d_max).
+        w = torch.sqrt(torch.clamp(torch.addcmul(torch.ones_like(dm), tdn, -1 / dm), min=0.0))
+        pos = w * (n - 1)
+        idx = pos.long().clamp_(max=n - 2)
         frac = pos - idx
-        idx = idx.long()
         lead = torch.broadcast_shapes(idx.shape[:-1], table.shape[:-1])
         idx = idx.expand(*lead, idx.shape[-1])
         tab = table.expand(*lead, n)
-        lo = torch.gather(tab, -1, idx)
-        hi = torch.gather(tab, -1, idx + 1)
-        th = torch.lerp(lo, hi, frac)
-        for _ in range(steps):  # safeguarded Newton: bisect when a step leaves [lo, hi]
-            f = kb_distort(th, kd) - tdn
-            above = f > 0
-            hi = torch.where(above, th, hi)
-            lo = torch.where(above, lo, th)
-            new = th - f / kb_distort_derivative(th, kd)
-            out = ~((new >= lo) & (new <= hi))  # also catches NaN from d' = 0
-            th = torch.where(out, 0.5 * (lo + hi), new)
-        dprime = kb_distort_derivative(th, kd)
-        dprime = torch.where(dprime > 0, dprime, torch.ones_like(dprime))
-    # One differentiable Newton step from the detached root: implicit-function gradients.
-    theta = th - (kb_distort(th, k) - td) / dprime
-    t2 = theta * theta
-    k1, k2, k3, k4 = (c[..., None] for c in k.unbind(-1))
-    poly = 1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))
+        hi = torch.gather(tab, -1, idx)  # theta decreases with w
+        lo = torch.gather(tab, -1, idx + 1)
+        th = torch.lerp(hi, lo, frac)
+        ks = _coefs(kd)
+        dks = tuple(c * (2 * i + 3) for i, c in enumerate(ks))
+        neg_td = -tdn
+        for _ in range(steps):
+            th, lo, hi = _newton_safe(th, lo, hi, neg_td, ks, dks)
+        dprime = _poly(th * th, *dks)
+        dprime = torch.where(dprime > 0, dprime, 1.0)
+    # One differentiable Newton step from the detached root: implicit-function gradients
+    # (dtheta/dtheta_d = 1/d', dtheta/dk = -(dd/dk)/d'), never back-propagating the iterations.
+    k1, k2, k3, k4 = _coefs(k)
+    theta = torch.addcdiv(th, th * _poly(th * th, k1, k2, k3, k4) - td, dprime, value=-1.0)
     # sin(theta) / theta_d = sinc(theta) / poly(theta) at the root: smooth through theta_d = 0.
-    factor = torch.sinc(theta * (1 / math.pi)) / poly
-    rays = torch.stack([mx * factor, my * factor, torch.cos(theta)], -1)
-    placeholder = torch.zeros_like(rays)
-    placeholder[..., 2] = 1
-    return torch.where(valid[..., None], rays, placeholder), valid
+    factor = torch.sinc(theta * (1 / math.pi)) / _poly(theta * theta, k1, k2, k3, k4)
+    factor = torch.where(valid, factor, 0.0)
+    cz = torch.where(valid, torch.cos(theta), 1.0)
+    return torch.stack([mx * factor, my * factor, cz], -1), valid
 
 
 # ---------------------------------------------------------------------------------- wrapper

@@ -1,0 +1,147 @@
+"""Kannala-Brandt camera: egogeom vs kornia vs OpenCV on the same points, same run.
+
+    python benchmarks/bench_cameras.py [--n 1000000] [--repeats 7] [--threads 2]
+
+Prints the median time (ms) of project, unproject and project forward+backward for float32 and
+float64, the ratio of egogeom's time to each peer (< 1: egogeom is faster), then the max ray
+error per incidence angle for each implementation (the peers route through the z = 1 plane
+and mirror points past 90 degrees).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import time
+from collections.abc import Callable
+
+import cv2
+import numpy as np
+import torch
+from kornia.geometry.vector import Vector2, Vector3
+
+from egogeom.cameras import KannalaBrandt
+
+K_LENS = [0.021, -0.0046, 0.00071, -0.000052]
+
+
+def make_camera(dtype: torch.dtype) -> KannalaBrandt:
+    return KannalaBrandt(
+        fx=torch.tensor(190.0, dtype=dtype), fy=193.0, cx=319.5, cy=317.0, k=torch.tensor(K_LENS, dtype=dtype),
+        skew=0.0, width=640, height=640,
+    )  # fmt: skip
+
+
+def rays_at(theta: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
+    return torch.stack([theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos()], -1)
+
+
+def timeit(fn: Callable[[], object], repeats: int) -> float:
+    fn()  # warm-up (allocator, first-call dispatch)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * statistics.median(times)
+
+
+def bench(n: int, repeats: int) -> None:
+    g = torch.Generator().manual_seed(0)
+    theta = torch.rand(n, generator=g, dtype=torch.float64) * math.radians(85.0)
+    phi = torch.rand(n, generator=g, dtype=torch.float64) * 2 * math.pi
+    pts64 = rays_at(theta, phi) * (0.5 + 3 * torch.rand(n, 1, generator=g, dtype=torch.float64))
+    rows = []
+    for dtype in (torch.float32, torch.float64):
+        cam = make_camera(dtype)
+        kcam = cam.to_kornia()
+        pts = pts64.to(dtype)
+        uv, _ = cam.project(pts)
+        depth = pts[:, 2].contiguous()
+        K, D = cam.to_opencv()
+        np_dtype = np.float32 if dtype == torch.float32 else np.float64
+        pts_np = pts.numpy().reshape(n, 1, 3)
+        uv_np = uv.numpy().reshape(n, 1, 2).astype(np_dtype)
+        zero = np.zeros(3)
+
+        def ours_fb() -> None:
+            p = pts.detach().requires_grad_(True)
+            cam.project(p)[0].sum().backward()
+
+        def kornia_fb() -> None:
+            p = pts.detach().requires_grad_(True)
+            kcam.project(Vector3(p)).data.sum().backward()
+
+        t = {
+            ("project", "egogeom"): timeit(lambda: cam.project(pts), repeats),
+            ("project", "kornia"): timeit(lambda: kcam.project(Vector3(pts)), repeats),
+            ("project", "cv2"): timeit(lambda: cv2.fisheye.projectPoints(pts_np, zero, zero, K, D), repeats),
+            ("unproject", "egogeom"): timeit(lambda: cam.unproject(uv), repeats),
+            ("unproject", "kornia"): timeit(lambda: kcam.unproject(Vector2(uv), depth), repeats),
+            ("unproject", "cv2"): timeit(lambda: cv2.fisheye.undistortPoints(uv_np, K, D), repeats),
+            ("project fwd+bwd", "egogeom"): timeit(ours_fb, repeats),
+            ("project fwd+bwd", "kornia"): timeit(kornia_fb, repeats),
+        }
+        for op in ("project", "unproject", "project fwd+bwd"):
+            ours = t[(op, "egogeom")]
+            kor = t[(op, "kornia")]
+            cv = t.get((op, "cv2"))
+            rows.append(
+                (str(dtype).replace("torch.", ""), op, ours, kor, cv, ours / kor, None if cv is None else ours / cv)
+            )
+    print(f"\n{n:.0e} points, theta in [0, 85] deg, {torch.get_num_threads()} threads, median of {repeats}")
+    print(f"{'dtype':8} {'op':16} {'egogeom ms':>11} {'kornia ms':>10} {'cv2 ms':>8} {'ours/kornia':>12} {'ours/cv2':>9}")
+    for dt, op, ours, kor, cv, rk, rc in rows:
+        cvs = f"{cv:8.1f}" if cv is not None else f"{'-':>8}"
+        rcs = f"{rc:9.2f}" if rc is not None else f"{'-':>9}"
+        print(f"{dt:8} {op:16} {ours:11.1f} {kor:10.1f} {cvs} {rk:12.2f} {rcs}")
+
+
+def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    a = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    b = b / np.linalg.norm(b, axis=-1, keepdims=True)
+    return np.degrees(2 * np.arcsin(np.clip(np.linalg.norm(a - b, axis=-1) / 2, 0, 1)))
+
+
+def accuracy() -> None:
+    """Max ray error (deg) of project -> unproject per incidence angle, float32 and float64."""
+    print("\nround-trip ray error (max over 360 azimuths, degrees); peers return z = 1 points")
+    print(f"{'theta':>6} {'egogeom f32':>12} {'egogeom f64':>12} {'kornia f64':>11} {'cv2 f64':>10}")
+    phi = torch.linspace(0, 2 * math.pi, 361, dtype=torch.float64)[:-1]
+    for deg in range(0, 111, 10):
+        theta = torch.full_like(phi, math.radians(deg))
+        ray = rays_at(theta, phi)
+        errs = []
+        for dtype in (torch.float32, torch.float64):
+            cam = make_camera(dtype)
+            r, ok = cam.unproject(cam.project(ray.to(dtype))[0])
+            errs.append(angle_deg(r.double().numpy(), ray.numpy()).max() if ok.all() else float("nan"))
+        cam = make_camera(torch.float64)
+        kcam = cam.to_kornia()
+        # peers project through z = 1 (z < 0 is mirrored), then back to a z = 1 point
+        uv_k = kcam.project(Vector3(ray)).data
+        back_k = kcam.unproject(Vector2(uv_k), torch.ones(len(ray), dtype=torch.float64)).data
+        K, D = cam.to_opencv()
+        uv_c, _ = cv2.fisheye.projectPoints(ray.numpy().reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, D)
+        und = cv2.fisheye.undistortPoints(uv_c, K, D).reshape(-1, 2)
+        back_c = np.concatenate([und, np.ones((len(und), 1))], -1)
+        e_k = angle_deg(back_k.numpy(), ray.numpy()).max()
+        e_c = angle_deg(back_c, ray.numpy()).max()
+        print(f"{deg:6d} {errs[0]:12.2e} {errs[1]:12.2e} {e_k:11.2e} {e_c:10.2e}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--n", type=int, default=1_000_000)
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    cv2.setNumThreads(args.threads)
+    bench(args.n, args.repeats)
+    accuracy()
+
+
+if __name__ == "__main__":
+    main()
