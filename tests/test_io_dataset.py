@@ -187,3 +187,13 @@ def test_views_joints_and_argument_errors(root):
     bad = FrameDataset(root, joints=["Tail"], cameras=False)
     with pytest.raises(ValueError, match="Tail"):
         bad[0]
+
+
+def test_pickled_dataset_starts_with_empty_caches(root):
+    import pickle
+
+    ds = FrameDataset(root, window=2)
+    a = ds[0]
+    clone = pickle.loads(pickle.dumps(ds))
+    assert clone._prepared == {} and clone.reader._actions == {} and len(clone) == len(ds)
+    torch.testing.assert_close(clone[0]["joints_world"], a["joints_world"])

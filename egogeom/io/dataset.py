@@ -76,6 +76,7 @@ class FrameDataset(Dataset):
         image_cache_mb: budget per worker for decoded frames (LRU), so that overlapping windows
             decode each JPEG once; 0 (default) decodes every time.
         decoder: JPEG decoder, ``"auto"``, ``"pil"`` or ``"torchvision"``.
+        cameras: include the ``cameras`` entry (needs only the intrinsics).
 
     Item (a dict):
         ``joints_world`` (T, J, 3); ``joints_cam`` (T, V, J, 3); ``joints_2d`` (T, V, J, 2) pixels;
@@ -153,6 +154,12 @@ class FrameDataset(Dataset):
         ]
         self.counts = np.asarray(counts, dtype=np.int64)
         self._ends = np.cumsum(self.counts)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # workers start with empty caches (the reader drops its own)
+        state = self.__dict__.copy()
+        state["_prepared"], state["_cams"] = OrderedDict(), {}
+        return state
 
     def __len__(self) -> int:
         return int(self._ends[-1]) if len(self._ends) else 0
