@@ -16,7 +16,17 @@ names the extra.
 from egogeom.synth.humanoid import LINK_NAMES, Actor, HumanoidFK, sample_actor
 from egogeom.synth.motion import CLIP_NAMES, Clip, Motion, load_clip, make_motion
 
-__all__ = ["CLIP_NAMES", "LINK_NAMES", "Actor", "Clip", "HumanoidFK", "Motion", "load_clip", "make_motion", "sample_actor"]
+__all__ = [
+    "CLIP_NAMES",
+    "LINK_NAMES",
+    "Actor",
+    "Clip",
+    "HumanoidFK",
+    "Motion",
+    "load_clip",
+    "make_motion",
+    "sample_actor",
+]
 
 
 def __getattr__(name: str):  # lazy: Body pulls trimesh only when asked for

@@ -20,7 +20,15 @@ import torch
 from torch import Tensor
 
 from egogeom._checks import as_tensor, check_trailing
-from egogeom.synth.humanoid import LINK_NAMES, PARTS, Actor, HumanoidModel, Primitive, _require, humanoid_model
+from egogeom.synth.humanoid import (
+    LINK_NAMES,
+    PARTS,
+    Actor,
+    HumanoidModel,
+    Primitive,
+    _require,
+    humanoid_model,
+)
 
 __all__ = ["Body", "LINK_PART", "primitive_signed_distance"]
 
@@ -42,7 +50,13 @@ LINK_PART: dict[str, str] = {
     "right_wrist": "skin",
     "left_wrist": "skin",
 }
-_FILLER_PART = {"waist": "top", "belly": "top", "pelvis": "bottom", "clavicle": "top", "neck": "skin"}
+_FILLER_PART = {
+    "waist": "top",
+    "belly": "top",
+    "pelvis": "bottom",
+    "clavicle": "top",
+    "neck": "skin",
+}
 
 
 def _primitive_mesh(p: Primitive, detail: float) -> tuple[np.ndarray, np.ndarray]:
@@ -63,7 +77,9 @@ def _primitive_mesh(p: Primitive, detail: float) -> tuple[np.ndarray, np.ndarray
     return v, np.asarray(m.faces, dtype=np.int64)
 
 
-def _tensors(prims: tuple[Primitive, ...], dtype: torch.dtype, device: torch.device | str) -> dict[str, Tensor]:
+def _tensors(
+    prims: tuple[Primitive, ...], dtype: torch.dtype, device: torch.device | str
+) -> dict[str, Tensor]:
     kinds = {"sphere": 0, "capsule": 1, "box": 2}
     return {
         "link": torch.tensor([LINK_NAMES.index(p.link) for p in prims], device=device),
@@ -81,7 +97,9 @@ def _safe_norm(x: Tensor) -> Tensor:
     return torch.sqrt((x * x).sum(-1).clamp_min(1e-24))
 
 
-def primitive_signed_distance(points: Tensor, T_world_link: Tensor, prims: dict[str, Tensor]) -> Tensor:
+def primitive_signed_distance(
+    points: Tensor, T_world_link: Tensor, prims: dict[str, Tensor]
+) -> Tensor:
     """Exact signed distance to each primitive (negative inside).
 
     points: (..., N, 3) world; T_world_link: (..., L, 4, 4) -> (..., N, P).
@@ -110,26 +128,36 @@ class Body:
     Attributes (numpy, rest pose, every vertex in its own link's frame):
     ``vertices`` (V, 3), ``vertex_link`` (V,), ``faces`` (F, 3), ``face_link`` (F,) index into
     :data:`~egogeom.synth.humanoid.LINK_NAMES`, ``face_part`` (F,) index into ``PARTS``,
-    ``face_colour`` (F, 3) RGB in [0, 1] from the actor's palette. Vertices are grouped by link
+    ``face_colour`` (F, 3) RGB in [0, 1] from the actor's palette, ``face_primitive`` (F,) index
+    into ``primitives`` (the shape a face was tessellated from). Vertices are grouped by link
     (``link_slices``), so posing is one matrix product per link.
     """
 
-    def __init__(self, actor: Actor | None = None, *, detail: float = 1.0, fillers: bool = True) -> None:
+    def __init__(
+        self, actor: Actor | None = None, *, detail: float = 1.0, fillers: bool = True
+    ) -> None:
         self.actor = actor or Actor()
         self.model: HumanoidModel = humanoid_model(self.actor)
         prims = self.model.all_primitives if fillers else self.model.primitives
         self.primitives = prims
-        per_link: dict[int, list[tuple[np.ndarray, np.ndarray, int]]] = {i: [] for i in range(len(LINK_NAMES))}
-        for p in prims:
+        per_link: dict[int, list[tuple[np.ndarray, np.ndarray, int, int]]] = {
+            i: [] for i in range(len(LINK_NAMES))
+        }
+        for k, p in enumerate(prims):
             v, f = _primitive_mesh(p, detail)
-            part = _FILLER_PART.get(p.name, LINK_PART[p.link]) if p.name != p.link else LINK_PART[p.link]
-            per_link[LINK_NAMES.index(p.link)].append((v, f, PARTS.index(part)))
-        verts, faces, vlink, flink, fpart = [], [], [], [], []
+            part = (
+                _FILLER_PART.get(p.name, LINK_PART[p.link])
+                if p.name != p.link
+                else LINK_PART[p.link]
+            )
+            per_link[LINK_NAMES.index(p.link)].append((v, f, PARTS.index(part), k))
+        verts, faces, vlink, flink, fpart, fprim = [], [], [], [], [], []
         self.link_slices: list[slice] = []
         n = 0
         for li in range(len(LINK_NAMES)):
             start = n
-            for v, f, part in per_link[li]:
+            for v, f, part, k in per_link[li]:
+                fprim.append(np.full(len(f), k))
                 verts.append(v)
                 faces.append(f + n)
                 vlink.append(np.full(len(v), li))
@@ -142,6 +170,7 @@ class Body:
         self.vertex_link = np.concatenate(vlink)
         self.face_link = np.concatenate(flink)
         self.face_part = np.concatenate(fpart)
+        self.face_primitive = np.concatenate(fprim)
         self._hair()
         palette = np.asarray(self.actor.palette, dtype=np.float64)
         self.face_colour = palette[self.face_part]
@@ -156,7 +185,9 @@ class Body:
         on_head = self.face_link == LINK_NAMES.index("neck")
         cent = self.vertices[self.faces].mean(axis=1) - c
         r = head.radius
-        hair = on_head & (cent[:, 1] > 0.15 * r) & ~((cent[:, 0] > 0.45 * r) & (cent[:, 1] < 0.7 * r))
+        hair = (
+            on_head & (cent[:, 1] > 0.15 * r) & ~((cent[:, 0] > 0.45 * r) & (cent[:, 1] < 0.7 * r))
+        )
         hair |= on_head & (cent[:, 0] < -0.3 * r) & (cent[:, 1] > -0.45 * r)
         # only faces of the head sphere itself, not the neck filler
         hair &= np.linalg.norm(cent, axis=1) > 0.8 * r
@@ -175,9 +206,15 @@ class Body:
 
     def posed_vertices(self, T_world_link: np.ndarray | Tensor) -> np.ndarray:
         """(V, 3) float64 world vertices for one frame's ``T_world_link`` (L, 4, 4)."""
-        T = T_world_link.detach().cpu().numpy() if isinstance(T_world_link, Tensor) else np.asarray(T_world_link)
+        T = (
+            T_world_link.detach().cpu().numpy()
+            if isinstance(T_world_link, Tensor)
+            else np.asarray(T_world_link)
+        )
         if T.shape != (len(LINK_NAMES), 4, 4):
-            raise ValueError(f"T_world_link: expected shape ({len(LINK_NAMES)}, 4, 4), got {T.shape}")
+            raise ValueError(
+                f"T_world_link: expected shape ({len(LINK_NAMES)}, 4, 4), got {T.shape}"
+            )
         T = T.astype(np.float64, copy=False)
         out = np.empty_like(self.vertices)
         for li, sl in enumerate(self.link_slices):
@@ -197,7 +234,10 @@ class Body:
         face order and ``face_link`` stay valid)."""
         trimesh = _require("trimesh")
         return trimesh.Trimesh(
-            vertices=self.posed_vertices(T_world_link), faces=self.faces, face_colors=self.face_colour_u8(), process=False
+            vertices=self.posed_vertices(T_world_link),
+            faces=self.faces,
+            face_colors=self.face_colour_u8(),
+            process=False,
         )
 
     def rest_mesh(self) -> Any:

@@ -89,7 +89,16 @@ JOINT_NAMES: tuple[str, ...] = (
     "left_elbow",
 )
 SPHERICAL_JOINTS = frozenset(
-    {"chest", "neck", "right_hip", "right_ankle", "right_shoulder", "left_hip", "left_ankle", "left_shoulder"}
+    {
+        "chest",
+        "neck",
+        "right_hip",
+        "right_ankle",
+        "right_shoulder",
+        "left_hip",
+        "left_ankle",
+        "left_shoulder",
+    }
 )
 #: Revolute joints about the link's +z axis (the clip stores one angle for each).
 HINGE_JOINTS = frozenset({"right_knee", "right_elbow", "left_knee", "left_elbow"})
@@ -115,9 +124,24 @@ def _require(module: str) -> Any:
 
 
 _SKIN_TONES = np.array(
-    [[0.96, 0.80, 0.69], [0.89, 0.69, 0.56], [0.78, 0.57, 0.44], [0.60, 0.42, 0.30], [0.42, 0.28, 0.20], [0.30, 0.20, 0.14]]
+    [
+        [0.96, 0.80, 0.69],
+        [0.89, 0.69, 0.56],
+        [0.78, 0.57, 0.44],
+        [0.60, 0.42, 0.30],
+        [0.42, 0.28, 0.20],
+        [0.30, 0.20, 0.14],
+    ]
 )
-_HAIR_TONES = np.array([[0.08, 0.06, 0.05], [0.25, 0.16, 0.09], [0.50, 0.35, 0.20], [0.80, 0.68, 0.45], [0.55, 0.55, 0.55]])
+_HAIR_TONES = np.array(
+    [
+        [0.08, 0.06, 0.05],
+        [0.25, 0.16, 0.09],
+        [0.50, 0.35, 0.20],
+        [0.80, 0.68, 0.45],
+        [0.55, 0.55, 0.55],
+    ]
+)
 
 _DEFAULT_PALETTE: tuple[tuple[float, float, float], ...] = (
     (0.89, 0.69, 0.56),  # skin
@@ -155,9 +179,13 @@ class Actor:
         for name in ("scale", "leg", "arm", "torso", "width", "girth"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and 0.3 < value < 3.0):
-                raise ValueError(f"Actor.{name}: expected a finite factor in (0.3, 3), got {value!r}")
+                raise ValueError(
+                    f"Actor.{name}: expected a finite factor in (0.3, 3), got {value!r}"
+                )
         if len(self.palette) != len(PARTS) or any(len(c) != 3 for c in self.palette):
-            raise ValueError(f"Actor.palette: expected {len(PARTS)} RGB triples ({', '.join(PARTS)}), got {self.palette!r}")
+            raise ValueError(
+                f"Actor.palette: expected {len(PARTS)} RGB triples ({', '.join(PARTS)}), got {self.palette!r}"
+            )
 
     def colour(self, part: str) -> tuple[float, float, float]:
         """RGB in [0, 1] of a clothing part (one of :data:`PARTS`)."""
@@ -252,7 +280,14 @@ def _floats(text: str | None, n: int) -> tuple[float, ...]:
 def _rpy_matrix(rpy: tuple[float, ...]) -> np.ndarray:
     # URDF: fixed-axis roll, pitch, yaw -> R = Rz(yaw) Ry(pitch) Rx(roll).
     r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        math.sin(y),
+    )
     rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
     ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
     rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
@@ -271,7 +306,11 @@ class Primitive:
     link: str
     kind: Literal["sphere", "capsule", "box"]
     centre: tuple[float, float, float]
-    rotation: tuple[tuple[float, float, float], ...] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    rotation: tuple[tuple[float, float, float], ...] = (
+        (1.0, 0.0, 0.0),
+        (0.0, 1.0, 0.0),
+        (0.0, 0.0, 1.0),
+    )
     radius: float = 0.0
     half_length: float = 0.0
     half_extents: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -354,7 +393,9 @@ def _parse_urdf() -> tuple[tuple[_JointSpec, ...], tuple[Primitive, ...]]:
             rot = _rpy_matrix(_floats(org.get("rpy") if org is not None else None, 3))
             geo = col.find("geometry")
             if geo is None or len(geo) != 1:
-                raise ValueError(f"humanoid.urdf: link {link.get('name')!r} has no single collision geometry")
+                raise ValueError(
+                    f"humanoid.urdf: link {link.get('name')!r} has no single collision geometry"
+                )
             g = geo[0]
             rot_t = tuple(tuple(float(v) for v in row) for row in rot)
             common = dict(link=link.get("name"), centre=xyz, rotation=rot_t, name=link.get("name"))
@@ -362,11 +403,18 @@ def _parse_urdf() -> tuple[tuple[_JointSpec, ...], tuple[Primitive, ...]]:
                 prims.append(Primitive(kind="sphere", radius=float(g.get("radius")), **common))
             elif g.tag == "capsule":
                 prims.append(
-                    Primitive(kind="capsule", radius=float(g.get("radius")), half_length=0.5 * float(g.get("length")), **common)
+                    Primitive(
+                        kind="capsule",
+                        radius=float(g.get("radius")),
+                        half_length=0.5 * float(g.get("length")),
+                        **common,
+                    )
                 )
             elif g.tag == "box":
                 size = _floats(g.get("size"), 3)
-                prims.append(Primitive(kind="box", half_extents=tuple(0.5 * s for s in size), **common))
+                prims.append(
+                    Primitive(kind="box", half_extents=tuple(0.5 * s for s in size), **common)
+                )
             else:
                 raise ValueError(f"humanoid.urdf: unsupported collision geometry {g.tag!r}")
     joints = []
@@ -380,7 +428,9 @@ def _parse_urdf() -> tuple[tuple[_JointSpec, ...], tuple[Primitive, ...]]:
                 parent=j.find("parent").get("link"),
                 child=j.find("child").get("link"),
                 origin=_floats(org.get("xyz") if org is not None else None, 3),
-                axis=_floats(ax.get("xyz") if ax is not None else None, 3) if ax is not None else (0.0, 0.0, 1.0),
+                axis=_floats(ax.get("xyz") if ax is not None else None, 3)
+                if ax is not None
+                else (0.0, 0.0, 1.0),
             )
         )
     return tuple(joints), tuple(prims)
@@ -399,8 +449,16 @@ _LENGTH_FACTOR = {
     "right_wrist": "arm",
     "left_wrist": "arm",
 }
-_SHAPE_FACTOR = {"right_hip": "leg", "left_hip": "leg", "right_knee": "leg", "left_knee": "leg",
-                 "right_shoulder": "arm", "left_shoulder": "arm", "right_elbow": "arm", "left_elbow": "arm"}
+_SHAPE_FACTOR = {
+    "right_hip": "leg",
+    "left_hip": "leg",
+    "right_knee": "leg",
+    "left_knee": "leg",
+    "right_shoulder": "arm",
+    "left_shoulder": "arm",
+    "right_elbow": "arm",
+    "left_elbow": "arm",
+}
 
 
 @functools.lru_cache(maxsize=256)
@@ -433,17 +491,31 @@ def humanoid_model(actor: Actor | None = None) -> HumanoidModel:
             f = actor.torso if p.link != "neck" else 1.0
         centre = tuple(s * f * c for c in p.centre)
         if p.kind == "box":  # the feet: length with scale, thickness/width with girth too
-            he = (s * p.half_extents[0], s * actor.girth * p.half_extents[1], s * actor.girth * p.half_extents[2])
+            he = (
+                s * p.half_extents[0],
+                s * actor.girth * p.half_extents[1],
+                s * actor.girth * p.half_extents[2],
+            )
             # keep the sole where it was relative to the ankle when the box gets thicker
             cy = s * p.centre[1] - (he[1] - s * p.half_extents[1])
             centre = (s * p.centre[0], cy, s * p.centre[2])
-            out_prims.append(Primitive(p.link, "box", centre, p.rotation, half_extents=he, name=p.name))  # type: ignore[arg-type]
+            out_prims.append(
+                Primitive(p.link, "box", centre, p.rotation, half_extents=he, name=p.name)
+            )  # type: ignore[arg-type]
             continue
         radius = s * actor.girth * p.radius
         if p.link == "neck":  # the head does not get fatter with the body
             radius = s * p.radius
         out_prims.append(
-            Primitive(p.link, p.kind, centre, p.rotation, radius=radius, half_length=s * f * p.half_length, name=p.name)  # type: ignore[arg-type]
+            Primitive(
+                p.link,
+                p.kind,
+                centre,
+                p.rotation,
+                radius=radius,
+                half_length=s * f * p.half_length,
+                name=p.name,
+            )  # type: ignore[arg-type]
         )
     model = HumanoidModel(tuple(out_joints), tuple(out_prims), actor)
     return replace(model, fillers=_fillers(model))
@@ -467,18 +539,55 @@ def _fillers(m: HumanoidModel) -> tuple[Primitive, ...]:
     sh = m.joint("right_shoulder").origin
     top = 0.85 * chest_y
     out = [
-        Primitive("root", "capsule", (0.0, 0.5 * (root.centre[1] + top), 0.0), _Y_AXIS,
-                  radius=0.92 * root.radius, half_length=0.5 * (top - root.centre[1]), name="waist"),
-        Primitive("chest", "capsule", (0.0, 0.5 * chest.centre[1], 0.0), _Y_AXIS,
-                  radius=0.85 * chest.radius, half_length=0.5 * chest.centre[1], name="belly"),
-        Primitive("root", "capsule", (0.0, 0.15 * thigh.radius, 0.0), _Z_AXIS,
-                  radius=0.9 * thigh.radius, half_length=0.7 * hip_z, name="pelvis"),
-        Primitive("chest", "capsule", (0.6 * sh[0], sh[1] - 0.35 * arm.radius, 0.0), _Z_AXIS,
-                  radius=arm.radius, half_length=max(abs(sh[2]) - 0.6 * arm.radius, 1e-3), name="clavicle"),
+        Primitive(
+            "root",
+            "capsule",
+            (0.0, 0.5 * (root.centre[1] + top), 0.0),
+            _Y_AXIS,
+            radius=0.92 * root.radius,
+            half_length=0.5 * (top - root.centre[1]),
+            name="waist",
+        ),
+        Primitive(
+            "chest",
+            "capsule",
+            (0.0, 0.5 * chest.centre[1], 0.0),
+            _Y_AXIS,
+            radius=0.85 * chest.radius,
+            half_length=0.5 * chest.centre[1],
+            name="belly",
+        ),
+        Primitive(
+            "root",
+            "capsule",
+            (0.0, 0.15 * thigh.radius, 0.0),
+            _Z_AXIS,
+            radius=0.9 * thigh.radius,
+            half_length=0.7 * hip_z,
+            name="pelvis",
+        ),
+        Primitive(
+            "chest",
+            "capsule",
+            (0.6 * sh[0], sh[1] - 0.35 * arm.radius, 0.0),
+            _Z_AXIS,
+            radius=arm.radius,
+            half_length=max(abs(sh[2]) - 0.6 * arm.radius, 1e-3),
+            name="clavicle",
+        ),
     ]
     neck_top = head.centre[1] - 0.6 * head.radius
-    out.append(Primitive("neck", "capsule", (0.0, 0.5 * neck_top, 0.0), _Y_AXIS,
-                         radius=0.4 * head.radius, half_length=0.5 * neck_top, name="neck"))
+    out.append(
+        Primitive(
+            "neck",
+            "capsule",
+            (0.0, 0.5 * neck_top, 0.0),
+            _Y_AXIS,
+            radius=0.4 * head.radius,
+            half_length=0.5 * neck_top,
+            name="neck",
+        )
+    )
     return tuple(out)
 
 
@@ -500,7 +609,14 @@ def humanoid_urdf(model: HumanoidModel | Actor | None = None) -> str:
             lines.append(f'  <link name="{name}"/>')
             links.add(name)
 
-    def joint(name: str, kind: str, parent: str, child: str, xyz: tuple[float, ...], axis: tuple[float, ...] | None) -> None:
+    def joint(
+        name: str,
+        kind: str,
+        parent: str,
+        child: str,
+        xyz: tuple[float, ...],
+        axis: tuple[float, ...] | None,
+    ) -> None:
         link(child)
         lines.append(f'  <joint name="{name}" type="{kind}">')
         lines.append(f'    <parent link="{parent}"/>\n    <child link="{child}"/>')
@@ -512,8 +628,22 @@ def humanoid_urdf(model: HumanoidModel | Actor | None = None) -> str:
     for j in model.joints:
         if j.kind == "spherical":
             joint(f"{j.name}_x", "continuous", j.parent, f"{j.name}__x", j.origin, (1.0, 0.0, 0.0))
-            joint(f"{j.name}_y", "continuous", f"{j.name}__x", f"{j.name}__y", (0.0, 0.0, 0.0), (0.0, 1.0, 0.0))
-            joint(f"{j.name}_z", "continuous", f"{j.name}__y", j.child, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+            joint(
+                f"{j.name}_y",
+                "continuous",
+                f"{j.name}__x",
+                f"{j.name}__y",
+                (0.0, 0.0, 0.0),
+                (0.0, 1.0, 0.0),
+            )
+            joint(
+                f"{j.name}_z",
+                "continuous",
+                f"{j.name}__y",
+                j.child,
+                (0.0, 0.0, 0.0),
+                (0.0, 0.0, 1.0),
+            )
         elif j.kind == "revolute":
             joint(j.name, "continuous", j.parent, j.child, j.origin, j.axis)
         elif j.kind == "fixed":
@@ -534,9 +664,15 @@ def _quat_to_matrix(q: Tensor) -> Tensor:
     w, x, y, z = q.unbind(-1)
     return torch.stack(
         [
-            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - w * z),
+            2 * (x * z + w * y),
+            2 * (x * y + w * z),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - w * x),
+            2 * (x * z - w * y),
+            2 * (y * z + w * x),
+            1 - 2 * (x * x + y * y),
         ],
         dim=-1,
     ).reshape(*q.shape[:-1], 3, 3)
@@ -610,13 +746,21 @@ class HumanoidFK:
     lowest point of the body geometry.
     """
 
-    def __init__(self, actor: Actor | None = None, *, dtype: torch.dtype = torch.float32, device: torch.device | str = "cpu") -> None:
+    def __init__(
+        self,
+        actor: Actor | None = None,
+        *,
+        dtype: torch.dtype = torch.float32,
+        device: torch.device | str = "cpu",
+    ) -> None:
         pk = _require("pytorch_kinematics")
         self.actor = actor or Actor()
         self.model = humanoid_model(self.actor)
         self.dtype = dtype
         self.device = torch.device(device)
-        self.chain = pk.build_chain_from_urdf(humanoid_urdf(self.model)).to(dtype=dtype, device=self.device)
+        self.chain = pk.build_chain_from_urdf(humanoid_urdf(self.model)).to(
+            dtype=dtype, device=self.device
+        )
         names = self.chain.get_joint_parameter_names()
         # column of the FK input for each (clip joint, euler axis) pair
         cols = []
@@ -653,20 +797,28 @@ class HumanoidFK:
         if root_pos.ndim != 2 or root_pos.shape[-1] != 3:
             raise ValueError(f"motion.root_pos: expected shape (T, 3), got {tuple(root_pos.shape)}")
         th = self.joint_angles(motion)
-        T_base_link = self.chain.forward_kinematics_tensor(th)[self._frames].transpose(0, 1)  # (T, L, 4, 4)
+        T_base_link = self.chain.forward_kinematics_tensor(th)[self._frames].transpose(
+            0, 1
+        )  # (T, L, 4, 4)
         T_world_base = torch.zeros(root_pos.shape[0], 4, 4, dtype=self.dtype, device=self.device)
-        T_world_base[:, :3, :3] = _quat_to_matrix(motion.root_rot.to(device=self.device, dtype=self.dtype))
+        T_world_base[:, :3, :3] = _quat_to_matrix(
+            motion.root_rot.to(device=self.device, dtype=self.dtype)
+        )
         T_world_base[:, :3, 3] = root_pos
         T_world_base[:, 3, 3] = 1.0
         return T_world_base[:, None] @ T_base_link
 
-    def link_points(self, T_world_link: Tensor, link: str, offset: Tensor | tuple[float, float, float]) -> Tensor:
+    def link_points(
+        self, T_world_link: Tensor, link: str, offset: Tensor | tuple[float, float, float]
+    ) -> Tensor:
         """(T, 3) world position of a point fixed in ``link`` at ``offset`` (metres, link frame)."""
         i = LINK_NAMES.index(link)
         off = torch.as_tensor(offset, dtype=T_world_link.dtype, device=T_world_link.device)
         return (T_world_link[:, i, :3, :3] @ off[:, None])[..., 0] + T_world_link[:, i, :3, 3]
 
-    def joints(self, motion: PoseSequence, T_world_link: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    def joints(
+        self, motion: PoseSequence, T_world_link: Tensor | None = None
+    ) -> tuple[Tensor, Tensor]:
         """FRAME-69 joints: (T, 69, 3) world positions and a (69,) bool mask of filled joints.
 
         Joints the humanoid has no equivalent for (fingers) sit at their hand with mask False.
@@ -698,7 +850,9 @@ class HumanoidFK:
         return low[:, idx]
 
 
-def _primitive_tensors(model: HumanoidModel, dtype: torch.dtype, device: torch.device) -> dict[str, Any]:
+def _primitive_tensors(
+    model: HumanoidModel, dtype: torch.dtype, device: torch.device
+) -> dict[str, Any]:
     prims = model.all_primitives
     return {
         "names": [p.name for p in prims],
@@ -722,7 +876,11 @@ def _primitive_lowest(T_world_link: Tensor, prims: dict[str, Any], up: int) -> T
     ru = R[..., up, :].abs()  # (T, P, 3): |cos| between each primitive axis and up
     box = (ru * prims["half_extents"].to(T.dtype)).sum(-1)
     cap = ru[..., 2] * prims["half_length"].to(T.dtype) + prims["radius"].to(T.dtype)
-    return cu - torch.where(prims["half_length"].to(T.dtype) > 0, cap, torch.where(prims["radius"] > 0, prims["radius"].to(T.dtype), box))
+    return cu - torch.where(
+        prims["half_length"].to(T.dtype) > 0,
+        cap,
+        torch.where(prims["radius"] > 0, prims["radius"].to(T.dtype), box),
+    )
 
 
 def _lowest_point(T_world_link: Tensor, prims: dict[str, Any], up: int) -> Tensor:

@@ -40,7 +40,9 @@ def _scaled(a: tuple[float, ...], s: float) -> tuple[float, float, float]:
 
 
 @functools.lru_cache(maxsize=256)
-def joint_table(model: HumanoidModel | None = None) -> dict[str, tuple[str, tuple[float, float, float]]]:
+def joint_table(
+    model: HumanoidModel | None = None,
+) -> dict[str, tuple[str, tuple[float, float, float]]]:
     """Filled FRAME-69 joint name -> (link, offset in that link's frame, metres)."""
     m = model or humanoid_model()
     o = (0.0, 0.0, 0.0)
@@ -72,7 +74,10 @@ def joint_table(model: HumanoidModel | None = None) -> dict[str, tuple[str, tupl
         foot = m.primitive(f"{sign}_ankle")
         fc, fh = foot.centre, foot.half_extents
         sole = fc[1] - fh[1]
-        table[f"{side}ToeBase"] = (f"{sign}_ankle", (fc[0] + 0.55 * fh[0], sole + 0.4 * fh[1], fc[2]))
+        table[f"{side}ToeBase"] = (
+            f"{sign}_ankle",
+            (fc[0] + 0.55 * fh[0], sole + 0.4 * fh[1], fc[2]),
+        )
         table[f"{side}ToeBase_end"] = (f"{sign}_ankle", (fc[0] + fh[0], sole + 0.4 * fh[1], fc[2]))
     return table
 
@@ -90,14 +95,20 @@ def _gather(model: HumanoidModel) -> tuple[list[int], list[tuple[float, float, f
             link, off = table[name]
             filled = True
         else:  # a finger: at its wrist, not filled
-            link, off, filled = ("left_wrist" if name.startswith("Left") else "right_wrist"), (0.0, 0.0, 0.0), False
+            link, off, filled = (
+                ("left_wrist" if name.startswith("Left") else "right_wrist"),
+                (0.0, 0.0, 0.0),
+                False,
+            )
         links.append(LINK_NAMES.index(link))
         offsets.append(off)
         mask.append(filled)
     return links, offsets, mask
 
 
-def frame69_joints(T_world_link: Tensor, model: HumanoidModel | None = None) -> tuple[Tensor, Tensor]:
+def frame69_joints(
+    T_world_link: Tensor, model: HumanoidModel | None = None
+) -> tuple[Tensor, Tensor]:
     """FRAME-69 joints from link transforms.
 
     T_world_link: (..., L, 4, 4) for :data:`~egogeom.synth.humanoid.LINK_NAMES` ->
@@ -105,7 +116,9 @@ def frame69_joints(T_world_link: Tensor, model: HumanoidModel | None = None) -> 
     """
     model = model or humanoid_model()
     if T_world_link.shape[-3:] != (len(LINK_NAMES), 4, 4):
-        raise ValueError(f"T_world_link: expected shape (..., {len(LINK_NAMES)}, 4, 4), got {tuple(T_world_link.shape)}")
+        raise ValueError(
+            f"T_world_link: expected shape (..., {len(LINK_NAMES)}, 4, 4), got {tuple(T_world_link.shape)}"
+        )
     links, offsets, mask = _gather(model)
     idx = torch.tensor(links, device=T_world_link.device)
     off = torch.tensor(offsets, dtype=T_world_link.dtype, device=T_world_link.device)

@@ -80,7 +80,10 @@ CLIP_NAMES: tuple[str, ...] = (
 LOOPING_CLIPS: frozenset[str] = frozenset({"walk", "run", "crawl", "dance_b"})
 
 # mirror: clip joint index of each joint's left/right twin
-_MIRROR_PERM = [JOINT_NAMES.index(n.replace("right_", "@").replace("left_", "right_").replace("@", "left_")) for n in JOINT_NAMES]
+_MIRROR_PERM = [
+    JOINT_NAMES.index(n.replace("right_", "@").replace("left_", "right_").replace("@", "left_"))
+    for n in JOINT_NAMES
+]
 NECK = JOINT_NAMES.index("neck")
 
 #: Limits (degrees) of the head relative to the torso at the neck: pitch (about +z, positive
@@ -180,7 +183,11 @@ class Clip:
 
     def __post_init__(self) -> None:
         T = self.root_pos.shape[0]
-        if self.root_pos.shape != (T, 3) or self.root_rot.shape != (T, 4) or self.joint_rot.shape != (T, len(JOINT_NAMES), 4):
+        if (
+            self.root_pos.shape != (T, 3)
+            or self.root_rot.shape != (T, 4)
+            or self.joint_rot.shape != (T, len(JOINT_NAMES), 4)
+        ):
             raise ValueError(
                 f"Clip {self.name!r}: expected root_pos (T, 3), root_rot (T, 4), joint_rot (T, 12, 4), got "
                 f"{tuple(self.root_pos.shape)}, {tuple(self.root_rot.shape)}, {tuple(self.joint_rot.shape)}"
@@ -190,7 +197,9 @@ class Clip:
         if not self.sources:
             object.__setattr__(self, "sources", (self.name,))
         if self.segment is None:
-            object.__setattr__(self, "segment", torch.zeros(T, dtype=torch.long, device=self.root_pos.device))
+            object.__setattr__(
+                self, "segment", torch.zeros(T, dtype=torch.long, device=self.root_pos.device)
+            )
 
     @property
     def n_frames(self) -> int:
@@ -257,7 +266,9 @@ def _frames_to_arrays(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     for name in JOINT_NAMES:
         if name.endswith("knee") or name.endswith("elbow"):
             a = frames[:, col]
-            q = np.stack([np.cos(a / 2), np.zeros_like(a), np.zeros_like(a), np.sin(a / 2)], axis=-1)
+            q = np.stack(
+                [np.cos(a / 2), np.zeros_like(a), np.zeros_like(a), np.sin(a / 2)], axis=-1
+            )
             col += 1
         else:
             q = frames[:, col : col + 4]
@@ -278,7 +289,9 @@ def _continuous(q: Tensor) -> Tensor:
     return q * sign[..., None]
 
 
-def _sample(times: Tensor, pos: Tensor, rot: Tensor, joints: Tensor, t: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+def _sample(
+    times: Tensor, pos: Tensor, rot: Tensor, joints: Tensor, t: Tensor
+) -> tuple[Tensor, Tensor, Tensor]:
     """Linear (positions) / slerp (rotations) sampling at times t (clamped to the range)."""
     t = t.clamp(times[0], times[-1])
     i1 = torch.searchsorted(times, t, right=True).clamp(1, times.shape[0] - 1)
@@ -301,10 +314,22 @@ def resample(clip: Clip, fps: float, *, times: Tensor | None = None) -> Clip:
         n = int(math.floor(clip.duration * fps + 1e-6)) + 1
         times = torch.arange(n, dtype=torch.float64, device=src.device) / fps
     t = times.to(torch.float64)
-    pos, rot, jr = _sample(src, clip.root_pos.double(), clip.root_rot.double(), clip.joint_rot.double(), t)
-    idx = torch.searchsorted(src, t.clamp(src[0], src[-1]), right=True).clamp(1, clip.n_frames - 1) - 1
+    pos, rot, jr = _sample(
+        src, clip.root_pos.double(), clip.root_rot.double(), clip.joint_rot.double(), t
+    )
+    idx = (
+        torch.searchsorted(src, t.clamp(src[0], src[-1]), right=True).clamp(1, clip.n_frames - 1)
+        - 1
+    )
     dt = clip.root_pos.dtype
-    return replace(clip, fps=float(fps), root_pos=pos.to(dt), root_rot=rot.to(dt), joint_rot=jr.to(dt), segment=clip.segment[idx])  # type: ignore[index]
+    return replace(
+        clip,
+        fps=float(fps),
+        root_pos=pos.to(dt),
+        root_rot=rot.to(dt),
+        joint_rot=jr.to(dt),
+        segment=clip.segment[idx],
+    )  # type: ignore[index]
 
 
 def load_clip(name: str, fps: float = 30.0, *, dtype: torch.dtype = torch.float32) -> Clip:
@@ -322,14 +347,22 @@ def load_clip(name: str, fps: float = 30.0, *, dtype: torch.dtype = torch.float3
     n = int(math.floor(times[-1] * fps + 1e-6)) + 1
     t = torch.arange(n, dtype=torch.float64) / fps
     p, r, j = _sample(times_t, pos, rot, jr, t)
-    return Clip(name=name, fps=float(fps), root_pos=p.to(dtype), root_rot=_continuous(r).to(dtype), joint_rot=_continuous(j).to(dtype))
+    return Clip(
+        name=name,
+        fps=float(fps),
+        root_pos=p.to(dtype),
+        root_rot=_continuous(r).to(dtype),
+        joint_rot=_continuous(j).to(dtype),
+    )
 
 
 # ----------------------------------------------------------------------------------------------
 # Augmentation
 
 
-def smooth_noise(rng: np.random.Generator, n: int, fps: float, timescale: float = 0.8, dims: int = 1) -> Tensor:
+def smooth_noise(
+    rng: np.random.Generator, n: int, fps: float, timescale: float = 0.8, dims: int = 1
+) -> Tensor:
     """(n, dims) float64 stationary Gaussian noise of unit variance, low-passed.
 
     White noise convolved with a Gaussian kernel of standard deviation ``timescale`` seconds
@@ -344,7 +377,14 @@ def smooth_noise(rng: np.random.Generator, n: int, fps: float, timescale: float 
     return torch.from_numpy(out[:n])
 
 
-def time_warp(clip: Clip, speed: float = 1.0, *, wobble: float = 0.0, rng: np.random.Generator | None = None, timescale: float = 1.0) -> Clip:
+def time_warp(
+    clip: Clip,
+    speed: float = 1.0,
+    *,
+    wobble: float = 0.0,
+    rng: np.random.Generator | None = None,
+    timescale: float = 1.0,
+) -> Clip:
     """Plays the clip ``speed`` times faster (same fps, fewer or more frames).
 
     ``wobble`` > 0 makes the speed vary smoothly: ``speed * exp(wobble * noise(t))`` with
@@ -374,8 +414,15 @@ def mirror(clip: Clip) -> Clip:
     quaternion (w, x, y, z) becomes (w, -x, -y, z); left and right joints swap.
     """
     m = torch.tensor([1.0, -1.0, -1.0, 1.0], dtype=clip.root_rot.dtype, device=clip.root_rot.device)
-    pos = clip.root_pos * torch.tensor([1.0, 1.0, -1.0], dtype=clip.root_pos.dtype, device=clip.root_pos.device)
-    return replace(clip, root_pos=pos, root_rot=clip.root_rot * m, joint_rot=clip.joint_rot[:, _MIRROR_PERM] * m)
+    pos = clip.root_pos * torch.tensor(
+        [1.0, 1.0, -1.0], dtype=clip.root_pos.dtype, device=clip.root_pos.device
+    )
+    return replace(
+        clip,
+        root_pos=pos,
+        root_rot=clip.root_rot * m,
+        joint_rot=clip.joint_rot[:, _MIRROR_PERM] * m,
+    )
 
 
 def heading(clip: Clip, frame: int | None = 0) -> Tensor:
@@ -402,7 +449,9 @@ def rotate_heading(clip: Clip, angle: float | Tensor, pivot: Tensor | None = Non
 
 def set_heading(clip: Clip, angle: float, frame: int = 0) -> Clip:
     """Rotates the clip about the vertical through its first root so that ``heading(frame) = angle``."""
-    return rotate_heading(clip, torch.as_tensor(angle, dtype=torch.float64) - heading(clip, frame).double())
+    return rotate_heading(
+        clip, torch.as_tensor(angle, dtype=torch.float64) - heading(clip, frame).double()
+    )
 
 
 def translate(clip: Clip, offset: Sequence[float] | Tensor) -> Clip:
@@ -442,13 +491,17 @@ def concatenate(clips: Sequence[Clip], blend_seconds: float = 0.3) -> Clip:
         a = out.n_frames - n
         delta = heading(out, a).double() - heading(nxt, 0).double()
         nxt = rotate_heading(nxt, delta)
-        shift = (out.root_pos[a] - nxt.root_pos[0]) * torch.tensor([1.0, 0.0, 1.0], dtype=out.root_pos.dtype)
+        shift = (out.root_pos[a] - nxt.root_pos[0]) * torch.tensor(
+            [1.0, 0.0, 1.0], dtype=out.root_pos.dtype
+        )
         nxt = translate(nxt, shift)
         k = torch.arange(1, n + 1, dtype=torch.float64) / (n + 1)
         w = (k * k * (3 - 2 * k)).to(out.root_pos.dtype)
         pos = out.root_pos[a:] * (1 - w[:, None]) + nxt.root_pos[:n] * w[:, None]
         rot = quat_slerp(out.root_rot[a:], nxt.root_rot[:n], w)
-        jr = quat_slerp(out.joint_rot[a:], nxt.joint_rot[:n], w[:, None].expand(-1, len(JOINT_NAMES)))
+        jr = quat_slerp(
+            out.joint_rot[a:], nxt.joint_rot[:n], w[:, None].expand(-1, len(JOINT_NAMES))
+        )
         seg = nxt.segment + len(sources)  # type: ignore[operator]
         sources.extend(nxt.sources)
         out = replace(
@@ -487,7 +540,10 @@ def _quat_yzx(angles: Tensor) -> Tensor:
     ey = torch.tensor([0.0, 1.0, 0.0], dtype=angles.dtype)
     ez = torch.tensor([0.0, 0.0, 1.0], dtype=angles.dtype)
     a, b, c = angles.unbind(-1)
-    return quat_mul(quat_mul(quat_from_axis_angle(ey, a), quat_from_axis_angle(ez, b)), quat_from_axis_angle(ex, c))
+    return quat_mul(
+        quat_mul(quat_from_axis_angle(ey, a), quat_from_axis_angle(ez, b)),
+        quat_from_axis_angle(ex, c),
+    )
 
 
 def _soft_clip(x: Tensor, lo: float, hi: float, softness: float) -> Tensor:
@@ -517,7 +573,8 @@ def add_head_motion(
     n = clip.n_frames
     noise = smooth_noise(rng, n, clip.fps, timescale, dims=3)
     added = torch.stack(
-        [pitch_mean + pitch_std * noise[:, 0], yaw_std * noise[:, 1], roll_std * noise[:, 2]], dim=-1
+        [pitch_mean + pitch_std * noise[:, 0], yaw_std * noise[:, 1], roll_std * noise[:, 2]],
+        dim=-1,
     )  # pitch, yaw, roll
     own = _euler_yzx(clip.joint_rot[:, NECK])  # yaw, pitch, roll
     soft = math.radians(4.0)
@@ -606,7 +663,12 @@ def _leg_ratio(actor: Actor) -> float:
 
     def leg(m) -> float:
         foot = m.primitive("right_ankle")
-        return -(m.joint("right_knee").origin[1] + m.joint("right_ankle").origin[1] + foot.centre[1] - foot.half_extents[1])
+        return -(
+            m.joint("right_knee").origin[1]
+            + m.joint("right_ankle").origin[1]
+            + foot.centre[1]
+            - foot.half_extents[1]
+        )
 
     return leg(humanoid_model(actor)) / leg(humanoid_model(None))
 
@@ -672,7 +734,9 @@ def make_motion(
         parts.append(c)
         total += c.duration - (blend_seconds if parts[:-1] else 0.0)
         i += 1
-        if (seconds is None and i >= len(clips)) or (seconds is not None and total >= seconds and i >= len(clips)):
+        if (seconds is None and i >= len(clips)) or (
+            seconds is not None and total >= seconds and i >= len(clips)
+        ):
             break
         if i > 1000:  # pragma: no cover - guards a zero-length loop
             break
