@@ -243,3 +243,49 @@ def test_action_appears_only_when_complete_and_resumes(tmp_path):
     write_action(tmp_path, SEQ, ACT, overwrite=True, **arr2)
     assert FrameReader(tmp_path).n_frames(SEQ, ACT) == 3
     assert [p.name for p in layout.actions_dir(tmp_path, SEQ).iterdir()] == [ACT]
+
+
+def test_killed_writer_leaves_consistent_state_and_resumes(tmp_path):
+    """SIGKILL a process writing frames; every staged JPEG is whole, no action is visible, and
+    a resumed writer completes it."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from egogeom.io.reader import decode_jpeg
+
+    script = (
+        "import sys, numpy as np\n"
+        "from egogeom.io import write_frames\n"
+        "img = np.full((24, 32, 3), 128, np.uint8)\n"
+        "for i in range(100000):\n"
+        "    write_frames(sys.argv[1], 'actor00_seq1', 'walk', i, [(img, img)])\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script, str(tmp_path)])
+    staging = layout.actions_dir(tmp_path, SEQ) / f".{ACT}.partial"
+    deadline = time.time() + 60
+    try:
+        while time.time() < deadline and proc.poll() is None:
+            if len(list(staging.glob("videos/egocam_right/*.jpg"))) >= 5:
+                break
+            time.sleep(0.05)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL
+    assert list_actions(tmp_path, SEQ) == []
+    for p in staging.rglob("*.jpg"):  # temp files may remain, but no published JPEG is partial
+        decode_jpeg(p, "pil")
+    w = ActionWriter(tmp_path, SEQ, ACT)
+    n = w.frames_written()
+    assert n >= 5
+    rng, rig, arr = _arrays(n=n + 2)
+    w.write_frames(n, toy_images(rng, 2, 32, 24))
+    (staging / "videos" / "egocam_left" / ".frame_00001.jpg.dead.tmp").write_bytes(b"half")
+    w.finish(**arr)
+    assert list_actions(tmp_path, SEQ) == [ACT]
+    assert not list(layout.action_dir(tmp_path, SEQ, ACT).rglob("*.tmp"))  # leftovers cleaned
+    a = read_action(tmp_path, SEQ, ACT)
+    assert a.n_frames == n + 2

@@ -367,6 +367,8 @@ class ActionWriter:
                 layout.on_device_pose_path(s, cam),
                 **_pose_arrays(f"on_device_poses[{cam!r}]", T, n),
             )
+        for tmp in s.rglob(".*.tmp"):  # temp files of a writer killed mid-file
+            tmp.unlink()
         # n_frames.txt last: its presence inside the staging folder marks the arrays complete.
         atomic_write_bytes(layout.n_frames_path(s), f"{n}\n".encode())
         _replace_dir(s, self.final, self.overwrite)
