@@ -28,6 +28,8 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_cameras.py
+	$(PY) benchmarks/bench_metrics.py
+	$(PY) benchmarks/bench_io.py
 
 lint: $(STAMP)
 	$(PY) -m ruff check egogeom egogeom_models tests examples benchmarks
