@@ -22,9 +22,16 @@ LENS_LIMIT = math.radians(100.0)
 def lens(dtype=F64, theta_limit=LENS_LIMIT, skew=0.0, batch=()):
     f = torch.full(batch, 190.0, dtype=dtype)
     return KannalaBrandt(
-        fx=f, fy=f * 1.02, cx=319.5, cy=317.0, k=torch.tensor(LENS_K, dtype=dtype), skew=skew,
-        width=640, height=640, theta_limit=theta_limit,
-    )  # fmt: skip
+        fx=f,
+        fy=f * 1.02,
+        cx=319.5,
+        cy=317.0,
+        k=torch.tensor(LENS_K, dtype=dtype),
+        skew=skew,
+        width=640,
+        height=640,
+        theta_limit=theta_limit,
+    )
 
 
 def rays_at(theta, phi):
@@ -45,7 +52,14 @@ coef = st.tuples(
 
 def random_cam(k, dtype=F64, skew=0.0):
     return KannalaBrandt(
-        fx=250.0, fy=240.0, cx=300.0, cy=310.0, k=torch.tensor(k, dtype=dtype), skew=skew, width=600, height=620
+        fx=250.0,
+        fy=240.0,
+        cx=300.0,
+        cy=310.0,
+        k=torch.tensor(k, dtype=dtype),
+        skew=skew,
+        width=600,
+        height=620,
     )
 
 
@@ -101,7 +115,12 @@ def test_round_trip_real_lens_up_to_theta_max(dtype, tol):
     assert err_px < (1e-8 if dtype == F64 else 2e-3)
 
 
-@given(coef, st.floats(0.0, 0.95), st.floats(0, 2 * math.pi), st.sampled_from([torch.float64, torch.float32]))
+@given(
+    coef,
+    st.floats(0.0, 0.95),
+    st.floats(0, 2 * math.pi),
+    st.sampled_from([torch.float64, torch.float32]),
+)
 def test_round_trip_random_lenses(k, frac, phi, dtype):
     cam = random_cam(k, dtype)
     tmax = cam.theta_max.double().item()
@@ -133,10 +152,21 @@ def test_skew_round_trip(skew_rel, frac):
 
 
 def test_exact_past_180_degrees():
-    cam = KannalaBrandt(fx=100.0, fy=100.0, cx=200.0, cy=200.0, k=torch.tensor([0.01, -0.001, 0, 0], dtype=F64), skew=0.0, width=400, height=400)
+    cam = KannalaBrandt(
+        fx=100.0,
+        fy=100.0,
+        cx=200.0,
+        cy=200.0,
+        k=torch.tensor([0.01, -0.001, 0, 0], dtype=F64),
+        skew=0.0,
+        width=400,
+        height=400,
+    )
     tmax = cam.theta_max.item()
     assert tmax > math.radians(100)
-    theta = torch.tensor([math.radians(91), math.radians(100), math.radians(110), 0.99 * tmax], dtype=F64)
+    theta = torch.tensor(
+        [math.radians(91), math.radians(100), math.radians(110), 0.99 * tmax], dtype=F64
+    )
     p = rays_at(theta, torch.tensor([0.3, 2.0, -1.0, 4.0], dtype=F64))
     assert (p[:, 2] < 0).all()  # behind the image plane, still in the field of view
     uv, ok = cam.project(p)
@@ -151,12 +181,17 @@ def test_exact_past_180_degrees():
 # ---------------------------------------------------------------------------------- domain
 def test_invalid_beyond_theta_max_and_behind():
     cam = lens()  # theta_limit 100 deg
-    p = rays_at(torch.tensor([0.0, math.radians(99.9), math.radians(100.1), math.radians(150), math.pi]), 0.7)
+    p = rays_at(
+        torch.tensor([0.0, math.radians(99.9), math.radians(100.1), math.radians(150), math.pi]),
+        0.7,
+    )
     uv, ok = cam.project(p)
     assert ok.tolist() == [True, True, False, False, False]
     assert torch.isfinite(uv).all() and (uv[~ok] == 0).all()
     narrow = lens(theta_limit=math.radians(80))  # FOV < 180: points behind are invalid
-    _, ok = narrow.project(rays_at(torch.tensor([0.5, math.radians(85), math.radians(95), 3.0]), 1.0))
+    _, ok = narrow.project(
+        rays_at(torch.tensor([0.5, math.radians(85), math.radians(95), 3.0]), 1.0)
+    )
     assert ok.tolist() == [True, False, False, False]
     _, ok = cam.project(torch.zeros(1, 3, dtype=F64))  # the camera centre
     assert not ok.any()
@@ -165,7 +200,16 @@ def test_invalid_beyond_theta_max_and_behind():
 def test_pixels_outside_image_circle_are_invalid():
     cam = lens()
     edge = cam.d_max.item()
-    m = torch.tensor([[0.0, 0.0], [0.999 * edge, 0.0], [0.0, -0.999 * edge], [1.001 * edge, 0.0], [0.9 * edge, 0.9 * edge]], dtype=F64)
+    m = torch.tensor(
+        [
+            [0.0, 0.0],
+            [0.999 * edge, 0.0],
+            [0.0, -0.999 * edge],
+            [1.001 * edge, 0.0],
+            [0.9 * edge, 0.9 * edge],
+        ],
+        dtype=F64,
+    )
     uv = torch.stack([cam.fx * m[:, 0] + cam.cx, cam.fy * m[:, 1] + cam.cy], -1)
     rays, ok = cam.unproject(uv)
     assert ok.tolist() == [True, True, True, False, False]
@@ -183,14 +227,28 @@ def test_pixels_outside_image_circle_are_invalid():
 def test_no_nan_values_or_gradients_anywhere():
     cam = lens(theta_limit=math.pi)
     pts = torch.tensor(
-        [[0, 0, 1.0], [0, 0, 0], [0, 0, -1.0], [1e-30, 0, 1.0], [1e-12, -1e-12, 2.0], [1, 0, 0], [0, 1e-30, -1.0], [3, 4, -50.0]],
-        dtype=F64, requires_grad=True,
-    )  # fmt: skip
+        [
+            [0, 0, 1.0],
+            [0, 0, 0],
+            [0, 0, -1.0],
+            [1e-30, 0, 1.0],
+            [1e-12, -1e-12, 2.0],
+            [1, 0, 0],
+            [0, 1e-30, -1.0],
+            [3, 4, -50.0],
+        ],
+        dtype=F64,
+        requires_grad=True,
+    )
     uv, ok = cam.project(pts)
     assert torch.isfinite(uv).all()
     uv.sum().backward()
     assert torch.isfinite(pts.grad).all()
-    pix = torch.tensor([[319.5, 317.0], [319.5 + 1e-13, 317.0], [0.0, 0.0], [1e6, -1e6], [319.5, 317.0 + 1e-30]], dtype=F64, requires_grad=True)
+    pix = torch.tensor(
+        [[319.5, 317.0], [319.5 + 1e-13, 317.0], [0.0, 0.0], [1e6, -1e6], [319.5, 317.0 + 1e-30]],
+        dtype=F64,
+        requires_grad=True,
+    )
     for kind in ("ray", "range", "z"):
         pix.grad = None
         if kind == "ray":
@@ -213,38 +271,53 @@ def test_gradients_on_the_optical_axis_are_correct():
     cam = lens()
     p = torch.tensor([[0.0, 0.0, 2.0]], dtype=F64, requires_grad=True)
     J = torch.autograd.functional.jacobian(lambda q: cam.project(q)[0], p)[0, :, 0, :]
-    torch.testing.assert_close(J, torch.tensor([[190.0 / 2, 0, 0], [0, 190.0 * 1.02 / 2, 0]], dtype=F64))
+    torch.testing.assert_close(
+        J, torch.tensor([[190.0 / 2, 0, 0], [0, 190.0 * 1.02 / 2, 0]], dtype=F64)
+    )
     uv = torch.tensor([[319.5, 317.0]], dtype=F64)
     Jr = torch.autograd.functional.jacobian(lambda q: cam.unproject(q)[0], uv)[0, :, 0, :]
-    torch.testing.assert_close(Jr, torch.tensor([[1 / 190.0, 0], [0, 1 / (190.0 * 1.02)], [0, 0]], dtype=F64))
+    torch.testing.assert_close(
+        Jr, torch.tensor([[1 / 190.0, 0], [0, 1 / (190.0 * 1.02)], [0, 0]], dtype=F64)
+    )
 
 
 def _intrinsics():
-    return [torch.tensor(v, dtype=F64, requires_grad=True) for v in (190.0, 193.0, 319.5, 317.0, 2.0)] + [
-        torch.tensor(LENS_K, dtype=F64, requires_grad=True)
-    ]
+    return [
+        torch.tensor(v, dtype=F64, requires_grad=True) for v in (190.0, 193.0, 319.5, 317.0, 2.0)
+    ] + [torch.tensor(LENS_K, dtype=F64, requires_grad=True)]
 
 
 def _cam(fx, fy, cx, cy, skew, k):
-    return KannalaBrandt(fx=fx, fy=fy, cx=cx, cy=cy, k=k, skew=skew, width=640, height=640, theta_limit=LENS_LIMIT)
+    return KannalaBrandt(
+        fx=fx, fy=fy, cx=cx, cy=cy, k=k, skew=skew, width=640, height=640, theta_limit=LENS_LIMIT
+    )
 
 
 def test_gradcheck_project():
     theta = torch.tensor([0.0, 1e-5, 0.4, 1.2, math.radians(97)], dtype=F64)
-    p = (rays_at(theta, torch.tensor([0.0, 1.0, 2.0, 3.0, 4.0], dtype=F64)) * 1.7).requires_grad_(True)
+    p = (rays_at(theta, torch.tensor([0.0, 1.0, 2.0, 3.0, 4.0], dtype=F64)) * 1.7).requires_grad_(
+        True
+    )
     assert torch.autograd.gradcheck(lambda q, *ps: _cam(*ps).project(q)[0], (p, *_intrinsics()))
 
 
 def test_gradcheck_unproject_and_depth():
     cam = lens()
     theta = torch.tensor([0.0, 1e-6, 0.3, 1.0, math.radians(98)], dtype=F64)
-    uv = cam.project(rays_at(theta, torch.tensor([0.5, 1.0, 2.0, 3.0, -2.0], dtype=F64)))[0].detach().requires_grad_(True)
+    uv = (
+        cam.project(rays_at(theta, torch.tensor([0.5, 1.0, 2.0, 3.0, -2.0], dtype=F64)))[0]
+        .detach()
+        .requires_grad_(True)
+    )
     assert torch.autograd.gradcheck(lambda q, *ps: _cam(*ps).unproject(q)[0], (uv, *_intrinsics()))
     depth = torch.tensor([1.0, 2.0, 0.5, 3.0, 1.5], dtype=F64, requires_grad=True)
-    assert torch.autograd.gradcheck(lambda q, d, *ps: _cam(*ps).unproject_depth(q, d)[0], (uv, depth, *_intrinsics()))
+    assert torch.autograd.gradcheck(
+        lambda q, d, *ps: _cam(*ps).unproject_depth(q, d)[0], (uv, depth, *_intrinsics())
+    )
     front = uv[:4].detach().requires_grad_(True)  # "z" depth needs rays in front of the camera
     assert torch.autograd.gradcheck(
-        lambda q, d, *ps: _cam(*ps).unproject_depth(q, d, kind="z")[0], (front, depth[:4].detach().requires_grad_(True), *_intrinsics())
+        lambda q, d, *ps: _cam(*ps).unproject_depth(q, d, kind="z")[0],
+        (front, depth[:4].detach().requires_grad_(True), *_intrinsics()),
     )
 
 
@@ -304,12 +377,16 @@ def test_matches_opencv_fisheye(skew):
     cam = lens(skew=skew, theta_limit=math.pi)
     p = _front_points(500, 85.0)
     K, D = cam.to_opencv()
-    ref, _ = cv2.fisheye.projectPoints(p.numpy()[:, None], np.zeros(3), np.zeros(3), K, D, alpha=skew / 190.0)
+    ref, _ = cv2.fisheye.projectPoints(
+        p.numpy()[:, None], np.zeros(3), np.zeros(3), K, D, alpha=skew / 190.0
+    )
     uv, ok = cam.project(p)
     assert ok.all()
     assert np.abs(uv.numpy() - ref[:, 0]).max() < 1e-3
     if skew == 0:  # cv2.fisheye.undistortPoints ignores K[0, 1]
-        und = cv2.fisheye.undistortPoints(uv.numpy()[:, None], K, D)[:, 0]  # z = 1 plane, |xy| up to 11.4
+        und = cv2.fisheye.undistortPoints(uv.numpy()[:, None], K, D)[
+            :, 0
+        ]  # z = 1 plane, |xy| up to 11.4
         rays, _ = cam.unproject(uv)
         assert np.abs(rays[:, :2].numpy() / rays[:, 2:].numpy() - und).max() < 1e-4
 
@@ -338,14 +415,21 @@ def test_kornia_conversions_pinhole_and_errors():
     from egogeom.cameras import Pinhole
     from egogeom.cameras.kornia_interop import from_kornia, to_kornia
 
-    pin = Pinhole(fx=torch.tensor([100.0, 120.0], dtype=F64), fy=110.0, cx=30.0, cy=20.0, width=64, height=48)
+    pin = Pinhole(
+        fx=torch.tensor([100.0, 120.0], dtype=F64), fy=110.0, cx=30.0, cy=20.0, width=64, height=48
+    )
     kpin = to_kornia(pin)
     back = from_kornia(kpin)
     assert isinstance(back, Pinhole) and (back.width, back.height) == (64, 48)
     torch.testing.assert_close(back.fx, pin.fx)
     K4 = torch.eye(4, dtype=F64)[None].repeat(2, 1, 1)
     K4[:, 0, 0], K4[:, 1, 1], K4[:, 0, 2], K4[:, 1, 2] = pin.fx, pin.fy, pin.cx, pin.cy
-    pc = PinholeCamera(K4, torch.eye(4, dtype=F64)[None].repeat(2, 1, 1), torch.full((2,), 48.0, dtype=F64), torch.full((2,), 64.0, dtype=F64))
+    pc = PinholeCamera(
+        K4,
+        torch.eye(4, dtype=F64)[None].repeat(2, 1, 1),
+        torch.full((2,), 48.0, dtype=F64),
+        torch.full((2,), 64.0, dtype=F64),
+    )
     torch.testing.assert_close(from_kornia(pc).cx, pin.cx)
     kb = from_kornia(lens(batch=(3,)).to_kornia())
     assert isinstance(kb, KannalaBrandt) and kb.batch_shape == (3,)
@@ -390,7 +474,9 @@ def test_batched_cameras_broadcast_against_points():
 
 
 def test_constructors_dict_and_K_d():
-    frame_json = json.loads(json.dumps({"K": [[190.0, 0.0, 319.5], [0.0, 193.8, 317.0], [0.0, 0.0, 1.0]], "d": LENS_K}))
+    frame_json = json.loads(
+        json.dumps({"K": [[190.0, 0.0, 319.5], [0.0, 193.8, 317.0], [0.0, 0.0, 1.0]], "d": LENS_K})
+    )
     cam = KannalaBrandt.from_K_d(frame_json["K"], frame_json["d"], 640, 640)
     K, d = cam.to_K_d()
     torch.testing.assert_close(K, torch.tensor(frame_json["K"]))
@@ -419,7 +505,9 @@ def test_bad_input_errors():
     with pytest.raises(ValueError, match="positive"):
         KannalaBrandt(fx=-1.0, fy=1.0, cx=0, cy=0, k=[0.0] * 4, skew=0.0, width=4, height=4)
     with pytest.raises(ValueError, match="NaN"):
-        KannalaBrandt(fx=1.0, fy=1.0, cx=float("nan"), cy=0, k=[0.0] * 4, skew=0.0, width=4, height=4)
+        KannalaBrandt(
+            fx=1.0, fy=1.0, cx=float("nan"), cy=0, k=[0.0] * 4, skew=0.0, width=4, height=4
+        )
     with pytest.raises(ValueError, match=r"k: expected shape \(\.\.\., 4\)"):
         KannalaBrandt(fx=1.0, fy=1.0, cx=0, cy=0, k=[0.0] * 3, skew=0.0, width=4, height=4)
     with pytest.raises(ValueError, match="theta_limit"):
@@ -442,7 +530,9 @@ def test_scaled_resized_cropped_normalized():
     torch.testing.assert_close(s.skew, cam.skew * 0.5)
     torch.testing.assert_close(s.project(p)[0], uv * torch.tensor([0.5, 0.25], dtype=F64))
     r = cam.resized(320, 160)
-    torch.testing.assert_close(r.project(p)[0], (uv + 0.5) * torch.tensor([0.5, 0.25], dtype=F64) - 0.5)
+    torch.testing.assert_close(
+        r.project(p)[0], (uv + 0.5) * torch.tensor([0.5, 0.25], dtype=F64) - 0.5
+    )
     c = cam.cropped(10, 20, 300, 300)
     torch.testing.assert_close(c.project(p)[0], uv - torch.tensor([10.0, 20.0], dtype=F64))
     n = cam.normalized()

@@ -35,14 +35,20 @@ from egogeom._checks import as_tensor, check_finite, check_trailing
 from egogeom.cameras.base import CameraModel, register_model
 
 __all__ = [
-    "KannalaBrandt", "equidistant", "kb_distort", "kb_distort_derivative", "kb_theta_max", "kb_inverse_table",
-    "kb_project", "kb_unproject",
-]  # fmt: skip
+    "KannalaBrandt",
+    "equidistant",
+    "kb_distort",
+    "kb_distort_derivative",
+    "kb_theta_max",
+    "kb_inverse_table",
+    "kb_project",
+    "kb_unproject",
+]
 
 # Samples of d'(theta) on (0, pi] to find its first root, then bisection steps to refine it.
 _ROOT_SAMPLES = 2048
 _ROOT_BISECTIONS = 40
-# Table of the inverse (uniform in theta_d) that brackets and seeds the Newton solver.
+# Table of the inverse, uniform in w = sqrt(1 - theta_d / d_max), that brackets and seeds Newton.
 _TABLE_SIZE = 1024
 _TABLE_BISECTIONS = 56
 # Newton steps after the seed (the final differentiable step comes on top).
@@ -54,7 +60,7 @@ def kb_distort(theta: Tensor, k: Tensor) -> Tensor:
     """``d(theta) = theta (1 + k1 t^2 + k2 t^4 + k3 t^6 + k4 t^8)``.
 
     Args:
-        theta: ``(..., N)`` angles; k: ``(..., 4)`` coefficients (leading dims broadcast with theta's).
+        theta: ``(..., N)`` angles; k: ``(..., 4)`` coefficients (leading dims broadcast).
     """
     k1, k2, k3, k4 = (c[..., None] for c in k.unbind(-1))
     t2 = theta * theta
@@ -62,7 +68,7 @@ def kb_distort(theta: Tensor, k: Tensor) -> Tensor:
 
 
 def kb_distort_derivative(theta: Tensor, k: Tensor) -> Tensor:
-    """``d'(theta) = 1 + 3 k1 t^2 + 5 k2 t^4 + 7 k3 t^6 + 9 k4 t^8``; shapes as :func:`kb_distort`."""
+    """``d'(theta) = 1 + 3 k1 t^2 + 5 k2 t^4 + 7 k3 t^6 + 9 k4 t^8``; as :func:`kb_distort`."""
     k1, k2, k3, k4 = (c[..., None] for c in k.unbind(-1))
     t2 = theta * theta
     return 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * (9 * k4))))
@@ -79,7 +85,9 @@ def kb_theta_max(k: Tensor, theta_limit: Tensor | float = math.pi) -> Tensor:
     """
     with torch.no_grad():
         k64 = k.detach().to(torch.float64)
-        grid = torch.linspace(0.0, math.pi, _ROOT_SAMPLES + 1, dtype=torch.float64, device=k.device)[1:]
+        grid = torch.linspace(
+            0.0, math.pi, _ROOT_SAMPLES + 1, dtype=torch.float64, device=k.device
+        )[1:]
         grid = grid.expand(*k64.shape[:-1], _ROOT_SAMPLES)
         bad = kb_distort_derivative(grid, k64) <= 0
         any_bad = bad.any(-1)
@@ -97,7 +105,9 @@ def kb_theta_max(k: Tensor, theta_limit: Tensor | float = math.pi) -> Tensor:
         return torch.minimum(root, limit).to(k.dtype)
 
 
-def kb_inverse_table(k: Tensor, theta_max: Tensor, size: int = _TABLE_SIZE) -> tuple[Tensor, Tensor]:
+def kb_inverse_table(
+    k: Tensor, theta_max: Tensor, size: int = _TABLE_SIZE
+) -> tuple[Tensor, Tensor]:
     """Inverse of ``d`` on ``size`` uniform nodes of ``w = sqrt(1 - theta_d / d_max)`` in [0, 1].
 
     ``d`` is increasing on ``[0, theta_max]``, so consecutive nodes bracket every root; ``theta(w)``
@@ -106,8 +116,8 @@ def kb_inverse_table(k: Tensor, theta_max: Tensor, size: int = _TABLE_SIZE) -> t
     gradient, sync-free.
 
     Returns:
-        d_max ``(*batch,)`` and table ``(*batch, size)`` (theta at node ``i``, ``w = i / (size - 1)``),
-        in ``k``'s dtype.
+        d_max ``(*batch,)`` and table ``(*batch, size)`` (theta at node ``i``, where
+        ``w = i / (size - 1)``), in ``k``'s dtype.
     """
     with torch.no_grad():
         k64 = k.detach().to(torch.float64)
@@ -143,7 +153,14 @@ def _poly(t2: Tensor, k1: Tensor, k2: Tensor, k3: Tensor, k4: Tensor) -> Tensor:
 
 
 def kb_project(
-    points: Tensor, fx: Tensor, fy: Tensor, cx: Tensor, cy: Tensor, skew: Tensor, k: Tensor, theta_max: Tensor
+    points: Tensor,
+    fx: Tensor,
+    fy: Tensor,
+    cx: Tensor,
+    cy: Tensor,
+    skew: Tensor,
+    k: Tensor,
+    theta_max: Tensor,
 ) -> tuple[Tensor, Tensor]:
     """Kannala-Brandt projection kernel.
 
@@ -167,7 +184,9 @@ def kb_project(
     s = theta / r  # theta / r, smooth through r = 0
     k1, k2, k3, k4 = _coefs(k)
     scale = s * _poly(theta * theta, k1, k2, k3, k4)  # d / r
-    valid = (theta <= theta_max[..., None]) & (torch.maximum(r2, z) > 0)  # not on the axis behind / at 0
+    valid = (theta <= theta_max[..., None]) & (
+        torch.maximum(r2, z) > 0
+    )  # not on the axis behind / at 0
     f2 = torch.stack([fx, fy], -1)[..., None, :]
     c2 = torch.stack([cx, cy], -1)[..., None, :]
     m = points[..., :2] * scale[..., None]
@@ -176,7 +195,14 @@ def kb_project(
     return torch.where(valid[..., None], uv, 0.0), valid
 
 
-def _newton_safe(th: Tensor, lo: Tensor, hi: Tensor, neg_td: Tensor, ks: tuple[Tensor, ...], dks: tuple[Tensor, ...]):  # type: ignore[no-untyped-def]
+def _newton_safe(
+    th: Tensor,
+    lo: Tensor,
+    hi: Tensor,
+    neg_td: Tensor,
+    ks: tuple[Tensor, ...],
+    dks: tuple[Tensor, ...],
+):  # type: ignore[no-untyped-def]
     """One safeguarded Newton step on ``d(theta) - theta_d``: bisect when it leaves ``[lo, hi]``."""
     t2 = th * th
     f = torch.addcmul(neg_td, th, _poly(t2, *ks))
@@ -205,9 +231,10 @@ def kb_unproject(
     """Kannala-Brandt back-projection kernel (unit rays), implicit gradients.
 
     Args:
-        uv: ``(..., N, 2)``; fx, fy, cx, cy, skew, theta_max, d_max: ``(*batch,)``; k: ``(*batch, 4)``;
-        table: ``(*batch, T)`` inverse table (:func:`kb_inverse_table`); newton_steps: safeguarded
-            solver steps before the final differentiable one (default by dtype).
+        uv: ``(..., N, 2)``; fx, fy, cx, cy, skew, theta_max, d_max: ``(*batch,)``;
+        k: ``(*batch, 4)``; table: ``(*batch, T)`` inverse table (:func:`kb_inverse_table`);
+        newton_steps: safeguarded solver steps before the final differentiable one (default by
+        dtype).
 
     Returns:
         rays ``(..., N, 3)`` (``(0, 0, 1)`` where invalid), valid ``(..., N)``.
@@ -288,7 +315,9 @@ class KannalaBrandt(CameraModel):
         if not bool((self.fx > 0).all() and (self.fy > 0).all()):
             raise ValueError(f"{name}: focal lengths fx, fy must be positive")
         if not bool(((self.theta_limit > 0) & (self.theta_limit <= math.pi)).all()):
-            raise ValueError(f"{name}.theta_limit: expected values in (0, pi], got {self.theta_limit.tolist()}")
+            raise ValueError(
+                f"{name}.theta_limit: expected values in (0, pi], got {self.theta_limit.tolist()}"
+            )
         tmax = kb_theta_max(self.k, self.theta_limit)
         d_max, table = kb_inverse_table(self.k, tmax)
         object.__setattr__(self, "_theta_max", tmax)
@@ -300,15 +329,22 @@ class KannalaBrandt(CameraModel):
     def from_K_d(
         cls, K: Any, d: Any, width: int, height: int, theta_limit: Any = math.pi
     ) -> KannalaBrandt:
-        """From a ``(..., 3, 3)`` matrix K and ``(..., 4)`` coefficients d (FRAME ``egocam_*.json``)."""
+        """From ``(..., 3, 3)`` K and ``(..., 4)`` d, as FRAME's ``egocam_*.json`` stores them."""
         K = as_tensor("K", K)
         check_trailing("K", K, (3, 3))
         d = as_tensor("d", d, dtype=K.dtype, device=K.device)
         check_trailing("d", d, (4,))
         return cls(
-            fx=K[..., 0, 0], fy=K[..., 1, 1], cx=K[..., 0, 2], cy=K[..., 1, 2], k=d, skew=K[..., 0, 1],
-            width=width, height=height, theta_limit=theta_limit,
-        )  # fmt: skip
+            fx=K[..., 0, 0],
+            fy=K[..., 1, 1],
+            cx=K[..., 0, 2],
+            cy=K[..., 1, 2],
+            k=d,
+            skew=K[..., 0, 1],
+            width=width,
+            height=height,
+            theta_limit=theta_limit,
+        )
 
     @property
     def K(self) -> Tensor:
@@ -341,18 +377,34 @@ class KannalaBrandt(CameraModel):
 
     # ------------------------------------------------------------------ geometry
     def _project(self, points: Tensor) -> tuple[Tensor, Tensor]:
-        return kb_project(points, self.fx, self.fy, self.cx, self.cy, self.skew, self.k, self.theta_max)
+        return kb_project(
+            points, self.fx, self.fy, self.cx, self.cy, self.skew, self.k, self.theta_max
+        )
 
     def _unproject(self, uv: Tensor) -> tuple[Tensor, Tensor]:
         return kb_unproject(
-            uv, self.fx, self.fy, self.cx, self.cy, self.skew, self.k, self.theta_max, self._d_max, self._table  # type: ignore[attr-defined]
+            uv,
+            self.fx,
+            self.fy,
+            self.cx,
+            self.cy,
+            self.skew,
+            self.k,
+            self.theta_max,
+            self._d_max,
+            self._table,  # type: ignore[attr-defined]
         )
 
     def _affine_pixels(self, sx, sy, ox, oy, width, height):  # type: ignore[no-untyped-def]
         return self.replace(
-            fx=self.fx * sx, fy=self.fy * sy, skew=self.skew * sx, cx=self.cx * sx + ox, cy=self.cy * sy + oy,
-            width=width, height=height,
-        )  # fmt: skip
+            fx=self.fx * sx,
+            fy=self.fy * sy,
+            skew=self.skew * sx,
+            cx=self.cx * sx + ox,
+            cy=self.cy * sy + oy,
+            width=width,
+            height=height,
+        )
 
     # ------------------------------------------------------------------ conversions
     def to_kornia(self) -> Any:
@@ -377,8 +429,10 @@ class KannalaBrandt(CameraModel):
         return K.detach().cpu().double().numpy(), d.detach().cpu().double().numpy()[..., None]
 
     @classmethod
-    def from_opencv(cls, K: Any, D: Any, width: int, height: int, theta_limit: Any = math.pi) -> KannalaBrandt:
-        """From ``cv2.fisheye`` arrays: K ``(..., 3, 3)``, D ``(..., 4)``, ``(..., 4, 1)`` or ``(..., 1, 4)``."""
+    def from_opencv(
+        cls, K: Any, D: Any, width: int, height: int, theta_limit: Any = math.pi
+    ) -> KannalaBrandt:
+        """From ``cv2.fisheye`` arrays: K (..., 3, 3) and D (..., 4), (..., 4, 1) or (..., 1, 4)."""
         K = torch.as_tensor(K, dtype=torch.float64)
         D = torch.as_tensor(D, dtype=torch.float64)
         if D.ndim >= 2 and D.shape[-2:] in ((4, 1), (1, 4)):
@@ -400,9 +454,19 @@ def equidistant(
     """Equidistant fisheye (``d = theta``): a :class:`KannalaBrandt` with ``k = 0``.
 
     Args:
-        f: focal length (pixels per radian), ``fx`` and, unless given, ``fy``; floats or ``(*batch,)``.
+        f: focal length in pixels per radian (``fx``, and ``fy`` unless given); ``(*batch,)``.
     """
     f = as_tensor("f", f)
     fy_t = f if fy is None else as_tensor("fy", fy, dtype=f.dtype, device=f.device)
     k = torch.zeros((*f.shape, 4), dtype=f.dtype, device=f.device)
-    return KannalaBrandt(fx=f, fy=fy_t, cx=cx, cy=cy, k=k, skew=skew, width=width, height=height, theta_limit=theta_limit)
+    return KannalaBrandt(
+        fx=f,
+        fy=fy_t,
+        cx=cx,
+        cy=cy,
+        k=k,
+        skew=skew,
+        width=width,
+        height=height,
+        theta_limit=theta_limit,
+    )

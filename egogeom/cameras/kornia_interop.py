@@ -21,7 +21,14 @@ from egogeom.cameras.base import CameraModel
 from egogeom.cameras.kannala_brandt import KannalaBrandt
 from egogeom.cameras.pinhole import Pinhole
 
-__all__ = ["to_kornia", "from_kornia", "kb_to_kornia", "kb_from_kornia", "pinhole_to_kornia", "pinhole_from_kornia"]
+__all__ = [
+    "to_kornia",
+    "from_kornia",
+    "kb_to_kornia",
+    "kb_from_kornia",
+    "pinhole_to_kornia",
+    "pinhole_from_kornia",
+]
 
 
 def _image_size(camera: CameraModel) -> Any:
@@ -33,7 +40,8 @@ def _image_size(camera: CameraModel) -> Any:
 def _check_batch(camera: CameraModel) -> None:
     if len(camera.batch_shape) > 1:
         raise ValueError(
-            f"to_kornia: kornia cameras hold batch shape () or (B,), got {tuple(camera.batch_shape)}; "
+            "to_kornia: kornia cameras hold batch shape () or (B,), "
+            f"got {tuple(camera.batch_shape)}; "
             "reshape or index the camera first"
         )
 
@@ -57,12 +65,14 @@ def kb_to_kornia(camera: KannalaBrandt) -> Any:
     _check_batch(camera)
     if bool((camera.skew != 0).any()):
         raise ValueError("to_kornia: kornia's KannalaBrandtK3 has no skew term; got skew != 0")
-    params = torch.cat([torch.stack([camera.fx, camera.fy, camera.cx, camera.cy], -1), camera.k], -1)
+    params = torch.cat(
+        [torch.stack([camera.fx, camera.fy, camera.cx, camera.cy], -1), camera.k], -1
+    )
     return KannalaBrandtK3(_image_size(camera), params)
 
 
 def kb_from_kornia(camera: Any, theta_limit: Any = math.pi) -> KannalaBrandt:
-    """``kornia.sensors.camera.KannalaBrandtK3`` (or its ``CameraModel`` wrapper) -> ``KannalaBrandt``."""
+    """kornia ``KannalaBrandtK3`` (or the ``CameraModel`` wrapping one) -> ``KannalaBrandt``."""
     from kornia.sensors.camera import KannalaBrandtK3
 
     cam = _unwrap(camera)
@@ -71,9 +81,16 @@ def kb_from_kornia(camera: Any, theta_limit: Any = math.pi) -> KannalaBrandt:
     p = cam.params
     w, h = _size_of(cam)
     return KannalaBrandt(
-        fx=p[..., 0], fy=p[..., 1], cx=p[..., 2], cy=p[..., 3], k=p[..., 4:8], skew=torch.zeros_like(p[..., 0]),
-        width=w, height=h, theta_limit=theta_limit,
-    )  # fmt: skip
+        fx=p[..., 0],
+        fy=p[..., 1],
+        cx=p[..., 2],
+        cy=p[..., 3],
+        k=p[..., 4:8],
+        skew=torch.zeros_like(p[..., 0]),
+        width=w,
+        height=h,
+        theta_limit=theta_limit,
+    )
 
 
 def pinhole_to_kornia(camera: Pinhole) -> Any:
@@ -81,11 +98,13 @@ def pinhole_to_kornia(camera: Pinhole) -> Any:
     from kornia.sensors.camera import PinholeModel
 
     _check_batch(camera)
-    return PinholeModel(_image_size(camera), torch.stack([camera.fx, camera.fy, camera.cx, camera.cy], -1))
+    return PinholeModel(
+        _image_size(camera), torch.stack([camera.fx, camera.fy, camera.cx, camera.cy], -1)
+    )
 
 
 def pinhole_from_kornia(camera: Any) -> Pinhole:
-    """``kornia.sensors.camera.PinholeModel`` or ``kornia.geometry.camera.PinholeCamera`` -> ``Pinhole``."""
+    """kornia ``PinholeModel`` (sensors.camera) or ``PinholeCamera`` (geometry) -> ``Pinhole``."""
     from kornia.geometry.camera import PinholeCamera
     from kornia.sensors.camera import PinholeModel
 
@@ -97,10 +116,16 @@ def pinhole_from_kornia(camera: Any) -> Pinhole:
     if isinstance(cam, PinholeCamera):
         K = cam.intrinsics
         if bool((K[..., 0, 1] != 0).any()):
-            raise ValueError("from_kornia: PinholeCamera has skew, which egogeom's Pinhole does not model")
+            raise ValueError(
+                "from_kornia: PinholeCamera has skew, which egogeom's Pinhole does not model"
+            )
         w, h = _size_of(cam)
-        return Pinhole(fx=K[..., 0, 0], fy=K[..., 1, 1], cx=K[..., 0, 2], cy=K[..., 1, 2], width=w, height=h)
-    raise TypeError(f"from_kornia: expected kornia PinholeModel or PinholeCamera, got {type(cam).__name__}")
+        return Pinhole(
+            fx=K[..., 0, 0], fy=K[..., 1, 1], cx=K[..., 0, 2], cy=K[..., 1, 2], width=w, height=h
+        )
+    raise TypeError(
+        f"from_kornia: expected kornia PinholeModel or PinholeCamera, got {type(cam).__name__}"
+    )
 
 
 def to_kornia(camera: CameraModel) -> Any:
