@@ -1,0 +1,12 @@
+"""Building blocks of the learners: ResNet trunk, heatmap + depth head, FisheyeViT front end."""
+
+from egogeom_models.nn.heads import HeatmapDepthHead, HeatmapsDepths
+from egogeom_models.nn.trunk import ResNetTrunk, TrunkConfig, load_state_dict_file
+
+__all__ = [
+    "HeatmapDepthHead",
+    "HeatmapsDepths",
+    "ResNetTrunk",
+    "TrunkConfig",
+    "load_state_dict_file",
+]
