@@ -48,6 +48,8 @@ __all__ = [
     "repeat",
     "smooth_noise",
     "add_head_motion",
+    "apply_head_angles",
+    "head_clearance",
     "ground",
     "make_motion",
     "quat_mul",
@@ -576,6 +578,15 @@ def add_head_motion(
         [pitch_mean + pitch_std * noise[:, 0], yaw_std * noise[:, 1], roll_std * noise[:, 2]],
         dim=-1,
     )  # pitch, yaw, roll
+    return apply_head_angles(clip, added), added.to(clip.root_pos.dtype)
+
+
+def apply_head_angles(clip: Clip, added: Tensor, gain: Tensor | None = None) -> Clip:
+    """Adds (T, 3) pitch, yaw, roll (radians, times an optional (T,) ``gain``) to the clip's own
+    neck angles and softly holds the result inside :data:`HEAD_LIMITS_DEG`."""
+    added = added.to(torch.float64)
+    if gain is not None:
+        added = added * gain.to(torch.float64)[:, None]
     own = _euler_yzx(clip.joint_rot[:, NECK])  # yaw, pitch, roll
     soft = math.radians(4.0)
     lim = {k: (math.radians(a), math.radians(b)) for k, (a, b) in HEAD_LIMITS_DEG.items()}
@@ -590,7 +601,7 @@ def add_head_motion(
     q = _quat_yzx(total).to(clip.joint_rot.dtype)
     jr = clip.joint_rot.clone()
     jr[:, NECK] = _continuous(q)
-    return replace(clip, joint_rot=jr), added.to(clip.root_pos.dtype)
+    return replace(clip, joint_rot=jr)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -658,6 +669,21 @@ def ground(clip: Clip, fk, **kwargs) -> tuple[Clip, Tensor]:
     return replace(clip, root_pos=pos), offset
 
 
+def head_clearance(clip: Clip, fk, offset: float = 0.0) -> Tensor:
+    """(T,) exact distance from the point ``offset`` m in front of the head sphere to the rest of
+    the body (every shape but the head), from :class:`~egogeom.synth.humanoid.HumanoidFK` ``fk``."""
+    from egogeom.synth.body import _tensors, primitive_signed_distance
+
+    T = fk.link_transforms(clip)
+    head = fk.head(clip, T)
+    point = head.centre + (head.radius + offset) * head.forward
+    prims = tuple(
+        p for p in fk.model.all_primitives if not (p.link == "neck" and p.kind == "sphere")
+    )
+    d = primitive_signed_distance(point[:, None], T, _tensors(prims, T.dtype, T.device))[:, 0]
+    return d.min(dim=-1).values
+
+
 def _leg_ratio(actor: Actor) -> float:
     from egogeom.synth.humanoid import humanoid_model
 
@@ -688,6 +714,7 @@ def make_motion(
     head_motion: bool = True,
     name: str | None = None,
     fk=None,
+    camera_clearance: float = 0.04,
     dtype: torch.dtype = torch.float32,
 ) -> Motion:
     """One action for one actor: clips -> augmented, concatenated, head motion, grounded.
@@ -698,7 +725,10 @@ def make_motion(
     smooth wobble), mirrored with ``mirror_prob``; the whole motion is scaled to the actor's leg
     length, turned to a random heading, moved by up to ``translate_range`` metres on the floor,
     given head motion (:func:`add_head_motion`) and grounded (:func:`ground`) with the actor's
-    body. Deterministic for a given ``rng`` seed/state.
+    body. Where the added head rotation would bring a point ``camera_clearance`` metres in
+    front of the head sphere (where a headset camera sits) inside the body, it is damped there
+    (smoothly, toward the clip's own neck pose). Deterministic for a given ``rng`` seed/state.
+    ``head_angles`` of the result holds the added angles after damping.
     """
     from egogeom.synth.humanoid import HumanoidFK
 
@@ -748,11 +778,33 @@ def make_motion(
     start = clip.root_pos[0] * torch.tensor([1.0, 0.0, 1.0], dtype=clip.root_pos.dtype)
     xz = rng.uniform(-translate_range, translate_range, size=2)
     clip = translate(clip, torch.tensor([xz[0], 0.0, xz[1]], dtype=clip.root_pos.dtype) - start)
+    fk = fk or HumanoidFK(actor, dtype=dtype)
     if head_motion:
-        clip, head = add_head_motion(clip, rng)
+        base = clip
+        clip, head = add_head_motion(base, rng)
+        # where the turned head would put a head camera into an arm (or the ground-near hands
+        # of a crawl), damp the added rotation there, smoothly: largest gain with clearance
+        gains = torch.linspace(1.0, 0.0, 5, dtype=torch.float64)
+        ok = torch.stack(
+            [
+                head_clearance(
+                    apply_head_angles(base, head, torch.full((base.n_frames,), float(g))), fk
+                )
+                > camera_clearance
+                for g in gains
+            ]
+        )
+        ok[-1] = True  # the clip's own head pose is accepted as recorded
+        first = ok.to(torch.int64).argmax(dim=0)
+        gain = gains[first]
+        half = max(1, int(round(0.3 * fps)))
+        pad = torch.cat([gain[:1].expand(half), gain, gain[-1:].expand(half)])
+        gain = -torch.nn.functional.max_pool1d(-pad[None, None], 2 * half + 1, stride=1)[0, 0]
+        gain = torch.minimum(_gauss_smooth(gain, 0.1 * fps), gain)
+        clip = apply_head_angles(base, head, gain)
+        head = head * gain[:, None].to(head.dtype)
     else:
         head = torch.zeros(clip.n_frames, 3, dtype=clip.root_pos.dtype)
-    fk = fk or HumanoidFK(actor, dtype=dtype)
     clip, offset = ground(clip, fk)
     return Motion(
         name=name or clip.name,
