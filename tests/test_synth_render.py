@@ -15,7 +15,7 @@ from egogeom.cameras import Pinhole
 from egogeom.synth.render import BODY, ROOM, Renderer, RayScene, camera_rays, require_embree, save_jpeg
 from egogeom.synth.rig import default_rig, fisheye_camera, rotation_y
 from egogeom.synth.scene import CHECKER, PLAIN, TILES, WOOD, Material, make_room, shade_materials
-from egogeom.synth.visibility import joint_visibility, own_link_matrix
+from egogeom.synth.visibility import joint_visibility, own_link_matrix, own_links_from_tree
 
 SKIN, SHIRT, PANTS, SHOES = (0.9, 0.7, 0.6), (0.8, 0.2, 0.2), (0.2, 0.3, 0.7), (0.15, 0.15, 0.15)
 
@@ -152,6 +152,8 @@ def test_black_outside_the_image_circle(res):
     rig = default_rig(res)
     rays = camera_rays(rig.camera_left)
     assert np.array_equal(rays.mask, rig.camera_left.valid_mask().numpy())
+    # angular pixel size: ~ fov / image size for a near-equidistant fisheye
+    assert np.allclose(rays.spacing, math.radians(190.0) / res, rtol=0.25)
     ren = Renderer(make_room(0), ambient=0.5)
     out = ren.render(stick_body()[0], rig.poses(_head())["left"], rays)
     assert out.image.shape == (res, res, 3) and out.image.dtype == np.uint8
@@ -275,6 +277,11 @@ def test_procedural_materials():
     assert np.allclose(check[cell == 0], a) and np.allclose(check[cell == 1], b)
     assert np.allclose(shade_materials(p, n, np.full(4000, 3), mats), b)
     assert len(np.unique(shade_materials(p, n, np.full(4000, 2), mats).round(3), axis=0)) > 50  # wood varies
+    # anti-aliasing: a pixel much larger than the pattern sees its mean colour
+    far = shade_materials(p, n, np.zeros(4000, int), mats, footprint=np.full(4000, 2.0))
+    assert np.allclose(far, (np.asarray(a) + np.asarray(b)) / 2)
+    near = shade_materials(p, n, np.zeros(4000, int), mats, footprint=np.full(4000, 1e-3))
+    assert np.allclose(near, check)
     # a wall facing x is textured by (z, y): moving along x does not change it
     wall_n = np.tile([1.0, 0.0, 0.0], (4000, 1))
     assert np.allclose(shade_materials(p, wall_n, np.zeros(4000, int), mats), shade_materials(p + [0.37, 0, 0], wall_n, np.zeros(4000, int), mats))
@@ -343,6 +350,11 @@ def test_visibility_validation():
         joint_visibility(torch.zeros(2, 2), T, cam, scene)
     with pytest.raises(ValueError, match="link id"):
         own_link_matrix([[5]], 2)
+
+
+def test_own_links_from_tree():
+    own = own_links_from_tree([0, 2, 1], [-1, 0, 1])
+    assert own.tolist() == [[True, False, False], [False, True, True], [True, True, False]]
 
 
 def test_geometry_ids():

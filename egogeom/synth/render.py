@@ -73,6 +73,11 @@ def _device() -> Any:
     return _DEVICE[0]
 
 
+def _f32(x: np.ndarray | float, shape: tuple[int, ...]) -> np.ndarray:
+    """A writable, C-contiguous float32 array of ``shape`` (embree's input buffers)."""
+    return np.require(np.broadcast_to(np.asarray(x, dtype=np.float32), shape), np.float32, ["C", "W"])
+
+
 class RayScene:
     """One embree scene holding several triangle meshes; geometry id = position in ``meshes``.
 
@@ -114,9 +119,8 @@ class RayScene:
         n = len(dirs)
         if n == 0 or self._empty:
             return np.full(n, -1, np.int64), np.full(n, -1, np.int64), np.full(n, np.inf)
-        o = np.ascontiguousarray(np.broadcast_to(origins, dirs.shape), dtype=np.float32)
-        d = np.ascontiguousarray(dirs, dtype=np.float32)
-        kw = {} if max_dist is None else {"dists": np.ascontiguousarray(np.broadcast_to(max_dist, (n,)), dtype=np.float32)}
+        o, d = _f32(origins, dirs.shape), _f32(dirs, dirs.shape)
+        kw = {} if max_dist is None else {"dists": _f32(max_dist, (n,))}
         out = self._scene.run(o, d, output=1, **kw)
         geom = out["geomID"].astype(np.int64)
         hit = geom >= 0
@@ -129,9 +133,7 @@ class RayScene:
         n = len(dirs)
         if n == 0 or self._empty:
             return np.zeros(n, dtype=bool)
-        o = np.ascontiguousarray(np.broadcast_to(origins, dirs.shape), dtype=np.float32)
-        d = np.ascontiguousarray(dirs, dtype=np.float32)
-        t = np.ascontiguousarray(np.broadcast_to(max_dist, (n,)), dtype=np.float32)
+        o, d, t = _f32(origins, dirs.shape), _f32(dirs, dirs.shape), _f32(max_dist, (n,))
         return np.asarray(self._scene.run(o, d, dists=t, query="OCCLUDED")) != -1
 
     def all_hits(
@@ -170,12 +172,15 @@ class CameraRays:
         rays: ``(P, 3)`` float64 unit rays of the valid pixels, row-major pixel order.
         index: ``(P,)`` flat pixel index (row * width + column) of each ray.
         angle: ``(P,)`` angle of each ray to the optical axis (radians).
+        spacing: ``(P,)`` angle between the ray and its neighbour one pixel away (radians): the
+            pixel's angular size, for texture anti-aliasing.
         width, height: image size.
     """
 
     rays: np.ndarray
     index: np.ndarray
     angle: np.ndarray
+    spacing: np.ndarray
     width: int
     height: int
 
@@ -199,7 +204,25 @@ def camera_rays(camera: CameraModel, max_angle: float = math.pi) -> CameraRays:
     angle = np.arccos(np.clip(rays[:, 2], -1.0, 1.0))
     ok = valid.reshape(-1).cpu().numpy() & (angle <= max_angle)
     index = np.flatnonzero(ok)
-    return CameraRays(rays=rays[index], index=index, angle=angle[index], width=camera.width, height=camera.height)
+    # angular pixel size: the larger of the steps to the next pixel along u and along v (toward
+    # whichever neighbour is inside the image circle)
+    grid = camera.pixel_grid()
+    base = rays[index]
+
+    def step(du: float, dv: float) -> tuple[np.ndarray, np.ndarray]:
+        nb, ok_nb = camera.unproject(grid + torch.tensor([du, dv], dtype=grid.dtype))
+        nb = nb.detach().to(torch.float64).cpu().numpy()[index]
+        return np.arccos(np.clip(np.einsum("ij,ij->i", nb, base), -1.0, 1.0)), ok_nb.cpu().numpy()[index]
+
+    steps = []
+    for du, dv in ((1.0, 0.0), (0.0, 1.0)):
+        fwd, ok_f = step(du, dv)
+        back, _ = step(-du, -dv)
+        steps.append(np.where(ok_f, fwd, back))
+    spacing = np.maximum(*steps)
+    return CameraRays(
+        rays=rays[index], index=index, angle=angle[index], spacing=spacing, width=camera.width, height=camera.height
+    )
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -237,10 +260,17 @@ ROOM, BODY = 0, 1  # geometry ids in a frame's RayScene
 @dataclasses.dataclass(frozen=True, eq=False)
 class FrameScene:
     """Everything one frame's views are cast against: the room (geometry ``ROOM``) and the posed
-    body (geometry ``BODY``) in one embree scene, and the body's per-face colours ``(F, 3)``."""
+    body (geometry ``BODY``) in one embree scene, and the body's per-face colours ``(F, 3)``.
+
+    ``normals``/``albedo`` are float32 lookup tables over all faces, room first, then body, then
+    one row for "no hit" (zero normal, background colour); room albedo rows are computed per hit.
+    """
 
     rays: RayScene
     body_colors: np.ndarray
+    normals: np.ndarray
+    albedo: np.ndarray
+    n_room: int
 
 
 class Renderer:
@@ -286,7 +316,11 @@ class Renderer:
             colors = face_colors_of(body) if face_colors is None else np.asarray(face_colors, dtype=np.float64)
         if colors.shape != (len(body.faces), 3):
             raise ValueError(f"face_colors: expected shape ({len(body.faces)}, 3), got {colors.shape}")
-        return FrameScene(rays=RayScene([self._room_mesh, body]), body_colors=colors)
+        rays = RayScene([self._room_mesh, body])
+        n_room = len(self._room_mesh.faces)
+        normals = np.concatenate([rays.face_normals(ROOM), rays.face_normals(BODY), np.zeros((1, 3))]).astype(np.float32)
+        albedo = np.concatenate([np.zeros((n_room, 3)), colors, self.background[None]]).astype(np.float32)
+        return FrameScene(rays=rays, body_colors=colors, normals=normals, albedo=albedo, n_room=n_room)
 
     def render(
         self,
@@ -312,41 +346,40 @@ class Renderer:
         if noise_std > 0.0 and rng is None:
             raise ValueError("render: noise_std > 0 needs an rng (np.random.Generator)")
         R, t = _as_pose("T_world_cam", T_world_cam)
-        dirs = rays.rays @ R.T
+        dirs = (rays.rays @ R.T).astype(np.float32)
         geom, face, dist = frame.rays.first_hit(t, dirs)
         hit = geom >= 0
         on_body, on_room = geom == BODY, geom == ROOM
-
-        points = t + dirs * np.where(hit, dist, 0.0)[:, None]
-        albedo = np.broadcast_to(self.background, dirs.shape).copy()
-        normal = np.zeros_like(dirs)
-        if on_body.any():
-            albedo[on_body] = frame.body_colors[face[on_body]]
-            normal[on_body] = frame.rays.face_normals(BODY)[face[on_body]]
+        # one global face id per pixel into the frame's lookup tables (last row: no hit)
+        gid = np.where(hit, face + np.where(on_body, frame.n_room, 0), len(frame.normals) - 1)
+        normal = frame.normals[gid]
+        albedo = frame.albedo[gid]
+        points = (t + dirs * np.where(hit, dist, 0.0).astype(np.float32)[:, None]).astype(np.float32)
         if on_room.any():
             assert self.room is not None
-            albedo[on_room] = self.room.shade(points[on_room], face[on_room])
-            normal[on_room] = frame.rays.face_normals(ROOM)[face[on_room]]
+            # pixel footprint on the surface, larger at grazing incidence
+            cos_in = np.abs(np.einsum("ij,ij->i", normal[on_room], dirs[on_room]))
+            foot = dist[on_room] * rays.spacing[on_room] / np.maximum(cos_in, 0.2)
+            albedo[on_room] = self.room.shade(points[on_room].astype(np.float64), face[on_room], foot)
         # two-sided surfaces: use the side that faces the camera
-        normal *= np.where(np.einsum("ij,ij->i", normal, dirs) > 0, -1.0, 1.0)[:, None]
+        normal *= np.where(np.einsum("ij,ij->i", normal, dirs) > 0, np.float32(-1), np.float32(1))[:, None]
 
-        to_light = self.light - points
-        light_dist = np.linalg.norm(to_light, axis=-1)
+        to_light = self.light.astype(np.float32) - points
+        light_dist = np.sqrt(np.einsum("ij,ij->i", to_light, to_light))
         to_light /= np.maximum(light_dist, 1e-9)[:, None]
         lambert = np.clip(np.einsum("ij,ij->i", normal, to_light), 0.0, 1.0)
         if self.shadows:
             idx = np.flatnonzero(hit & (lambert > 0))
-            start = points[idx] + normal[idx] * _SURFACE_EPS
+            start = points[idx] + normal[idx] * np.float32(_SURFACE_EPS)
             blocked = frame.rays.occluded(start, to_light[idx], light_dist[idx] - 2 * _SURFACE_EPS)
             lambert[idx[blocked]] *= _SHADOW
-        shade = np.where(hit, self.ambient + (1.0 - self.ambient) * lambert, 1.0)
-        color = albedo * shade[:, None]
+        shade = np.where(hit, self.ambient + (1.0 - self.ambient) * lambert, 1.0).astype(np.float32)
         if vignetting > 0.0:
             top = max(float(rays.angle.max(initial=0.0)), 1e-9)
-            color *= (1.0 - vignetting * (rays.angle / top) ** 2)[:, None]
-        color = color * 255.0
+            shade *= (1.0 - vignetting * (rays.angle / top) ** 2).astype(np.float32)
+        color = albedo * (shade * np.float32(255.0))[:, None]
         if noise_std > 0.0:
-            color = color + rng.normal(0.0, noise_std, color.shape)  # type: ignore[union-attr]
+            color += rng.normal(0.0, noise_std, color.shape).astype(np.float32)  # type: ignore[union-attr]
 
         H, W = rays.height, rays.width
         image = np.zeros((H * W, 3), dtype=np.uint8)

@@ -48,9 +48,10 @@ class Room:
     materials: tuple[Material, ...]
     light: np.ndarray
 
-    def shade(self, points: np.ndarray, faces: np.ndarray) -> np.ndarray:
-        """``(N, 3)`` albedo in [0, 1] of hits ``points (N, 3)`` on room ``faces (N,)``."""
-        return shade_materials(points, self.mesh.face_normals[faces], self.face_material[faces], self.materials)
+    def shade(self, points: np.ndarray, faces: np.ndarray, footprint: np.ndarray | None = None) -> np.ndarray:
+        """``(N, 3)`` albedo in [0, 1] of hits ``points (N, 3)`` on room ``faces (N,)``
+        (``footprint (N,)``: pixel size on the surface, m, for anti-aliasing)."""
+        return shade_materials(points, self.mesh.face_normals[faces], self.face_material[faces], self.materials, footprint)
 
 
 def _hash2(i: np.ndarray, j: np.ndarray, salt: int) -> np.ndarray:
@@ -67,43 +68,63 @@ def _uv(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
     return np.take_along_axis(points, keep, -1)
 
 
+def _filtered(sharp: np.ndarray, coverage: float, width: np.ndarray, feature: float) -> np.ndarray:
+    """Blends a sharp 0/1 pattern toward its mean ``coverage`` as the pixel ``width`` grows past
+    the ``feature`` size (both in pattern units): one ray per pixel would alias it to speckle."""
+    alpha = np.clip((width - feature) / (3.0 * feature), 0.0, 1.0)
+    return (1.0 - alpha) * sharp + alpha * coverage
+
+
 def shade_materials(
-    points: np.ndarray, normals: np.ndarray, material: np.ndarray, materials: tuple[Material, ...]
+    points: np.ndarray,
+    normals: np.ndarray,
+    material: np.ndarray,
+    materials: tuple[Material, ...],
+    footprint: np.ndarray | None = None,
 ) -> np.ndarray:
     """Procedural albedo ``(N, 3)`` of hits ``points (N, 3)`` with face ``normals (N, 3)``.
 
-    ``material (N,)`` indexes ``materials``.
+    ``material (N,)`` indexes ``materials``. ``footprint (N,)``: size of the pixel on the surface
+    (m); patterns finer than it fade to their mean colour (a cheap box filter against aliasing).
     """
     out = np.zeros((len(points), 3))
     if len(points) == 0:
         return out
     uv = _uv(points, normals)
+    foot = np.zeros(len(points)) if footprint is None else np.asarray(footprint, dtype=np.float64)
     for m_id, m in enumerate(materials):
-        sel = material == m_id
-        if not sel.any():
+        sel = np.flatnonzero(material == m_id)
+        if len(sel) == 0:
             continue
         a, b = np.asarray(m.color_a), np.asarray(m.color_b)
         q = uv[sel] / m.scale
+        w = foot[sel] / m.scale
         cell = np.floor(q)
         frac = q - cell
         if m.kind == CHECKER:
-            odd = (cell[:, 0] + cell[:, 1]).astype(np.int64) % 2 == 1
-            col = np.where(odd[:, None], b, a)
+            odd = ((cell[:, 0] + cell[:, 1]).astype(np.int64) % 2).astype(np.float64)
+            t = _filtered(odd, 0.5, w, 0.3)[:, None]
+            col = (1 - t) * a + t * b
         elif m.kind == TILES:
+            gw = 0.03
             shade = 0.85 + 0.3 * _hash2(cell[:, 0], cell[:, 1], m_id)[:, None]
-            grout = (np.minimum(frac, 1 - frac) < 0.03).any(-1)
-            col = np.where(grout[:, None], b, a * shade)
+            shade = _filtered(shade, 1.0, w[:, None], 0.5)
+            grout = (np.minimum(frac, 1 - frac) < gw).any(-1).astype(np.float64)
+            t = _filtered(grout, 1 - (1 - 2 * gw) ** 2, w, gw)[:, None]
+            col = (1 - t) * a * shade + t * b
         elif m.kind == WOOD:
             # planks of width `scale` along the first coordinate, 4x longer, staggered per row
             row = cell[:, 1]
             along = q[:, 0] / 4.0 + 0.37 * row
             plank = np.floor(along)
-            tone = 0.8 + 0.35 * _hash2(plank, row, m_id)[:, None]
-            grain = 0.93 + 0.07 * np.sin(2 * np.pi * (frac[:, 1] * 6.0 + 3.0 * _hash2(plank, row, m_id + 7)))[:, None]
+            tone = 0.8 + 0.35 * _hash2(plank, row, m_id)
+            grain = 0.93 + 0.07 * np.sin(2 * np.pi * (frac[:, 1] * 6.0 + 3.0 * _hash2(plank, row, m_id + 7)))
+            tone = _filtered(tone * grain, 0.975 * 0.93, w, 0.15)[:, None]
             gap = (np.minimum(frac[:, 1], 1 - frac[:, 1]) < 0.02) | (np.minimum(along - plank, 1 - along + plank) < 0.005)
-            col = np.where(gap[:, None], b, a * tone * grain)
+            t = _filtered(gap.astype(np.float64), 0.05, w, 0.02)[:, None]
+            col = (1 - t) * a * tone + t * b
         else:
-            col = np.broadcast_to(a, (int(sel.sum()), 3))
+            col = np.broadcast_to(a, (len(sel), 3))
         out[sel] = col
     return np.clip(out, 0.0, 1.0)
 

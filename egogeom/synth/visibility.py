@@ -32,7 +32,7 @@ from egogeom._checks import as_tensor, check_trailing
 from egogeom.cameras.base import CameraModel
 from egogeom.synth.render import BODY, RayScene
 
-__all__ = ["JointVisibility", "joint_visibility", "own_link_matrix"]
+__all__ = ["JointVisibility", "joint_visibility", "own_link_matrix", "own_links_from_tree"]
 
 
 class JointVisibility(NamedTuple):
@@ -58,6 +58,18 @@ def own_link_matrix(joint_links: Sequence[Sequence[int]], n_links: int) -> np.nd
                 raise ValueError(f"joint_links[{j}]: link id {link} outside [0, {n_links})")
             own[j, int(link)] = True
     return own
+
+
+def own_links_from_tree(joint_link: Sequence[int], link_parent: Sequence[int]) -> np.ndarray:
+    """``(J, L)`` own links: each joint's link and that link's parent (``link_parent[l]``, -1 for
+    the root). A joint at a link's origin (elbow, knee) sits where the parent's limb (upper arm)
+    meets the link's (forearm): both wrap it."""
+    n = len(link_parent)
+    lists = []
+    for link in joint_link:
+        parent = int(link_parent[int(link)])
+        lists.append([int(link)] + ([parent] if parent >= 0 else []))
+    return own_link_matrix(lists, n)
 
 
 def joint_visibility(
