@@ -1,9 +1,23 @@
 """Building blocks of the learners: ResNet trunk, heatmap + depth head, FisheyeViT front end."""
 
+from egogeom_models.nn.fisheye_vit import (
+    FisheyeViT,
+    FisheyeViTConfig,
+    FisheyeViTOutput,
+    PatchGrid,
+    sample_patches,
+    tangent_patch_grid,
+)
 from egogeom_models.nn.heads import HeatmapDepthHead, HeatmapsDepths
 from egogeom_models.nn.trunk import ResNetTrunk, TrunkConfig, load_state_dict_file
 
 __all__ = [
+    "FisheyeViT",
+    "FisheyeViTConfig",
+    "FisheyeViTOutput",
+    "PatchGrid",
+    "sample_patches",
+    "tangent_patch_grid",
     "HeatmapDepthHead",
     "HeatmapsDepths",
     "ResNetTrunk",

@@ -1,0 +1,121 @@
+"""EgoWholeBody-style monocular model: left image -> pixel-aligned heatmaps + depths -> 3D in L.
+
+Pipeline (paper Sec. 4.1, monocular): the left image of the window's last frame goes through a
+front end that yields, per joint, a heatmap and a depth map on a grid of image positions, then the
+2.5D step of :mod:`egogeom.keypoints` turns them into joints in the left camera frame L through
+the batch's own left camera (range depth by default, valid past 90 degrees):
+
+* ``front_end="resnet"``: :class:`~egogeom_models.nn.ResNetTrunk` (stride 16) ->
+  :class:`~egogeom_models.nn.HeatmapDepthHead` -> :class:`egogeom.keypoints.Unproject25D`
+  (learnable per-joint soft-argmax temperature);
+* ``front_end="fisheye_vit"``: :class:`~egogeom_models.nn.FisheyeViT` tokens on tangent planes ->
+  per-token heatmap and depth -> :class:`egogeom.keypoints.LearnableSoftArgmax` over the tokens,
+  expected token-centre pixel and :func:`egogeom.keypoints.integrate_depth`, then
+  ``camera.unproject_depth``.
+
+Loss: L2 in camera coordinates against ``joints_cam`` of the left view (``loss="mse"``, the paper's
+squared error, or ``"l2"`` the mean joint distance).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any, ClassVar, Literal
+
+from torch import Tensor
+
+from egogeom.keypoints import LearnableSoftArgmax, Unproject25D, integrate_depth
+from egogeom_models.base import PoseModel, joints_loss, left_camera, left_images, target_left_cam
+from egogeom_models.nn.fisheye_vit import FisheyeViT, FisheyeViTConfig
+from egogeom_models.nn.heads import HeatmapDepthHead
+from egogeom_models.nn.trunk import ResNetTrunk, TrunkConfig
+from egogeom_models.registry import register
+
+__all__ = ["EgoWholeBodyConfig", "EgoWholeBody"]
+
+
+@dataclasses.dataclass(frozen=True)
+class EgoWholeBodyConfig:
+    """Monocular model settings.
+
+    Attributes:
+        num_joints: J.
+        front_end: ``"resnet"`` (trunk + conv head) or ``"fisheye_vit"`` (tangent-patch ViT).
+        trunk: ResNet trunk (``resnet`` front end).
+        head_hidden: middle channels of the conv head.
+        vit: FisheyeViT settings (``fisheye_vit`` front end).
+        init_beta: initial soft-argmax temperature (learnable per joint).
+        depth_init: initial depth of the depth maps (metres).
+        depth_kind: ``"range"`` (along the ray, any angle) or ``"z"`` (FRAME reference code).
+        loss: ``"mse"`` or ``"l2"`` in the left camera frame.
+    """
+
+    num_joints: int = 15
+    front_end: Literal["resnet", "fisheye_vit"] = "resnet"
+    trunk: TrunkConfig = dataclasses.field(default_factory=TrunkConfig)
+    head_hidden: int = 256
+    vit: FisheyeViTConfig = dataclasses.field(default_factory=FisheyeViTConfig)
+    init_beta: float = 1.0
+    depth_init: float = 1.0
+    depth_kind: Literal["range", "z"] = "range"
+    loss: Literal["mse", "l2"] = "mse"
+
+
+@register(EgoWholeBodyConfig, "egowholebody")
+class EgoWholeBody(PoseModel):
+    """See the module docstring. ``forward`` returns ``joints_cam (B, J, 3)``, ``uv (B, J, 2)``,
+    ``depth (B, J)``, ``valid (B, J)`` and the maps ``heatmaps``/``depthmaps (B, J, h, w)``."""
+
+    inputs: ClassVar[frozenset[str]] = frozenset({"images", "cameras"})
+
+    def __init__(self, config: EgoWholeBodyConfig | None = None) -> None:
+        super().__init__()
+        cfg = config or EgoWholeBodyConfig()
+        if cfg.front_end not in ("resnet", "fisheye_vit"):
+            raise ValueError(f"front_end: expected 'resnet' or 'fisheye_vit', got {cfg.front_end!r}")
+        self.config = cfg
+        J = cfg.num_joints
+        if cfg.front_end == "resnet":
+            self.trunk = ResNetTrunk(cfg.trunk)
+            self.head = HeatmapDepthHead(self.trunk.out_channels, J, cfg.head_hidden, 1, cfg.depth_init)
+            self.unproject = Unproject25D(J, cfg.init_beta, cfg.depth_kind)
+        else:
+            self.vit = FisheyeViT(cfg.vit, J, cfg.depth_init)
+            self.soft_argmax = LearnableSoftArgmax(J, cfg.init_beta)
+
+    def forward(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
+        self.check_batch(batch)
+        dtype = next(self.parameters()).dtype
+        images = left_images(batch, dtype)  # (B, 3, H, W)
+        cam = left_camera(batch).to(dtype)  # batch (B,)
+        if (cam.width, cam.height) != (images.shape[-1], images.shape[-2]):
+            raise ValueError(
+                f"cameras: left camera is {cam.width}x{cam.height} but images are "
+                f"{images.shape[-1]}x{images.shape[-2]} (resize both with FrameDataset(image_size=...))"
+            )
+        if self.config.front_end == "resnet":
+            H, W = images.shape[-2:]
+            s = ResNetTrunk.stride
+            if H % s or W % s:
+                raise ValueError(f"images: height and width must be multiples of {s}, got {H}x{W}")
+            maps = self.head(self.trunk(images))
+            heat, depth = maps.heatmaps[:, 0], maps.depthmaps[:, 0]  # (B, J, h, w)
+            kp = self.unproject(cam, heat, depth)
+            points, uv, d, valid = kp.points, kp.uv, kp.depth, kp.valid
+        else:
+            vo = self.vit(images, cam)
+            heat, depth = vo.heatmaps, vo.depthmaps
+            _, probs = self.soft_argmax(heat)  # (B, J, g, g)
+            centres = vo.grid.centre_uv.to(probs.dtype)  # (N, 2) row-major like the token grid
+            uv = probs.flatten(-2) @ centres  # (B, J, 2) expected token-centre pixel
+            d = integrate_depth(depth, probs)
+            points, ok = cam.unproject_depth(uv, d, kind=self.config.depth_kind)
+            valid = ok & (d > 0)
+        return {"joints_cam": points, "uv": uv, "depth": d, "valid": valid, "heatmaps": heat, "depthmaps": depth}
+
+    def loss(self, batch: Mapping[str, Any], out: Mapping[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
+        return joints_loss(out["joints_cam"], target_left_cam(batch), self.config.loss)
+
+    def predict_camera(self, batch: Mapping[str, Any], out: Mapping[str, Tensor]) -> Tensor:
+        return out["joints_cam"]
