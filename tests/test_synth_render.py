@@ -360,3 +360,59 @@ def test_own_links_from_tree():
 def test_geometry_ids():
     assert (ROOM, BODY) == (0, 1)
     assert rotation_y(0.3).shape == (3, 3)
+
+
+# ---------------------------------------------------------------------------------- the real body
+def test_real_body_render_and_visibility_agree():
+    """The motion helper's posed humanoid: body below in the image, visible joints on body pixels."""
+    from egogeom.synth.body import Body
+    from egogeom.synth.humanoid import LINK_NAMES, HumanoidFK, humanoid_model, sample_actor
+    from egogeom.synth.joints import frame69_joints
+    from egogeom.synth.motion import load_clip
+
+    actor = sample_actor(0, 0)
+    fk = HumanoidFK(actor, dtype=torch.float64)
+    clip = load_clip("walk", fps=5.0, dtype=torch.float64)
+    T_link = fk.link_transforms(clip)
+    T_link[..., 1, 3] -= float(fk.lowest_point(T_link).min())  # feet on the floor
+    head = fk.head(clip, T_link)
+    joints, filled = frame69_joints(T_link, humanoid_model(actor))
+    body = Body(actor)
+    model = humanoid_model(actor)
+    parent = {j.child: j.parent for j in model.joints}
+    link_parent = [LINK_NAMES.index(parent[n]) if parent.get(n) in LINK_NAMES else -1 for n in LINK_NAMES]
+    from egogeom.synth.joints import joint_table
+
+    table = joint_table(model)
+    jl = [LINK_NAMES.index(table[n][0]) if n in table else LINK_NAMES.index("left_wrist") for n in _frame69_names()]
+    own = own_links_from_tree(jl, link_parent)
+    rig = default_rig(128)
+    ren = Renderer(make_room(4))
+    on_body, n_vis = 0, 0
+    for t in (0, 2, 4):
+        poses = rig.poses(head.T_world_head[t])
+        frame = ren.prepare(body.posed(T_link[t]), body.face_colour)
+        for side in ("left", "right"):
+            cam = getattr(rig, f"camera_{side}")
+            out = ren.render(frame, poses[side], camera_rays(cam))
+            seen = out.body_face >= 0
+            assert seen[:40].sum() == 0 and seen[64:].mean() > 0.15
+            # local radius: how deep the joint sits inside the body, plus 1 cm
+            depth = (-body.signed_distance(joints[t][None], T_link[t][None])[0]).clamp_min(0.0) + 0.01
+            vis = joint_visibility(joints[t], poses[side], cam, frame.rays, body.face_link, own, depth, rig.max_angle)
+            ok = vis.visible.numpy() & filled.numpy()
+            px = np.clip(np.rint(vis.uv.numpy()[ok]).astype(int), 0, 127)
+            on_body += int((out.body_face[px[:, 1], px[:, 0]] >= 0).sum())
+            n_vis += int(ok.sum())
+            # the feet, knees and the chest joints are in view of a walking person's head camera
+            assert vis.in_view[[FRAME69_INDEX["LeftFoot"], FRAME69_INDEX["RightFoot"], FRAME69_INDEX["Spine2"]]].all()
+    assert n_vis > 50 and on_body / n_vis > 0.9
+
+
+def _frame69_names():
+    from egogeom.skeleton import FRAME69
+
+    return FRAME69.names
+
+
+FRAME69_INDEX = {n: i for i, n in enumerate(_frame69_names())}

@@ -13,6 +13,10 @@ the ray sees" would call every joint occluded by its own skin. The rule:
    limb radius: the ray enters the joint's own limb about that far in front of the joint;
 3. **visible** = in view and not occluded.
 
+A good ``radius`` is the joint's depth inside the body (minus its signed distance to the body's
+shapes, e.g. ``Body.signed_distance``) plus ~1 cm: torso joints sit ~10 cm deep, limb joints a
+few cm, and a neighbouring link's skin (the neck around the top of the spine) lies within it.
+
 So a forearm pointing at the camera does not hide its own elbow (the forearm is one of the
 elbow's own links), while the other hand in front of the elbow does. Without link information
 (``face_link`` None) every body surface before ``distance - radius`` occludes.
