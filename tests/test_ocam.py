@@ -239,9 +239,8 @@ def test_batched_float32_dict_and_intrinsics_ops():
     torch.testing.assert_close(uv32.double(), cam.project(pts[0])[0], rtol=0, atol=5e-3)
     # dict round trip via the registry
     back = camera_from_dict(cam.to_dict())
-    assert isinstance(back, OCam) and back.dtype == torch.get_default_dtype()
-    exact = OCam.from_dict(cam.to_dict(), dtype=F64)
-    torch.testing.assert_close(exact.project(pts[0])[0], cam.project(pts[0])[0], rtol=0, atol=1e-12)
+    assert isinstance(back, OCam) and back.dtype == cam.dtype
+    torch.testing.assert_close(back.project(pts[0])[0], cam.project(pts[0])[0], rtol=0, atol=1e-12)
     # resized / cropped / normalized act on pixels exactly, in both directions
     p = pts[0]
     u0, _ = cam.project(p)

@@ -12,3 +12,6 @@ from egogeom.cameras.ocam import OCam  # noqa: E402
 from egogeom.cameras.ucm import UCM  # noqa: E402
 
 __all__ += ["DoubleSphere", "EUCM", "OCam", "UCM"]
+from egogeom.cameras.fit import fit  # noqa: E402
+
+__all__ += ["fit"]
