@@ -12,7 +12,15 @@ from PIL import Image
 
 from egogeom import se3
 from egogeom.cameras import Pinhole
-from egogeom.synth.render import BODY, ROOM, Renderer, RayScene, camera_rays, require_embree, save_jpeg
+from egogeom.synth.render import (
+    BODY,
+    ROOM,
+    RayScene,
+    Renderer,
+    camera_rays,
+    require_embree,
+    save_jpeg,
+)
 from egogeom.synth.rig import default_rig, fisheye_camera, rotation_y
 from egogeom.synth.scene import CHECKER, PLAIN, TILES, WOOD, Material, make_room, shade_materials
 from egogeom.synth.visibility import joint_visibility, own_link_matrix, own_links_from_tree
@@ -53,12 +61,16 @@ def stick_body():
     mesh = trimesh.util.concatenate([p[0] for p in parts])
     colors = np.concatenate([np.tile(p[1], (len(p[0].faces), 1)) for p in parts])
     links = np.concatenate([np.full(len(p[0].faces), p[2]) for p in parts])
-    mesh.visual.face_colors = np.concatenate([colors * 255, np.full((len(colors), 1), 255)], 1).astype(np.uint8)
+    mesh.visual.face_colors = np.concatenate(
+        [colors * 255, np.full((len(colors), 1), 255)], 1
+    ).astype(np.uint8)
     return mesh, links
 
 
 def _head():
-    return se3.from_Rt(torch.eye(3, dtype=torch.float64), torch.tensor([0.0, 1.52, 0.0], dtype=torch.float64))
+    return se3.from_Rt(
+        torch.eye(3, dtype=torch.float64), torch.tensor([0.0, 1.52, 0.0], dtype=torch.float64)
+    )
 
 
 def _look_at(eye, target):
@@ -89,9 +101,13 @@ def test_ray_scene_hits_and_distances():
     assert np.allclose(dist, 0.5, atol=2e-3)
     ray, g, f, dd = rs.all_hits(np.array([[0.0, 0.0, -2.0]]), np.array([[0.0, 0.0, 1.0]]))
     assert g.tolist() == [1, 1, 0, 0] and np.allclose(dd, [1.5, 2.5, 4.5, 5.5], atol=3e-3)
-    ray, g, f, dd = rs.all_hits(np.array([[0.0, 0.0, -2.0]]), np.array([[0.0, 0.0, 1.0]]), max_dist=3.0)
+    ray, g, f, dd = rs.all_hits(
+        np.array([[0.0, 0.0, -2.0]]), np.array([[0.0, 0.0, 1.0]]), max_dist=3.0
+    )
     assert g.tolist() == [1, 1]
-    assert rs.occluded(np.array([[0.0, 0.0, -2.0]] * 2), np.array([[0.0, 0.0, 1.0]] * 2), np.array([1.4, 1.6])).tolist() == [
+    assert rs.occluded(
+        np.array([[0.0, 0.0, -2.0]] * 2), np.array([[0.0, 0.0, 1.0]] * 2), np.array([1.4, 1.6])
+    ).tolist() == [
         False,
         True,
     ]
@@ -168,7 +184,9 @@ def test_head_mounted_view_shows_body_below_and_room_above():
     ren = Renderer(make_room(2))
     frame = ren.prepare(mesh)
     for side in ("left", "right"):
-        out = ren.render(frame, rig.poses(_head())[side], camera_rays(getattr(rig, f"camera_{side}")))
+        out = ren.render(
+            frame, rig.poses(_head())[side], camera_rays(getattr(rig, f"camera_{side}"))
+        )
         body = out.body_face >= 0
         H = body.shape[0]
         assert body[: H // 3].sum() == 0  # top of the circle: the room ahead
@@ -181,7 +199,14 @@ def test_head_mounted_view_shows_body_below_and_room_above():
 
 
 def test_generic_camera_and_pose_validation():
-    cam = Pinhole(fx=torch.tensor(40.0), fy=torch.tensor(40.0), cx=torch.tensor(31.5), cy=torch.tensor(23.5), width=64, height=48)
+    cam = Pinhole(
+        fx=torch.tensor(40.0),
+        fy=torch.tensor(40.0),
+        cx=torch.tensor(31.5),
+        cy=torch.tensor(23.5),
+        width=64,
+        height=48,
+    )
     rays = camera_rays(cam)
     assert rays.mask.all()
     ren = Renderer(make_room(0))
@@ -225,11 +250,20 @@ def test_shadow_of_the_body_on_the_floor():
     """With the light straight above the body the floor under it is darker than around it."""
     mesh, _ = stick_body()
     room = make_room(3)
-    cam = Pinhole(fx=torch.tensor(60.0), fy=torch.tensor(60.0), cx=torch.tensor(31.5), cy=torch.tensor(31.5), width=64, height=64)
+    cam = Pinhole(
+        fx=torch.tensor(60.0),
+        fy=torch.tensor(60.0),
+        cx=torch.tensor(31.5),
+        cy=torch.tensor(31.5),
+        width=64,
+        height=64,
+    )
     rays = camera_rays(cam)
     pose = _look_at([1.5, 2.0, 0.3], [0.0, 0.0, 0.0])
     lit = Renderer(room, shadows=False, light=np.array([0.0, 2.4, 0.0])).render(mesh, pose, rays)
-    shadowed = Renderer(room, shadows=True, light=np.array([0.0, 2.4, 0.0])).render(mesh, pose, rays)
+    shadowed = Renderer(room, shadows=True, light=np.array([0.0, 2.4, 0.0])).render(
+        mesh, pose, rays
+    )
     diff = lit.image.astype(int).sum(-1) - shadowed.image.astype(int).sum(-1)
     assert (diff >= 0).all() and (diff > 30).sum() > 20
     assert (shadowed.body_face >= 0).any()
@@ -248,11 +282,18 @@ def test_room_layout_is_seeded_and_keeps_the_area_free(seed):
     # furniture (material >= 3) never reaches into the actor area
     tri = a.mesh.triangles[a.face_material >= 3]
     if len(tri):
-        inside = (tri[..., 0] > area[0]) & (tri[..., 0] < area[2]) & (tri[..., 2] > area[1]) & (tri[..., 2] < area[3])
+        inside = (
+            (tri[..., 0] > area[0])
+            & (tri[..., 0] < area[2])
+            & (tri[..., 2] > area[1])
+            & (tri[..., 2] < area[3])
+        )
         assert not inside.any()
     # the floor: normal +-y, at height 0
     floor = a.face_material == 0
-    assert np.allclose(np.abs(a.mesh.face_normals[floor][:, 1]), 1.0) and np.allclose(a.mesh.triangles[floor][..., 1], 0.0)
+    assert np.allclose(np.abs(a.mesh.face_normals[floor][:, 1]), 1.0) and np.allclose(
+        a.mesh.triangles[floor][..., 1], 0.0
+    )
 
 
 def test_rooms_differ_between_seeds_and_reject_bad_area():
@@ -268,7 +309,12 @@ def test_procedural_materials():
     p = np.stack([rng.uniform(-3, 3, 4000), np.zeros(4000), rng.uniform(-3, 3, 4000)], -1)
     n = np.tile([0.0, 1.0, 0.0], (4000, 1))
     a, b = (0.9, 0.9, 0.9), (0.1, 0.2, 0.3)
-    mats = (Material(CHECKER, a, b, 0.5), Material(TILES, a, b, 0.5), Material(WOOD, a, b, 0.2), Material(PLAIN, b, a))
+    mats = (
+        Material(CHECKER, a, b, 0.5),
+        Material(TILES, a, b, 0.5),
+        Material(WOOD, a, b, 0.2),
+        Material(PLAIN, b, a),
+    )
     for i in range(4):
         col = shade_materials(p, n, np.full(4000, i), mats)
         assert col.shape == (4000, 3) and (col >= 0).all() and (col <= 1).all()
@@ -276,7 +322,9 @@ def test_procedural_materials():
     cell = np.floor(p[:, [0, 2]] / 0.5).sum(-1).astype(int) % 2
     assert np.allclose(check[cell == 0], a) and np.allclose(check[cell == 1], b)
     assert np.allclose(shade_materials(p, n, np.full(4000, 3), mats), b)
-    assert len(np.unique(shade_materials(p, n, np.full(4000, 2), mats).round(3), axis=0)) > 50  # wood varies
+    assert (
+        len(np.unique(shade_materials(p, n, np.full(4000, 2), mats).round(3), axis=0)) > 50
+    )  # wood varies
     # anti-aliasing: a pixel much larger than the pattern sees its mean colour
     far = shade_materials(p, n, np.zeros(4000, int), mats, footprint=np.full(4000, 2.0))
     assert np.allclose(far, (np.asarray(a) + np.asarray(b)) / 2)
@@ -284,7 +332,10 @@ def test_procedural_materials():
     assert np.allclose(near, check)
     # a wall facing x is textured by (z, y): moving along x does not change it
     wall_n = np.tile([1.0, 0.0, 0.0], (4000, 1))
-    assert np.allclose(shade_materials(p, wall_n, np.zeros(4000, int), mats), shade_materials(p + [0.37, 0, 0], wall_n, np.zeros(4000, int), mats))
+    assert np.allclose(
+        shade_materials(p, wall_n, np.zeros(4000, int), mats),
+        shade_materials(p + [0.37, 0, 0], wall_n, np.zeros(4000, int), mats),
+    )
 
 
 # ---------------------------------------------------------------------------------- visibility
@@ -313,7 +364,9 @@ def test_visibility_rules():
     )
     own = own_link_matrix([[0], [0], [], [], [1]], 2)
     scene = RayScene([trimesh.Trimesh(), body])
-    vis = joint_visibility(joints, T, cam, scene, face_link, own, joint_radius=0.05, max_angle=math.radians(95.0))
+    vis = joint_visibility(
+        joints, T, cam, scene, face_link, own, joint_radius=0.05, max_angle=math.radians(95.0)
+    )
     assert vis.in_view.tolist() == [True, True, True, False, True]
     assert vis.occluded.tolist() == [False, False, False, False, True]
     assert vis.visible.tolist() == [True, True, True, False, False]
@@ -332,7 +385,9 @@ def test_sphere_in_front_occludes_and_room_occludes():
     own = own_link_matrix([[0, 1], [0], [0]], 2)
     wall = trimesh.creation.box(bounds=[[-3, -3, 3], [3, 3, 3.1]])  # a room wall between
     scene = RayScene([wall, body])
-    vis = joint_visibility(joints, T, cam, scene, face_link, own_link_matrix([[0], [0], [0]], 2), joint_radius=0.03)
+    vis = joint_visibility(
+        joints, T, cam, scene, face_link, own_link_matrix([[0], [0], [0]], 2), joint_radius=0.03
+    )
     assert vis.occluded.tolist() == [True, False, True]
     # the blocker is the joint's own link: no longer occluding
     vis = joint_visibility(joints, T, cam, scene, face_link, own, joint_radius=0.03)
@@ -364,7 +419,7 @@ def test_geometry_ids():
 
 # ---------------------------------------------------------------------------------- the real body
 def test_real_body_render_and_visibility_agree():
-    """The motion helper's posed humanoid: body below in the image, visible joints on body pixels."""
+    """The motion helper's posed humanoid: body low in the image, visible joints on body pixels."""
     from egogeom.synth.body import Body
     from egogeom.synth.humanoid import LINK_NAMES, HumanoidFK, humanoid_model, sample_actor
     from egogeom.synth.joints import frame69_joints
@@ -380,11 +435,16 @@ def test_real_body_render_and_visibility_agree():
     body = Body(actor)
     model = humanoid_model(actor)
     parent = {j.child: j.parent for j in model.joints}
-    link_parent = [LINK_NAMES.index(parent[n]) if parent.get(n) in LINK_NAMES else -1 for n in LINK_NAMES]
+    link_parent = [
+        LINK_NAMES.index(parent[n]) if parent.get(n) in LINK_NAMES else -1 for n in LINK_NAMES
+    ]
     from egogeom.synth.joints import joint_table
 
     table = joint_table(model)
-    jl = [LINK_NAMES.index(table[n][0]) if n in table else LINK_NAMES.index("left_wrist") for n in _frame69_names()]
+    jl = [
+        LINK_NAMES.index(table[n][0]) if n in table else LINK_NAMES.index("left_wrist")
+        for n in _frame69_names()
+    ]
     own = own_links_from_tree(jl, link_parent)
     rig = default_rig(128)
     ren = Renderer(make_room(4))
@@ -398,14 +458,20 @@ def test_real_body_render_and_visibility_agree():
             seen = out.body_face >= 0
             assert seen[:40].sum() == 0 and seen[64:].mean() > 0.15
             # local radius: how deep the joint sits inside the body, plus 1 cm
-            depth = (-body.signed_distance(joints[t][None], T_link[t][None])[0]).clamp_min(0.0) + 0.01
-            vis = joint_visibility(joints[t], poses[side], cam, frame.rays, body.face_link, own, depth, rig.max_angle)
+            depth = (-body.signed_distance(joints[t][None], T_link[t][None])[0]).clamp_min(
+                0.0
+            ) + 0.01
+            vis = joint_visibility(
+                joints[t], poses[side], cam, frame.rays, body.face_link, own, depth, rig.max_angle
+            )
             ok = vis.visible.numpy() & filled.numpy()
             px = np.clip(np.rint(vis.uv.numpy()[ok]).astype(int), 0, 127)
             on_body += int((out.body_face[px[:, 1], px[:, 0]] >= 0).sum())
             n_vis += int(ok.sum())
             # the feet, knees and the chest joints are in view of a walking person's head camera
-            assert vis.in_view[[FRAME69_INDEX["LeftFoot"], FRAME69_INDEX["RightFoot"], FRAME69_INDEX["Spine2"]]].all()
+            assert vis.in_view[
+                [FRAME69_INDEX["LeftFoot"], FRAME69_INDEX["RightFoot"], FRAME69_INDEX["Spine2"]]
+            ].all()
     assert n_vis > 50 and on_body / n_vis > 0.9
 
 

@@ -41,10 +41,14 @@ def test_camera_axes_baseline_pitch_toe_out():
         axis = T[:3, 2]
         # 40 deg down, 10 deg outward (azimuth), no roll: the camera's x axis stays level
         assert math.degrees(math.asin(-axis[1].item())) == pytest.approx(40.0, abs=1e-9)
-        assert math.degrees(math.atan2(side * axis[2].item(), axis[0].item())) == pytest.approx(10.0, abs=1e-9)
+        assert math.degrees(math.atan2(side * axis[2].item(), axis[0].item())) == pytest.approx(
+            10.0, abs=1e-9
+        )
         assert T[1, 0].item() == pytest.approx(0.0, abs=1e-12)
     c, s = math.cos(math.radians(40.0)), math.sin(math.radians(40.0))
-    assert float(L[:3, 2] @ R[:3, 2]) == pytest.approx(s * s + c * c * math.cos(math.radians(20.0)), abs=1e-12)
+    assert float(L[:3, 2] @ R[:3, 2]) == pytest.approx(
+        s * s + c * c * math.cos(math.radians(20.0)), abs=1e-12
+    )
     # image x axis of M is the wearer's right, horizontal; image y points down
     M = rig.T_head_device
     assert torch.allclose(M[:3, 0], torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64), atol=1e-12)
@@ -80,7 +84,9 @@ def test_jitter_is_small_and_deterministic():
     a = base.jittered(torch.Generator().manual_seed(3))
     b = base.jittered(torch.Generator().manual_seed(3))
     c = base.jittered(torch.Generator().manual_seed(4))
-    assert torch.equal(a.T_head_device, b.T_head_device) and torch.equal(a.camera_left.fx, b.camera_left.fx)
+    assert torch.equal(a.T_head_device, b.T_head_device) and torch.equal(
+        a.camera_left.fx, b.camera_left.fx
+    )
     assert not torch.equal(a.T_head_device, c.T_head_device)
     d = torch.linalg.inv(base.T_head_device) @ a.T_head_device
     assert d[:3, 3].norm().item() < 0.03
@@ -108,7 +114,9 @@ def test_fisheye_image_circle(res):
     assert bool(valid[0])
     r = (uv[0, 0] - cam.cx).item()
     assert 0.97 * min(W, H) / 2 < r < min(W, H) / 2
-    _, valid = cam.project(torch.tensor([[1.0, 0.0, math.cos(math.radians(97.0))]], dtype=torch.float64))
+    _, valid = cam.project(
+        torch.tensor([[1.0, 0.0, math.cos(math.radians(97.0))]], dtype=torch.float64)
+    )
     assert not bool(valid[0])
 
 
@@ -122,9 +130,18 @@ def test_poses_batched_and_validation():
     with pytest.raises(ValueError, match="T_world_head"):
         rig.poses(torch.eye(3, dtype=torch.float64))
     with pytest.raises(ValueError, match="T_head_device"):
-        HeadsetRig(torch.eye(3), rig.T_device_left, rig.T_device_right, rig.camera_left, rig.camera_right)
+        HeadsetRig(
+            torch.eye(3), rig.T_device_left, rig.T_device_right, rig.camera_left, rig.camera_right
+        )
     with pytest.raises(ValueError, match="max_angle"):
-        HeadsetRig(rig.T_head_device, rig.T_device_left, rig.T_device_right, rig.camera_left, rig.camera_right, 0.0)
+        HeadsetRig(
+            rig.T_head_device,
+            rig.T_device_left,
+            rig.T_device_right,
+            rig.camera_left,
+            rig.camera_right,
+            0.0,
+        )
     small = rig.resized(16)
     assert small.camera_left.width == 16 and small.camera_right.height == 16
 

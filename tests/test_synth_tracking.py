@@ -23,7 +23,10 @@ def _walk(n=600, dtype=torch.float64):
     return se3.from_Rt(R, p).to(dtype)
 
 
-def _errors(T_gt, T_tr, up=torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)):
+Y_UP = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)
+
+
+def _errors(T_gt, T_tr, up=Y_UP):
     """Position error (T, 3), yaw error (T,), tilt error (T,) of tracked vs ground truth."""
     dp = T_tr[..., :3, 3] - T_gt[..., :3, 3]
     dR = T_tr[..., :3, :3] @ T_gt[..., :3, :3].transpose(-1, -2)  # world-side rotation error
@@ -59,7 +62,10 @@ def test_jitter_is_white_and_mm_level():
     # white: consecutive errors are uncorrelated
     x = dp[:, 0] - dp[:, 0].mean()
     assert abs(float((x[1:] * x[:-1]).mean() / (x * x).mean())) < 0.15
-    assert track_poses(T, FPS, 0, TrackingNoise(0.0, 0.0, 0.0, 0.0, 0.0)).sub(T).abs().max().item() < 1e-12
+    assert (
+        track_poses(T, FPS, 0, TrackingNoise(0.0, 0.0, 0.0, 0.0, 0.0)).sub(T).abs().max().item()
+        < 1e-12
+    )
 
 
 def test_first_frame_error_is_jitter_only_and_error_is_slow():
@@ -85,7 +91,10 @@ def test_rigid_outputs_dtypes_and_determinism():
 
 def test_z_up_yaw_drift_is_about_z():
     T = _walk(300)
-    flip = se3.from_Rt(se3.exp_so3(torch.tensor([math.pi / 2, 0.0, 0.0], dtype=torch.float64)), torch.zeros(3, dtype=torch.float64))
+    flip = se3.from_Rt(
+        se3.exp_so3(torch.tensor([math.pi / 2, 0.0, 0.0], dtype=torch.float64)),
+        torch.zeros(3, dtype=torch.float64),
+    )
     Tz = flip @ T  # y-up world -> z-up world
     noise = TrackingNoise(translation_jitter=0.0, rotation_jitter=0.0, tilt_drift=0.0)
     out = track_poses(Tz, FPS, 11, noise, up="z")
@@ -96,7 +105,9 @@ def test_z_up_yaw_drift_is_about_z():
 def test_relocalisation_jumps_off_by_default_on_when_asked():
     T = _walk(900)
     quiet = TrackingNoise(translation_jitter=0.0, rotation_jitter=0.0)
-    jumpy = TrackingNoise(translation_jitter=0.0, rotation_jitter=0.0, jump_rate=0.5, jump_translation=0.05)
+    jumpy = TrackingNoise(
+        translation_jitter=0.0, rotation_jitter=0.0, jump_rate=0.5, jump_translation=0.05
+    )
     steps_off, steps_on = [], []
     for seed in range(10):
         dp, _, _ = _errors(T, track_poses(T, FPS, seed, quiet))

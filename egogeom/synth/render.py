@@ -75,7 +75,9 @@ def _device() -> Any:
 
 def _f32(x: np.ndarray | float, shape: tuple[int, ...]) -> np.ndarray:
     """A writable, C-contiguous float32 array of ``shape`` (embree's input buffers)."""
-    return np.require(np.broadcast_to(np.asarray(x, dtype=np.float32), shape), np.float32, ["C", "W"])
+    return np.require(
+        np.broadcast_to(np.asarray(x, dtype=np.float32), shape), np.float32, ["C", "W"]
+    )
 
 
 class RayScene:
@@ -99,7 +101,7 @@ class RayScene:
             if len(faces):
                 mesh_mod.TriangleMesh(self._scene, np.asarray(m.vertices, dtype=np.float32), faces)
                 self._empty = False
-            else:  # keep geometry ids aligned with the mesh order: a degenerate placeholder triangle
+            else:  # keep geometry ids aligned with the mesh order: a far-away dummy triangle
                 mesh_mod.TriangleMesh(self._scene, np.full((1, 3, 3), 1e9, dtype=np.float32))
             self._normals.append(np.asarray(m.face_normals, dtype=np.float64))
 
@@ -128,7 +130,9 @@ class RayScene:
         dist = np.where(hit, out["tfar"].astype(np.float64), np.inf)
         return geom, face, dist
 
-    def occluded(self, origins: np.ndarray, dirs: np.ndarray, max_dist: np.ndarray | float) -> np.ndarray:
+    def occluded(
+        self, origins: np.ndarray, dirs: np.ndarray, max_dist: np.ndarray | float
+    ) -> np.ndarray:
         """``(N,)`` bool: some surface lies on the ray before ``max_dist``."""
         n = len(dirs)
         if n == 0 or self._empty:
@@ -137,7 +141,11 @@ class RayScene:
         return np.asarray(self._scene.run(o, d, dists=t, query="OCCLUDED")) != -1
 
     def all_hits(
-        self, origins: np.ndarray, dirs: np.ndarray, max_dist: np.ndarray | float = np.inf, max_hits: int = 64
+        self,
+        origins: np.ndarray,
+        dirs: np.ndarray,
+        max_dist: np.ndarray | float = np.inf,
+        max_hits: int = 64,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Every hit before ``max_dist`` along each ray (repeated nearest-hit queries).
 
@@ -161,7 +169,12 @@ class RayScene:
             # step past the surface just hit (relative step: float32 inside embree)
             start[live] = d[ok] + np.maximum(1e-5, 1e-6 * d[ok])
         cat = lambda xs, dt: np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt)  # noqa: E731
-        return cat(rays, np.int64), cat(geoms, np.int64), cat(faces, np.int64), cat(dists, np.float64)
+        return (
+            cat(rays, np.int64),
+            cat(geoms, np.int64),
+            cat(faces, np.int64),
+            cat(dists, np.float64),
+        )
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -198,7 +211,10 @@ def camera_rays(camera: CameraModel, max_angle: float = math.pi) -> CameraRays:
     The rays are the camera model's own ``pixel_rays()`` (exact agreement with ``project``).
     """
     if len(camera.batch_shape) != 0:
-        raise ValueError(f"camera_rays: expected an unbatched camera, got batch_shape {tuple(camera.batch_shape)}")
+        raise ValueError(
+            "camera_rays: expected an unbatched camera, "
+            f"got batch_shape {tuple(camera.batch_shape)}"
+        )
     rays, valid = camera.pixel_rays()
     rays = rays.detach().to(torch.float64).reshape(-1, 3).cpu().numpy()
     angle = np.arccos(np.clip(rays[:, 2], -1.0, 1.0))
@@ -212,7 +228,9 @@ def camera_rays(camera: CameraModel, max_angle: float = math.pi) -> CameraRays:
     def step(du: float, dv: float) -> tuple[np.ndarray, np.ndarray]:
         nb, ok_nb = camera.unproject(grid + torch.tensor([du, dv], dtype=grid.dtype))
         nb = nb.detach().to(torch.float64).cpu().numpy()[index]
-        return np.arccos(np.clip(np.einsum("ij,ij->i", nb, base), -1.0, 1.0)), ok_nb.cpu().numpy()[index]
+        return np.arccos(np.clip(np.einsum("ij,ij->i", nb, base), -1.0, 1.0)), ok_nb.cpu().numpy()[
+            index
+        ]
 
     steps = []
     for du, dv in ((1.0, 0.0), (0.0, 1.0)):
@@ -221,7 +239,12 @@ def camera_rays(camera: CameraModel, max_angle: float = math.pi) -> CameraRays:
         steps.append(np.where(ok_f, fwd, back))
     spacing = np.maximum(*steps)
     return CameraRays(
-        rays=rays[index], index=index, angle=angle[index], spacing=spacing, width=camera.width, height=camera.height
+        rays=rays[index],
+        index=index,
+        angle=angle[index],
+        spacing=spacing,
+        width=camera.width,
+        height=camera.height,
     )
 
 
@@ -302,7 +325,9 @@ class Renderer:
         self.light = np.asarray(light, dtype=np.float64)
         self.background = np.asarray(background, dtype=np.float64)
 
-    def prepare(self, body: trimesh.Trimesh | None, face_colors: np.ndarray | None = None) -> FrameScene:
+    def prepare(
+        self, body: trimesh.Trimesh | None, face_colors: np.ndarray | None = None
+    ) -> FrameScene:
         """Builds one frame's ray scene (do it once per frame, render both views from it).
 
         Args:
@@ -313,14 +338,26 @@ class Renderer:
         if len(body.faces) == 0:
             colors = np.zeros((0, 3))
         else:
-            colors = face_colors_of(body) if face_colors is None else np.asarray(face_colors, dtype=np.float64)
+            colors = (
+                face_colors_of(body)
+                if face_colors is None
+                else np.asarray(face_colors, dtype=np.float64)
+            )
         if colors.shape != (len(body.faces), 3):
-            raise ValueError(f"face_colors: expected shape ({len(body.faces)}, 3), got {colors.shape}")
+            raise ValueError(
+                f"face_colors: expected shape ({len(body.faces)}, 3), got {colors.shape}"
+            )
         rays = RayScene([self._room_mesh, body])
         n_room = len(self._room_mesh.faces)
-        normals = np.concatenate([rays.face_normals(ROOM), rays.face_normals(BODY), np.zeros((1, 3))]).astype(np.float32)
-        albedo = np.concatenate([np.zeros((n_room, 3)), colors, self.background[None]]).astype(np.float32)
-        return FrameScene(rays=rays, body_colors=colors, normals=normals, albedo=albedo, n_room=n_room)
+        normals = np.concatenate(
+            [rays.face_normals(ROOM), rays.face_normals(BODY), np.zeros((1, 3))]
+        ).astype(np.float32)
+        albedo = np.concatenate([np.zeros((n_room, 3)), colors, self.background[None]]).astype(
+            np.float32
+        )
+        return FrameScene(
+            rays=rays, body_colors=colors, normals=normals, albedo=albedo, n_room=n_room
+        )
 
     def render(
         self,
@@ -354,15 +391,21 @@ class Renderer:
         gid = np.where(hit, face + np.where(on_body, frame.n_room, 0), len(frame.normals) - 1)
         normal = frame.normals[gid]
         albedo = frame.albedo[gid]
-        points = (t + dirs * np.where(hit, dist, 0.0).astype(np.float32)[:, None]).astype(np.float32)
+        points = (t + dirs * np.where(hit, dist, 0.0).astype(np.float32)[:, None]).astype(
+            np.float32
+        )
         if on_room.any():
             assert self.room is not None
             # pixel footprint on the surface, larger at grazing incidence
             cos_in = np.abs(np.einsum("ij,ij->i", normal[on_room], dirs[on_room]))
             foot = dist[on_room] * rays.spacing[on_room] / np.maximum(cos_in, 0.2)
-            albedo[on_room] = self.room.shade(points[on_room].astype(np.float64), face[on_room], foot)
+            albedo[on_room] = self.room.shade(
+                points[on_room].astype(np.float64), face[on_room], foot
+            )
         # two-sided surfaces: use the side that faces the camera
-        normal *= np.where(np.einsum("ij,ij->i", normal, dirs) > 0, np.float32(-1), np.float32(1))[:, None]
+        normal *= np.where(np.einsum("ij,ij->i", normal, dirs) > 0, np.float32(-1), np.float32(1))[
+            :, None
+        ]
 
         to_light = self.light.astype(np.float32) - points
         light_dist = np.sqrt(np.einsum("ij,ij->i", to_light, to_light))
@@ -389,7 +432,10 @@ class Renderer:
         body_face = np.full(H * W, -1, dtype=np.int64)
         body_face[rays.index] = np.where(on_body, face, -1)
         return RenderResult(
-            image=image.reshape(H, W, 3), depth=depth.reshape(H, W), body_face=body_face.reshape(H, W), mask=rays.mask
+            image=image.reshape(H, W, 3),
+            depth=depth.reshape(H, W),
+            body_face=body_face.reshape(H, W),
+            mask=rays.mask,
         )
 
 
@@ -399,7 +445,9 @@ def save_jpeg(path: str | Path, image: np.ndarray, quality: int = 90) -> None:
 
     path = Path(path)
     if image.dtype != np.uint8 or image.ndim != 3 or image.shape[-1] != 3:
-        raise ValueError(f"save_jpeg: expected a uint8 (H, W, 3) image, got {image.dtype} {image.shape}")
+        raise ValueError(
+            f"save_jpeg: expected a uint8 (H, W, 3) image, got {image.dtype} {image.shape}"
+        )
     tmp = path.with_name(path.name + ".tmp")
     Image.fromarray(image).save(tmp, format="JPEG", quality=quality)
     tmp.replace(path)

@@ -50,25 +50,34 @@ def rotation_x(angle: float | Tensor, dtype: torch.dtype = torch.float64) -> Ten
     """``(..., 3, 3)`` rotation by ``angle`` (radians) about the x axis."""
     a = torch.as_tensor(angle, dtype=dtype)
     c, s, o, z = torch.cos(a), torch.sin(a), torch.ones_like(a), torch.zeros_like(a)
-    return torch.stack([torch.stack([o, z, z], -1), torch.stack([z, c, -s], -1), torch.stack([z, s, c], -1)], -2)
+    return torch.stack(
+        [torch.stack([o, z, z], -1), torch.stack([z, c, -s], -1), torch.stack([z, s, c], -1)], -2
+    )
 
 
 def rotation_y(angle: float | Tensor, dtype: torch.dtype = torch.float64) -> Tensor:
     """``(..., 3, 3)`` rotation by ``angle`` (radians) about the y axis."""
     a = torch.as_tensor(angle, dtype=dtype)
     c, s, o, z = torch.cos(a), torch.sin(a), torch.ones_like(a), torch.zeros_like(a)
-    return torch.stack([torch.stack([c, z, s], -1), torch.stack([z, o, z], -1), torch.stack([-s, z, c], -1)], -2)
+    return torch.stack(
+        [torch.stack([c, z, s], -1), torch.stack([z, o, z], -1), torch.stack([-s, z, c], -1)], -2
+    )
 
 
 def rotation_z(angle: float | Tensor, dtype: torch.dtype = torch.float64) -> Tensor:
     """``(..., 3, 3)`` rotation by ``angle`` (radians) about the z axis."""
     a = torch.as_tensor(angle, dtype=dtype)
     c, s, o, z = torch.cos(a), torch.sin(a), torch.ones_like(a), torch.zeros_like(a)
-    return torch.stack([torch.stack([c, -s, z], -1), torch.stack([s, c, z], -1), torch.stack([z, z, o], -1)], -2)
+    return torch.stack(
+        [torch.stack([c, -s, z], -1), torch.stack([s, c, z], -1), torch.stack([z, z, o], -1)], -2
+    )
 
 
 def head_to_device(
-    forward: float = 0.15, down: float = 0.04, pitch: float = math.radians(40.0), dtype: torch.dtype = torch.float64
+    forward: float = 0.15,
+    down: float = 0.04,
+    pitch: float = math.radians(40.0),
+    dtype: torch.dtype = torch.float64,
 ) -> Tensor:
     """``(4, 4)`` ``T_head_device``: M ``forward`` in front of and ``down`` below the head centre.
 
@@ -164,7 +173,9 @@ class HeadsetRig:
                 raise ValueError(f"HeadsetRig.{name}: expected shape (4, 4), got {tuple(t.shape)}")
             object.__setattr__(self, name, t)
         if not 0.0 < self.max_angle <= math.pi:
-            raise ValueError(f"HeadsetRig.max_angle: expected a value in (0, pi], got {self.max_angle!r}")
+            raise ValueError(
+                f"HeadsetRig.max_angle: expected a value in (0, pi], got {self.max_angle!r}"
+            )
 
     @property
     def T_head_left(self) -> Tensor:
@@ -195,7 +206,9 @@ class HeadsetRig:
         """The same rig with both cameras resized to ``width`` x ``height`` images."""
         height = width if height is None else height
         return dataclasses.replace(
-            self, camera_left=self.camera_left.resized(width, height), camera_right=self.camera_right.resized(width, height)
+            self,
+            camera_left=self.camera_left.resized(width, height),
+            camera_right=self.camera_right.resized(width, height),
         )
 
     def jittered(
@@ -216,7 +229,10 @@ class HeadsetRig:
         delta = se3.from_Rt(se3.exp_so3(noise[:3] * rotation_std), noise[3:] * translation_std)
         cams = []
         for cam in (self.camera_left, self.camera_right):
-            n = torch.randn(4, generator=generator, dtype=torch.float64).to(cam.dtype) * intrinsics_std
+            n = (
+                torch.randn(4, generator=generator, dtype=torch.float64).to(cam.dtype)
+                * intrinsics_std
+            )
             p = cam.params()
             cams.append(
                 cam.replace(
@@ -226,7 +242,12 @@ class HeadsetRig:
                     cy=p["cy"] + n[3] * cam.height,
                 )
             )
-        return dataclasses.replace(self, T_head_device=self.T_head_device @ delta, camera_left=cams[0], camera_right=cams[1])
+        return dataclasses.replace(
+            self,
+            T_head_device=self.T_head_device @ delta,
+            camera_left=cams[0],
+            camera_right=cams[1],
+        )
 
 
 def default_rig(

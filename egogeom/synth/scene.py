@@ -48,10 +48,18 @@ class Room:
     materials: tuple[Material, ...]
     light: np.ndarray
 
-    def shade(self, points: np.ndarray, faces: np.ndarray, footprint: np.ndarray | None = None) -> np.ndarray:
+    def shade(
+        self, points: np.ndarray, faces: np.ndarray, footprint: np.ndarray | None = None
+    ) -> np.ndarray:
         """``(N, 3)`` albedo in [0, 1] of hits ``points (N, 3)`` on room ``faces (N,)``
         (``footprint (N,)``: pixel size on the surface, m, for anti-aliasing)."""
-        return shade_materials(points, self.mesh.face_normals[faces], self.face_material[faces], self.materials, footprint)
+        return shade_materials(
+            points,
+            self.mesh.face_normals[faces],
+            self.face_material[faces],
+            self.materials,
+            footprint,
+        )
 
 
 def _hash2(i: np.ndarray, j: np.ndarray, salt: int) -> np.ndarray:
@@ -64,7 +72,9 @@ def _hash2(i: np.ndarray, j: np.ndarray, salt: int) -> np.ndarray:
 def _uv(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """``(N, 2)`` planar texture coordinates: drop the axis the normal is closest to."""
     axis = np.abs(normals).argmax(-1)
-    keep = np.array([[2, 1], [0, 2], [0, 1]])[axis]  # x-facing: (z, y); y-facing: (x, z); z-facing: (x, y)
+    keep = np.array([[2, 1], [0, 2], [0, 1]])[
+        axis
+    ]  # x-facing: (z, y); y-facing: (x, z); z-facing: (x, y)
     return np.take_along_axis(points, keep, -1)
 
 
@@ -118,9 +128,13 @@ def shade_materials(
             along = q[:, 0] / 4.0 + 0.37 * row
             plank = np.floor(along)
             tone = 0.8 + 0.35 * _hash2(plank, row, m_id)
-            grain = 0.93 + 0.07 * np.sin(2 * np.pi * (frac[:, 1] * 6.0 + 3.0 * _hash2(plank, row, m_id + 7)))
+            grain = 0.93 + 0.07 * np.sin(
+                2 * np.pi * (frac[:, 1] * 6.0 + 3.0 * _hash2(plank, row, m_id + 7))
+            )
             tone = _filtered(tone * grain, 0.975 * 0.93, w, 0.15)[:, None]
-            gap = (np.minimum(frac[:, 1], 1 - frac[:, 1]) < 0.02) | (np.minimum(along - plank, 1 - along + plank) < 0.005)
+            gap = (np.minimum(frac[:, 1], 1 - frac[:, 1]) < 0.02) | (
+                np.minimum(along - plank, 1 - along + plank) < 0.005
+            )
             t = _filtered(gap.astype(np.float64), 0.05, w, 0.02)[:, None]
             col = (1 - t) * a * tone + t * b
         else:
@@ -150,7 +164,9 @@ def make_room(
     rng = np.random.default_rng(seed)
     x0, z0, x1, z1 = (float(v) for v in area)
     if not (x1 > x0 and z1 > z0):
-        raise ValueError(f"make_room: area must be (x_min, z_min, x_max, z_max) with min < max, got {area}")
+        raise ValueError(
+            f"make_room: area must be (x_min, z_min, x_max, z_max) with min < max, got {area}"
+        )
     margin = rng.uniform(1.2, 2.5, size=4)
     wx0, wz0, wx1, wz1 = x0 - margin[0], z0 - margin[1], x1 + margin[2], z1 + margin[3]
     height = rng.uniform(2.5, 3.2)
@@ -169,7 +185,12 @@ def make_room(
         fscale = rng.uniform(0.25, 0.7)
     materials = [
         Material(floor_kind, fa, fb, float(fscale)),
-        Material(int(rng.choice([PLAIN, TILES])), color(0.5, 0.95), color(0.3, 0.7), float(rng.uniform(0.3, 1.0))),
+        Material(
+            int(rng.choice([PLAIN, TILES])),
+            color(0.5, 0.95),
+            color(0.3, 0.7),
+            float(rng.uniform(0.3, 1.0)),
+        ),
         Material(PLAIN, color(0.7, 1.0), color(0.7, 1.0)),
     ]
     parts: list[trimesh.Trimesh] = []
@@ -180,9 +201,28 @@ def make_room(
         mats.extend([m] * len(mesh.faces))
 
     add(_quad(np.array([[wx0, 0, wz0], [wx0, 0, wz1], [wx1, 0, wz1], [wx1, 0, wz0]])), 0)
-    add(_quad(np.array([[wx0, height, wz0], [wx1, height, wz0], [wx1, height, wz1], [wx0, height, wz1]])), 2)
-    for a, b in (((wx0, wz0), (wx1, wz0)), ((wx1, wz0), (wx1, wz1)), ((wx1, wz1), (wx0, wz1)), ((wx0, wz1), (wx0, wz0))):
-        add(_quad(np.array([[a[0], 0, a[1]], [b[0], 0, b[1]], [b[0], height, b[1]], [a[0], height, a[1]]])), 1)
+    add(
+        _quad(
+            np.array(
+                [[wx0, height, wz0], [wx1, height, wz0], [wx1, height, wz1], [wx0, height, wz1]]
+            )
+        ),
+        2,
+    )
+    for a, b in (
+        ((wx0, wz0), (wx1, wz0)),
+        ((wx1, wz0), (wx1, wz1)),
+        ((wx1, wz1), (wx0, wz1)),
+        ((wx0, wz1), (wx0, wz0)),
+    ):
+        add(
+            _quad(
+                np.array(
+                    [[a[0], 0, a[1]], [b[0], 0, b[1]], [b[0], height, b[1]], [a[0], height, a[1]]]
+                )
+            ),
+            1,
+        )
 
     n = int(rng.integers(2, 7)) if n_furniture is None else n_furniture
     for _ in range(n):
@@ -193,14 +233,32 @@ def make_room(
         if side in (0, 2):  # along the x = const walls
             xa = wx0 if side == 0 else wx1 - depth
             zc = rng.uniform(wz0 + length / 2, wz1 - length / 2)
-            lo, hi = np.array([xa, 0, zc - length / 2]), np.array([xa + depth, tall, zc + length / 2])
+            lo, hi = (
+                np.array([xa, 0, zc - length / 2]),
+                np.array([xa + depth, tall, zc + length / 2]),
+            )
         else:
             za = wz0 if side == 1 else wz1 - depth
             xc = rng.uniform(wx0 + length / 2, wx1 - length / 2)
-            lo, hi = np.array([xc - length / 2, 0, za]), np.array([xc + length / 2, tall, za + depth])
-        materials.append(Material(int(rng.choice([PLAIN, PLAIN, CHECKER, WOOD])), color(), color(), float(rng.uniform(0.1, 0.4))))
+            lo, hi = (
+                np.array([xc - length / 2, 0, za]),
+                np.array([xc + length / 2, tall, za + depth]),
+            )
+        materials.append(
+            Material(
+                int(rng.choice([PLAIN, PLAIN, CHECKER, WOOD])),
+                color(),
+                color(),
+                float(rng.uniform(0.1, 0.4)),
+            )
+        )
         add(_box(lo, hi), len(materials) - 1)
 
     mesh = trimesh.util.concatenate(parts)
     light = np.array([rng.uniform(x0, x1), height - 0.05, rng.uniform(z0, z1)])
-    return Room(mesh=mesh, face_material=np.asarray(mats, dtype=np.int64), materials=tuple(materials), light=light)
+    return Room(
+        mesh=mesh,
+        face_material=np.asarray(mats, dtype=np.int64),
+        materials=tuple(materials),
+        light=light,
+    )

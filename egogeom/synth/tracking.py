@@ -57,8 +57,10 @@ class TrackingNoise:
             raise ValueError(f"TrackingNoise.knot_s: expected > 0, got {self.knot_s!r}")
 
 
-def drift_walk(n_frames: int, fps: float, std_end: np.ndarray, knot_s: float, rng: np.random.Generator) -> np.ndarray:
-    """``(n_frames, D)`` piecewise-linear random walk, 0 at frame 0, std ``std_end (D,)`` at the end.
+def drift_walk(
+    n_frames: int, fps: float, std_end: np.ndarray, knot_s: float, rng: np.random.Generator
+) -> np.ndarray:
+    """``(n_frames, D)`` piecewise-linear random walk: 0 at frame 0, std ``std_end (D,)`` last.
 
     Knots are evenly spaced over the sequence, about ``knot_s`` apart; the last frame is a knot,
     so its value is a sum of ``n_knots`` independent steps of std ``std_end / sqrt(n_knots)``.
@@ -104,7 +106,9 @@ def track_poses(
     T_world_device = as_tensor("T_world_device", T_world_device)
     check_trailing("T_world_device", T_world_device, (None, 4, 4))
     if T_world_device.ndim != 3:
-        raise ValueError(f"T_world_device: expected shape (T, 4, 4), got {tuple(T_world_device.shape)}")
+        raise ValueError(
+            f"T_world_device: expected shape (T, 4, 4), got {tuple(T_world_device.shape)}"
+        )
     if not (isinstance(fps, (int, float)) and fps > 0):
         raise ValueError(f"fps: expected a positive number, got {fps!r}")
     se3.check_rigid("T_world_device", T_world_device)
@@ -115,16 +119,24 @@ def track_poses(
     h1, h2 = _horizontal_axes(u)
 
     s = noise.translation_drift / math.sqrt(3.0)
-    drift = drift_walk(n, fps, np.array([s, s, s, noise.yaw_drift, noise.tilt_drift, noise.tilt_drift]), noise.knot_s, rng)
+    drift = drift_walk(
+        n,
+        fps,
+        np.array([s, s, s, noise.yaw_drift, noise.tilt_drift, noise.tilt_drift]),
+        noise.knot_s,
+        rng,
+    )
     if noise.jump_rate > 0 and n > 1:
         t = np.arange(n) / fps
         n_jumps = rng.poisson(noise.jump_rate * t[-1])
         times = np.sort(rng.uniform(0.0, t[-1], n_jumps))
         js = noise.jump_translation / math.sqrt(3.0)
         steps = rng.standard_normal((n_jumps, 6)) * np.array([js, js, js, noise.jump_yaw, 0.0, 0.0])
-        for when, step in zip(times, steps):
+        for when, step in zip(times, steps, strict=True):
             drift[t >= when] += step
-    jitter = rng.standard_normal((n, 6)) * np.array([noise.rotation_jitter] * 3 + [noise.translation_jitter] * 3)
+    jitter = rng.standard_normal((n, 6)) * np.array(
+        [noise.rotation_jitter] * 3 + [noise.translation_jitter] * 3
+    )
 
     T = T_world_device.detach().to(torch.float64).cpu()
     rot_drift = torch.from_numpy(drift[:, 3:4] * u + drift[:, 4:5] * h1 + drift[:, 5:6] * h2)

@@ -125,9 +125,9 @@ def joint_visibility(
     p = points_cam.detach().double().cpu().numpy()
     dist = np.linalg.norm(p, axis=-1)
     radius = np.broadcast_to(np.asarray(joint_radius, dtype=np.float64), (J,))
-    dirs_world = (joints_world.detach().double().cpu().numpy() - t.detach().double().cpu().numpy()) / np.maximum(
-        dist, 1e-12
-    )[:, None]
+    dirs_world = (
+        joints_world.detach().double().cpu().numpy() - t.detach().double().cpu().numpy()
+    ) / np.maximum(dist, 1e-12)[:, None]
     origin = np.broadcast_to(t.detach().double().cpu().numpy(), (J, 3))
     ray, geom, face, _ = scene.all_hits(origin, dirs_world, max_dist=np.maximum(dist - radius, 0.0))
     blocking = np.ones(len(ray), dtype=bool)
@@ -141,4 +141,10 @@ def joint_visibility(
     occluded_np = np.zeros(J, dtype=bool)
     occluded_np[ray[blocking]] = True
     occluded = torch.as_tensor(occluded_np, device=in_view.device)
-    return JointVisibility(uv=uv, points_cam=points_cam, in_view=in_view, occluded=occluded, visible=in_view & ~occluded)
+    return JointVisibility(
+        uv=uv,
+        points_cam=points_cam,
+        in_view=in_view,
+        occluded=occluded,
+        visible=in_view & ~occluded,
+    )
