@@ -18,7 +18,7 @@ def angle(a, b):
     return torch.atan2(torch.linalg.cross(a, b).norm(dim=-1), (a * b).sum(-1))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def ocam_calibration():
     """An EgoWholeBody-like calibration: 1024 x 1024, rho = 512 px at 95 degrees, W2C and C2W fitted
     separately with numpy.polyfit (as the toolbox does), with a small affine term."""
@@ -32,7 +32,8 @@ def ocam_calibration():
     return {
         "name": "fisheye", "size": [1024, 1024], "imageCircleRadius": 512,
         "intrinsic": [[1, 0, 511.3, 0], [0, 1, 509.8, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
-        "polynomialC2W": c2w.tolist(), "polynomialW2C": w2c.tolist(), "affine": [1.0008, 2.1e-4, -3.5e-4],
+        "polynomialC2W": c2w.tolist(), "polynomialW2C": w2c.tolist(),
+        "affine": [1.0008, 2.1e-4, -3.5e-4],
     }  # fmt: skip
 
 
@@ -45,14 +46,49 @@ def kb_camera():
 
 
 def eucm_camera():
-    return EUCM(fx=torch.tensor(150.0, dtype=F64), fy=152.0, cx=320.2, cy=241.0, alpha=0.6, beta=1.2, width=640, height=480)
+    return EUCM(
+        fx=torch.tensor(150.0, dtype=F64),
+        fy=152.0,
+        cx=320.2,
+        cy=241.0,
+        alpha=0.6,
+        beta=1.2,
+        width=640,
+        height=480,
+    )
 
 
 SELF_FITS = [
     eucm_camera,
-    lambda: DoubleSphere(fx=torch.tensor(160.0, dtype=F64), fy=162.0, cx=320.2, cy=241.0, xi=-0.2, alpha=0.6, width=640, height=480),
-    lambda: DoubleSphere(fx=torch.tensor(120.0, dtype=F64), fy=121.0, cx=320.2, cy=241.0, xi=0.3, alpha=0.6, width=640, height=480),
-    lambda: UCM(fx=torch.tensor(200.0, dtype=F64), fy=199.0, cx=330.0, cy=236.0, alpha=0.45, width=640, height=480),
+    lambda: DoubleSphere(
+        fx=torch.tensor(160.0, dtype=F64),
+        fy=162.0,
+        cx=320.2,
+        cy=241.0,
+        xi=-0.2,
+        alpha=0.6,
+        width=640,
+        height=480,
+    ),
+    lambda: DoubleSphere(
+        fx=torch.tensor(120.0, dtype=F64),
+        fy=121.0,
+        cx=320.2,
+        cy=241.0,
+        xi=0.3,
+        alpha=0.6,
+        width=640,
+        height=480,
+    ),
+    lambda: UCM(
+        fx=torch.tensor(200.0, dtype=F64),
+        fy=199.0,
+        cx=330.0,
+        cy=236.0,
+        alpha=0.45,
+        width=640,
+        height=480,
+    ),
     kb_camera,
 ]
 
@@ -67,12 +103,21 @@ def test_fitting_a_model_to_itself_recovers_its_parameters(make):
 
 
 def test_double_sphere_fitted_to_eucm_and_kb_reaches_a_small_residual():
-    eucm = EUCM(fx=torch.tensor(250.0, dtype=F64), fy=252.0, cx=320.2, cy=241.0, alpha=0.62, beta=1.1, width=640, height=480)
+    eucm = EUCM(
+        fx=torch.tensor(250.0, dtype=F64),
+        fy=252.0,
+        cx=320.2,
+        cy=241.0,
+        alpha=0.62,
+        beta=1.1,
+        width=640,
+        height=480,
+    )
     ds, residual = fit(eucm, DoubleSphere, n=400)
     assert residual < math.radians(0.1)
     ds, residual = fit(kb_camera(), DoubleSphere, n=400)
     assert residual < math.radians(0.1)
-    # the residual is what it says: the largest angle between the fitted camera's rays and the source's
+    # the residual is what it says: the largest angle between the fitted and the source's rays
     uv, rays = sample_rays(kb_camera(), n=400)
     back, ok = ds.unproject(uv)
     assert ok.all()

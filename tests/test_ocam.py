@@ -17,25 +17,31 @@ P = np.polynomial.polynomial
 
 
 def lens(phi):
-    """An equidistant-like 1024 x 1024 fisheye: rho = 512 px at 95 degrees (a ~200 degree image circle)."""
+    """An equidistant-like 1024 x 1024 fisheye: rho = 512 px at 95 degrees (~190 degree circle)."""
     k = -0.02
     f = 512 / (math.radians(95) * (1 + k * math.radians(95) ** 2))
     return f * phi * (1 + k * phi**2)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def fitted_polynomials(through_origin=False, deg_w2c=12, deg_c2w=5):
     """W2C and C2W fitted separately with numpy.polyfit, as the OCamCalib toolbox does."""
     phi = np.linspace(0, math.radians(100), 2000)
     rho = lens(phi)
     elevation = phi - math.pi / 2
     if through_origin:  # rho(-pi/2) = 0 exactly: fit in phi without constant term, then shift
-        coef_phi = np.linalg.lstsq(np.stack([phi**i for i in range(1, deg_w2c + 1)], 1), rho, rcond=None)[0]
-        w2c = (np.polynomial.Polynomial(np.r_[0.0, coef_phi]))(np.polynomial.Polynomial([math.pi / 2, 1.0])).coef
+        coef_phi = np.linalg.lstsq(
+            np.stack([phi**i for i in range(1, deg_w2c + 1)], 1), rho, rcond=None
+        )[0]
+        w2c = (np.polynomial.Polynomial(np.r_[0.0, coef_phi]))(
+            np.polynomial.Polynomial([math.pi / 2, 1.0])
+        ).coef
     else:
         w2c = np.polyfit(elevation, rho, deg_w2c)[::-1].copy()
     f0 = lens(1e-8) / 1e-8
-    z = np.where(phi > 0, -rho / np.tan(np.maximum(phi, 1e-12)), -f0)  # ray (q, -C2W(rho)) at angle phi
+    z = np.where(
+        phi > 0, -rho / np.tan(np.maximum(phi, 1e-12)), -f0
+    )  # ray (q, -C2W(rho)) at angle phi
     c2w = np.polyfit(rho, z, deg_c2w)[::-1].copy()
     return w2c, c2w
 
@@ -56,7 +62,7 @@ CAM_RESIDUAL = CAM.round_trip_residual()
 
 
 def ref_world2cam(points, cam):
-    """The datasets' world2camera written out in numpy (theta = atan(-z / |xy|)), plus the affine term."""
+    """The datasets' world2camera in numpy (theta = atan(-z / |xy|)), plus the affine term."""
     p = np.asarray(points, dtype=np.float64)
     norm = np.linalg.norm(p[:, :2], axis=1)
     theta = np.arctan(-p[:, 2] / norm)
@@ -77,7 +83,9 @@ def ref_cam2world(uv, cam):
 
 
 def rays_at(theta, phi):
-    return torch.stack([torch.sin(theta) * torch.cos(phi), torch.sin(theta) * torch.sin(phi), torch.cos(theta)], -1)
+    return torch.stack(
+        [torch.sin(theta) * torch.cos(phi), torch.sin(theta) * torch.sin(phi), torch.cos(theta)], -1
+    )
 
 
 def angle(a, b):
@@ -87,12 +95,17 @@ def angle(a, b):
 # ------------------------------------------------------------------ conventions
 def test_axis_maps_to_centre_and_axes_to_image_directions():
     cam = make_ocam()
-    pts = torch.tensor([[0.0, 0.0, 2.0], [0.3, 0.0, 1.0], [0.0, 0.3, 1.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]], dtype=F64)
+    pts = torch.tensor(
+        [[0.0, 0.0, 2.0], [0.3, 0.0, 1.0], [0.0, 0.3, 1.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]],
+        dtype=F64,
+    )
     uv, valid = cam.project(pts)
     torch.testing.assert_close(uv[0], torch.tensor([511.3, 509.8], dtype=F64))
     assert uv[1, 0] > 511.3 and abs(uv[1, 1] - 509.8) < 1e-9  # x right = column
     assert uv[2, 1] > 509.8 and abs(uv[2, 0] - 511.3) < 1e-9  # y down = row
-    assert valid[:4].all() and not valid[4]  # 90 degrees is inside the ~190 degree FOV, behind is not
+    assert (
+        valid[:4].all() and not valid[4]
+    )  # 90 degrees is inside the ~190 degree FOV, behind is not
     assert math.degrees(float(cam.theta_max)) == pytest.approx(95.0, abs=0.05)
     assert float(cam.fov) > math.radians(189)
     rays, ok = cam.unproject(torch.tensor([[511.3, 509.8]], dtype=F64))
@@ -129,10 +142,19 @@ def test_round_trip_residual_is_reported_and_small_for_a_consistent_calibration(
     assert float(bad.round_trip_residual()) > 10 * res
     # Batched cameras report one residual each.
     both = OCam.stack([cam, bad])
-    torch.testing.assert_close(both.round_trip_residual(), torch.stack([cam.round_trip_residual(), bad.round_trip_residual()]))
+    torch.testing.assert_close(
+        both.round_trip_residual(),
+        torch.stack([cam.round_trip_residual(), bad.round_trip_residual()]),
+    )
 
 
-@given(st.lists(st.tuples(st.floats(0.0, 0.995), st.floats(0, 2 * math.pi), st.floats(0.01, 100.0)), min_size=1, max_size=10))
+@given(
+    st.lists(
+        st.tuples(st.floats(0.0, 0.995), st.floats(0, 2 * math.pi), st.floats(0.01, 100.0)),
+        min_size=1,
+        max_size=10,
+    )
+)
 def test_project_then_unproject_within_the_reported_residual(samples):
     cam = CAM
     s = torch.tensor(samples, dtype=F64)
@@ -142,7 +164,7 @@ def test_project_then_unproject_within_the_reported_residual(samples):
     back, ok = cam.unproject(uv)
     inside = ok  # the rim may reproject a hair outside the image circle
     assert inside[s[:, 0] < 0.98].all()
-    # the residual is the max over a dense grid of the image circle, so allow 2 % for in-between rays
+    # the residual is the max over a dense grid of the image circle: allow 2 % for in-between rays
     assert angle(back[inside], rays[inside]).max() <= 1.02 * CAM_RESIDUAL
 
 
@@ -165,7 +187,9 @@ def test_unproject_then_project_within_the_reported_residual(samples):
 
 def test_validity_outside_image_circle_and_fov():
     cam = make_ocam()
-    uv = torch.tensor([[511.3 + 511.0, 509.8], [511.3 + 513.0, 509.8], [-3000.0, 4000.0]], dtype=F64)
+    uv = torch.tensor(
+        [[511.3 + 511.0, 509.8], [511.3 + 513.0, 509.8], [-3000.0, 4000.0]], dtype=F64
+    )
     rays, ok = cam.unproject(uv)
     assert ok.tolist() == [True, False, False] and torch.isfinite(rays).all()
     t = torch.tensor([float(cam.theta_max) - 1e-6, float(cam.theta_max) + 1e-6, math.pi], dtype=F64)
@@ -188,35 +212,51 @@ def test_gradcheck_project_unproject_depth():
 
     def build(v):
         # Polynomial leaves are relative multipliers: a 1e-6 step on the raw rho^5 coefficient would
-        # move the rim by hundreds of pixels, so finite differences need the coefficients' own scale.
-        kw = dict(zip(NAMES, v))
+        # move the rim by hundreds of pixels: finite differences need the coefficients' own scale.
+        kw = dict(zip(NAMES, v, strict=True))
         kw.update({n: kw[n] * scales[n] for n in scales})
         return OCam(**kw, width=1024, height=1024)
 
-    vals = tuple(torch.ones_like(v) if n in scales else v for n, v in zip(NAMES, vals))
+    vals = tuple(torch.ones_like(v) if n in scales else v for n, v in zip(NAMES, vals, strict=True))
     for v in vals:
         v.requires_grad_(True)
     # includes the optical axis (r = 0) and a point past 90 degrees
-    pts = torch.tensor([[0.0, 0.0, 1.0], [0.2, -0.1, 1.0], [1.0, 0.5, -0.05], [1e-9, 2e-9, 1.0]], dtype=F64, requires_grad=True)
-    uv = torch.tensor([[511.3, 509.8], [700.0, 300.0], [100.0, 800.0]], dtype=F64, requires_grad=True)
+    pts = torch.tensor(
+        [[0.0, 0.0, 1.0], [0.2, -0.1, 1.0], [1.0, 0.5, -0.05], [1e-9, 2e-9, 1.0]],
+        dtype=F64,
+        requires_grad=True,
+    )
+    uv = torch.tensor(
+        [[511.3, 509.8], [700.0, 300.0], [100.0, 800.0]], dtype=F64, requires_grad=True
+    )
     depth = torch.tensor([1.0, 2.0, 0.5], dtype=F64, requires_grad=True)
     assert torch.autograd.gradcheck(lambda p, *v: build(v).project(p)[0], (pts, *vals))
     assert torch.autograd.gradcheck(lambda q, *v: build(v).unproject(q)[0], (uv[1:], *vals))
-    assert torch.autograd.gradcheck(lambda q, dep, *v: build(v).unproject_depth(q, dep)[0], (uv[1:], depth[1:], *vals))
+    assert torch.autograd.gradcheck(
+        lambda q, dep, *v: build(v).unproject_depth(q, dep)[0], (uv[1:], depth[1:], *vals)
+    )
 
 
 def test_no_nan_in_values_or_gradients_at_singular_points():
     cam = make_ocam(AFFINE)
     vals = _leaves(cam)
-    c = OCam(**dict(zip(NAMES, vals)), width=1024, height=1024)
+    c = OCam(**dict(zip(NAMES, vals, strict=True)), width=1024, height=1024)
     tmax = float(c.theta_max.detach())
     pts = torch.tensor(
-        [[0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [0.0, 0.0, -1.0], [math.sin(tmax), 0.0, math.cos(tmax)], [1e-300, 0.0, 1.0]],
+        [
+            [0.0, 0.0, 1.0],
+            [0.0, 0.0, 0.0],
+            [0.0, 0.0, -1.0],
+            [math.sin(tmax), 0.0, math.cos(tmax)],
+            [1e-300, 0.0, 1.0],
+        ],
         dtype=F64, requires_grad=True,
     )  # fmt: skip
     uv, valid = c.project(pts)
     assert valid.tolist() == [True, False, False, True, True]
-    pix = torch.tensor([[511.3, 509.8], [511.3 + 512.0, 509.8], [1e5, 1e5]], dtype=F64, requires_grad=True)
+    pix = torch.tensor(
+        [[511.3, 509.8], [511.3 + 512.0, 509.8], [1e5, 1e5]], dtype=F64, requires_grad=True
+    )
     rays, ok = c.unproject(pix)
     loss = uv.sum() + rays.sum() + c.round_trip_residual() + c.theta_max
     grads = torch.autograd.grad(loss, [pts, pix, *vals])
@@ -229,7 +269,9 @@ def test_batched_float32_dict_and_intrinsics_ops():
     cam = make_ocam(AFFINE)
     other = make_ocam((0.999, 0.0, 1e-4), centre=(500.0, 520.0))
     batch = OCam.stack([cam, other])
-    pts = torch.tensor([[[0.3, -0.2, 1.0], [1.0, 0.4, 0.05]], [[0.0, 0.1, 1.0], [-0.5, 0.5, 0.5]]], dtype=F64)
+    pts = torch.tensor(
+        [[[0.3, -0.2, 1.0], [1.0, 0.4, 0.05]], [[0.0, 0.1, 1.0], [-0.5, 0.5, 0.5]]], dtype=F64
+    )
     uv, _ = batch.project(pts)
     torch.testing.assert_close(uv[1], other.project(pts[1])[0])
     rays, _ = batch.unproject(uv)
@@ -244,8 +286,12 @@ def test_batched_float32_dict_and_intrinsics_ops():
     # resized / cropped / normalized act on pixels exactly, in both directions
     p = pts[0]
     u0, _ = cam.project(p)
-    torch.testing.assert_close(cam.resized(256, 512).project(p)[0], (u0 + 0.5) * torch.tensor([0.25, 0.5], dtype=F64) - 0.5)
-    torch.testing.assert_close(cam.cropped(100, 50, 800, 900).project(p)[0], u0 - torch.tensor([100.0, 50.0], dtype=F64))
+    torch.testing.assert_close(
+        cam.resized(256, 512).project(p)[0], (u0 + 0.5) * torch.tensor([0.25, 0.5], dtype=F64) - 0.5
+    )
+    torch.testing.assert_close(
+        cam.cropped(100, 50, 800, 900).project(p)[0], u0 - torch.tensor([100.0, 50.0], dtype=F64)
+    )
     torch.testing.assert_close(cam.normalized().project(p)[0], u0 / 1024)
     small = cam.resized(256, 512)
     r_small, _ = small.unproject((u0 + 0.5) * torch.tensor([0.25, 0.5], dtype=F64) - 0.5)
@@ -259,7 +305,12 @@ def test_from_json_sceneego_form_and_to_json(tmp_path):
     data = {
         "name": "fisheye",
         "size": [1024, 1024],
-        "intrinsic": [[1.0, 0.0, 511.3, 0.0], [0.0, 1.0, 509.8, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]],
+        "intrinsic": [
+            [1.0, 0.0, 511.3, 0.0],
+            [0.0, 1.0, 509.8, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ],
         "imageCircleRadius": 512,
         "polynomialC2W": cam.poly_c2w.tolist(),
         "polynomialW2C": cam.poly_w2c.tolist(),
@@ -288,7 +339,10 @@ def test_from_json_unrealego_form_and_non_square_size(tmp_path):
     }  # fmt: skip
     loaded = OCam.from_json(data, dtype=F64)
     assert (loaded.width, loaded.height) == (1280, 1024)
-    torch.testing.assert_close(loaded.project(torch.tensor([[0.0, 0.0, 1.0]], dtype=F64))[0][0], torch.tensor([600.5, 509.8], dtype=F64))
+    torch.testing.assert_close(
+        loaded.project(torch.tensor([[0.0, 0.0, 1.0]], dtype=F64))[0][0],
+        torch.tensor([600.5, 509.8], dtype=F64),
+    )
     del data["affine"]  # the datasets' code ignores the affine term: missing means identity
     assert float(OCam.from_json(data).c) == 1.0
 
@@ -296,7 +350,8 @@ def test_from_json_unrealego_form_and_non_square_size(tmp_path):
 def test_bad_json_and_params_are_named(tmp_path):
     cam = make_ocam()
     base = {"size": [1024, 1024], "image_center": [512, 512], "imageCircleRadius": 512,
-            "polynomialC2W": cam.poly_c2w.tolist(), "polynomialW2C": cam.poly_w2c.tolist()}  # fmt: skip
+            "polynomialC2W": cam.poly_c2w.tolist(),
+            "polynomialW2C": cam.poly_w2c.tolist()}  # fmt: skip
     with pytest.raises(ValueError, match="imageCircleRadius"):
         OCam.from_json({k: v for k, v in base.items() if k != "imageCircleRadius"})
     with pytest.raises(ValueError, match="intrinsic"):

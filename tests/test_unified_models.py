@@ -34,11 +34,22 @@ def cameras(draw, model):
     xi = draw(st.one_of(st.sampled_from([-0.5, 0.0, 1.0]), st.floats(-0.5, 1.0)))
     fx = draw(st.floats(100.0, 600.0))
     fy = fx * draw(st.floats(0.9, 1.1))
-    return make(model, fx=fx, fy=fy, cx=draw(st.floats(250, 350)), cy=draw(st.floats(200, 280)), alpha=alpha, beta=beta, xi=xi)
+    return make(
+        model,
+        fx=fx,
+        fy=fy,
+        cx=draw(st.floats(250, 350)),
+        cy=draw(st.floats(200, 280)),
+        alpha=alpha,
+        beta=beta,
+        xi=xi,
+    )
 
 
 def rays_at(theta, phi):
-    return torch.stack([torch.sin(theta) * torch.cos(phi), torch.sin(theta) * torch.sin(phi), torch.cos(theta)], -1)
+    return torch.stack(
+        [torch.sin(theta) * torch.cos(phi), torch.sin(theta) * torch.sin(phi), torch.cos(theta)], -1
+    )
 
 
 def angle(a, b):
@@ -56,8 +67,13 @@ def test_project_then_unproject_is_exact_inside_the_domain(model, data):
     tmax = float(cam.theta_max)
     frac = torch.tensor(data.draw(st.lists(unit, min_size=1, max_size=8)), dtype=F64)
     theta = frac * min(tmax, math.pi) * (1 - 1e-6)
-    phi = torch.tensor(data.draw(st.lists(st.floats(0, 2 * math.pi), min_size=len(frac), max_size=len(frac))), dtype=F64)
-    dist = torch.tensor(data.draw(st.lists(st.floats(1e-3, 1e3), min_size=len(frac), max_size=len(frac))), dtype=F64)
+    phi = torch.tensor(
+        data.draw(st.lists(st.floats(0, 2 * math.pi), min_size=len(frac), max_size=len(frac))),
+        dtype=F64,
+    )
+    dist = torch.tensor(
+        data.draw(st.lists(st.floats(1e-3, 1e3), min_size=len(frac), max_size=len(frac))), dtype=F64
+    )
     rays = rays_at(theta, phi)
     uv, valid = cam.project(rays * dist[:, None])
     assert valid.all()
@@ -73,7 +89,12 @@ def test_project_then_unproject_is_exact_inside_the_domain(model, data):
 @given(data=st.data())
 def test_unproject_then_project_is_exact(model, data):
     cam = data.draw(cameras(model))
-    uv = torch.tensor(data.draw(st.lists(st.tuples(st.floats(-200, 840), st.floats(-200, 680)), min_size=1, max_size=8)), dtype=F64)
+    uv = torch.tensor(
+        data.draw(
+            st.lists(st.tuples(st.floats(-200, 840), st.floats(-200, 680)), min_size=1, max_size=8)
+        ),
+        dtype=F64,
+    )
     rays, ok = cam.unproject(uv)
     uv2, ok2 = cam.project(rays)
     assert (ok2[ok]).all()
@@ -136,10 +157,18 @@ def test_ucm_matches_mei_form_and_special_cases(alpha, xi_free):
     theta = torch.linspace(0, 0.999 * min(float(cam.theta_max), 3.1), 50, dtype=F64)
     p = rays_at(theta, torch.full_like(theta, 0.4)) * 3.0
     uv, _ = cam.project(p)
-    if alpha < 1:  # Mei: gamma = f / (1 - alpha), xi = alpha / (1 - alpha), u = gamma x / (z + xi |p|) + c
+    if (
+        alpha < 1
+    ):  # Mei: gamma = f / (1 - alpha), xi = alpha / (1 - alpha), u = gamma x / (z + xi |p|) + c
         xi = alpha / (1 - alpha)
         d = p.norm(dim=-1)
-        ref = torch.stack([300 / (1 - alpha) * p[:, 0] / (p[:, 2] + xi * d) + 320.5, 310 / (1 - alpha) * p[:, 1] / (p[:, 2] + xi * d) + 239], -1)
+        ref = torch.stack(
+            [
+                300 / (1 - alpha) * p[:, 0] / (p[:, 2] + xi * d) + 320.5,
+                310 / (1 - alpha) * p[:, 1] / (p[:, 2] + xi * d) + 239,
+            ],
+            -1,
+        )
         torch.testing.assert_close(uv, ref, rtol=1e-10, atol=1e-8)
     # EUCM with beta = 1 and DS with xi = 0 are the UCM.
     torch.testing.assert_close(make(EUCM, alpha=alpha, beta=1.0).project(p)[0], uv)
@@ -158,7 +187,7 @@ def test_ucm_special_cases_pinhole_and_stereographic():
 
 @pytest.mark.parametrize("model", MODELS)
 def test_unproject_matches_numerical_inversion(model):
-    """Solve r(theta) = r_pixel with scipy's brentq on the forward model, independently of the inverse."""
+    """Solve r(theta) = r_pixel with scipy's brentq on the forward model (not the inverse)."""
     cam = make(model, fx=300.0, fy=300.0, alpha=0.62, beta=1.3, xi=0.25)
     tmax = float(cam.theta_max)
 
@@ -167,7 +196,7 @@ def test_unproject_matches_numerical_inversion(model):
         return float(uv[0, 0] - cam.cx)
 
     for target in [1.0, 100.0, 400.0, 0.95 * radius(0.999 * tmax)]:
-        t = brentq(lambda s: radius(s) - target, 0.0, 0.999 * tmax, xtol=1e-14)
+        t = brentq(lambda s, r=target: radius(s) - r, 0.0, 0.999 * tmax, xtol=1e-14)
         ray, ok = cam.unproject(torch.tensor([[float(cam.cx) + target, float(cam.cy)]], dtype=F64))
         assert ok.all()
         assert abs(float(torch.atan2(ray[0, 0], ray[0, 2])) - t) < 1e-10
@@ -192,18 +221,22 @@ def _params(model, alpha=0.6):
 def test_gradcheck_project_unproject_depth(model, alpha):
     params = _params(model, alpha)
     names = list(params)
-    pts = torch.tensor([[0.2, -0.1, 1.0], [1.0, 0.5, -0.2], [1e-3, 0.0, 1.0]], dtype=F64, requires_grad=True)
-    uv = torch.tensor([[400.0, 200.0], [150.0, 420.0], [320.6, 239.0]], dtype=F64, requires_grad=True)
+    pts = torch.tensor(
+        [[0.2, -0.1, 1.0], [1.0, 0.5, -0.2], [1e-3, 0.0, 1.0]], dtype=F64, requires_grad=True
+    )
+    uv = torch.tensor(
+        [[400.0, 200.0], [150.0, 420.0], [320.6, 239.0]], dtype=F64, requires_grad=True
+    )
     depth = torch.tensor([1.0, 2.0, 0.5], dtype=F64, requires_grad=True)
 
     def proj(p, *vals):
-        return _cam_from(model, dict(zip(names, vals))).project(p)[0]
+        return _cam_from(model, dict(zip(names, vals, strict=True))).project(p)[0]
 
     def unproj(q, *vals):
-        return _cam_from(model, dict(zip(names, vals))).unproject(q)[0]
+        return _cam_from(model, dict(zip(names, vals, strict=True))).unproject(q)[0]
 
     def unproj_depth(q, dep, *vals):
-        return _cam_from(model, dict(zip(names, vals))).unproject_depth(q, dep)[0]
+        return _cam_from(model, dict(zip(names, vals, strict=True))).unproject_depth(q, dep)[0]
 
     vals = tuple(params.values())
     assert torch.autograd.gradcheck(proj, (pts, *vals))
@@ -219,7 +252,13 @@ def test_no_nan_in_values_or_gradients_at_singular_points(model, alpha):
     tmax = float(cam.theta_max.detach())
     # optical axis (r = 0), the origin, behind, and exactly on the validity boundary
     pts = torch.tensor(
-        [[0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [0.0, 0.0, -1.0], [math.sin(tmax), 0.0, math.cos(tmax)], [1.0, 0.0, 0.0]],
+        [
+            [0.0, 0.0, 1.0],
+            [0.0, 0.0, 0.0],
+            [0.0, 0.0, -1.0],
+            [math.sin(tmax), 0.0, math.cos(tmax)],
+            [1.0, 0.0, 0.0],
+        ],
         dtype=F64, requires_grad=True,
     )  # fmt: skip
     uv, valid = cam.project(pts)
@@ -227,11 +266,19 @@ def test_no_nan_in_values_or_gradients_at_singular_points(model, alpha):
     torch.testing.assert_close(uv[0], torch.stack([cam.cx, cam.cy]).detach())
     # principal point, far outside, and (for alpha > 1/2) the rim r^2 = 1 / (2 alpha - 1)
     r_rim = 1 / math.sqrt(2 * alpha - 1) if alpha > 0.5 else 10.0
-    pix = torch.tensor([[320.5, 239.0], [5000.0, -4000.0], [320.5 + 300 * r_rim, 239.0]], dtype=F64, requires_grad=True)
+    pix = torch.tensor(
+        [[320.5, 239.0], [5000.0, -4000.0], [320.5 + 300 * r_rim, 239.0]],
+        dtype=F64,
+        requires_grad=True,
+    )
     rays, ok = cam.unproject(pix)
     assert bool(ok[0])
     torch.testing.assert_close(rays[0], torch.tensor([0.0, 0.0, 1.0], dtype=F64))
-    loss = uv.sum() + rays.sum() + cam.unproject_depth(pix, torch.ones(3, dtype=F64), kind="z")[0].sum()
+    loss = (
+        uv.sum()
+        + rays.sum()
+        + cam.unproject_depth(pix, torch.ones(3, dtype=F64), kind="z")[0].sum()
+    )
     grads = torch.autograd.grad(loss, [pts, pix, *params.values()], allow_unused=True)
     for g in grads:
         assert g is None or torch.isfinite(g).all()
@@ -241,7 +288,10 @@ def test_no_nan_in_values_or_gradients_at_singular_points(model, alpha):
 # ------------------------------------------------------------------ interface
 @pytest.mark.parametrize("model", MODELS)
 def test_batched_cameras_broadcast_against_points(model):
-    cams = [make(model, fx=200.0 + 50 * i, alpha=0.3 + 0.2 * i, xi=0.1 * i, beta=0.8 + 0.3 * i) for i in range(3)]
+    cams = [
+        make(model, fx=200.0 + 50 * i, alpha=0.3 + 0.2 * i, xi=0.1 * i, beta=0.8 + 0.3 * i)
+        for i in range(3)
+    ]
     batch = model.stack(cams)
     assert batch.batch_shape == (3,)
     torch.manual_seed(0)
@@ -284,8 +334,12 @@ def test_dict_round_trip_and_intrinsics_ops(model):
     pts = torch.tensor([[0.3, -0.2, 1.0], [1.0, 0.4, 0.1]], dtype=F64)
     uv, _ = cam.project(pts)
     torch.testing.assert_close(cam.resized(320, 240).project(pts)[0], (uv + 0.5) * 0.5 - 0.5)
-    torch.testing.assert_close(cam.cropped(10, 20, 300, 200).project(pts)[0], uv - torch.tensor([10.0, 20.0], dtype=F64))
-    torch.testing.assert_close(cam.normalized().project(pts)[0], uv / torch.tensor([W, H], dtype=F64))
+    torch.testing.assert_close(
+        cam.cropped(10, 20, 300, 200).project(pts)[0], uv - torch.tensor([10.0, 20.0], dtype=F64)
+    )
+    torch.testing.assert_close(
+        cam.normalized().project(pts)[0], uv / torch.tensor([W, H], dtype=F64)
+    )
     assert cam.fov.item() == pytest.approx(2 * cam.theta_max.item())
 
 
@@ -306,7 +360,11 @@ def test_bad_params_are_named(model, bad, match):
     with pytest.raises(ValueError, match=match):
         model(**kw, width=W, height=H)
     with pytest.raises(ValueError, match="broadcast"):
-        model(**{**kw, "fx": torch.ones(2, dtype=F64), "fy": torch.ones(3, dtype=F64)}, width=W, height=H)
+        model(
+            **{**kw, "fx": torch.ones(2, dtype=F64), "fy": torch.ones(3, dtype=F64)},
+            width=W,
+            height=H,
+        )
 
 
 def test_eucm_theta_max_formula_against_brute_force():
@@ -314,6 +372,12 @@ def test_eucm_theta_max_formula_against_brute_force():
         cam = make(EUCM, alpha=alpha, beta=beta)
         w = min(alpha, 1 - alpha) / max(alpha, 1 - alpha)
         # boundary on the unit sphere: cos(t) = -w sqrt(beta sin^2 t + cos^2 t), cos(t) < 0
-        t = brentq(lambda s: math.cos(s) + w * math.sqrt(beta * math.sin(s) ** 2 + math.cos(s) ** 2), math.pi / 2, math.pi)
+        t = brentq(
+            lambda s, w=w, b=beta: (
+                math.cos(s) + w * math.sqrt(b * math.sin(s) ** 2 + math.cos(s) ** 2)
+            ),
+            math.pi / 2,
+            math.pi,
+        )
         assert float(cam.theta_max) == pytest.approx(t, abs=1e-10)
         assert np.isfinite(t)

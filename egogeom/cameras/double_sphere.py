@@ -72,7 +72,10 @@ class DoubleSphere(CameraModel):
     def _validate_params(self) -> None:
         _check_focal_alpha("DoubleSphere", self.fx, self.fy, self.alpha)
         if not bool(((self.xi >= -1) & (self.xi <= 1)).all()):
-            raise ValueError(f"DoubleSphere.xi: expected values in [-1, 1], got {self.xi.detach().cpu().tolist()}")
+            raise ValueError(
+                "DoubleSphere.xi: expected values in [-1, 1], "
+                f"got {self.xi.detach().cpu().tolist()}"
+            )
 
     @property
     def theta_max(self) -> Tensor:
@@ -80,7 +83,9 @@ class DoubleSphere(CameraModel):
 
     def _project(self, points: Tensor) -> tuple[Tensor, Tensor]:
         x, y, z = points.unbind(-1)
-        fx, fy, cx, cy, xi, alpha = (p[..., None] for p in (self.fx, self.fy, self.cx, self.cy, self.xi, self.alpha))
+        fx, fy, cx, cy, xi, alpha = (
+            p[..., None] for p in (self.fx, self.fy, self.cx, self.cy, self.xi, self.alpha)
+        )
         d1 = _safe_norm(points)
         valid = z > -_ds_w2(xi, alpha) * d1  # false at the origin
         zs = xi * d1 + z
@@ -93,7 +98,9 @@ class DoubleSphere(CameraModel):
         return torch.where(valid[..., None], uv, torch.zeros_like(uv)), valid
 
     def _unproject(self, uv: Tensor) -> tuple[Tensor, Tensor]:
-        fx, fy, cx, cy, xi, alpha = (p[..., None] for p in (self.fx, self.fy, self.cx, self.cy, self.xi, self.alpha))
+        fx, fy, cx, cy, xi, alpha = (
+            p[..., None] for p in (self.fx, self.fy, self.cx, self.cy, self.xi, self.alpha)
+        )
         mx = (uv[..., 0] - cx) / fx
         my = (uv[..., 1] - cy) / fy
         r2 = mx * mx + my * my
@@ -112,4 +119,11 @@ class DoubleSphere(CameraModel):
         return _unit(rays, valid), valid
 
     def _affine_pixels(self, sx, sy, ox, oy, width, height):  # type: ignore[no-untyped-def]
-        return self.replace(fx=self.fx * sx, fy=self.fy * sy, cx=self.cx * sx + ox, cy=self.cy * sy + oy, width=width, height=height)
+        return self.replace(
+            fx=self.fx * sx,
+            fy=self.fy * sy,
+            cx=self.cx * sx + ox,
+            cy=self.cy * sy + oy,
+            width=width,
+            height=height,
+        )

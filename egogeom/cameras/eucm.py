@@ -16,7 +16,8 @@ focal lengths divided by :math:`\sqrt\beta` (so :math:`\beta = 1` is the UCM). H
   back-projects iff :math:`1 - (2\alpha - 1)\beta r^2 > 0`, to the ray
 
 .. math::
-    \big(m_x,\; m_y,\; \frac{1 - \alpha^2 \beta r^2}{\alpha \sqrt{1 - (2\alpha - 1)\beta r^2} + 1 - \alpha}\big).
+    \Big(m_x,\; m_y,\;
+    \frac{1 - \alpha^2 \beta r^2}{\alpha \sqrt{1 - (2\alpha - 1)\beta r^2} + 1 - \alpha}\Big).
 """
 
 from __future__ import annotations
@@ -51,7 +52,9 @@ class EUCM(CameraModel):
     def _validate_params(self) -> None:
         _check_focal_alpha("EUCM", self.fx, self.fy, self.alpha)
         if not bool((self.beta > 0).all()):
-            raise ValueError(f"EUCM.beta: expected positive values, got {self.beta.detach().cpu().tolist()}")
+            raise ValueError(
+                f"EUCM.beta: expected positive values, got {self.beta.detach().cpu().tolist()}"
+            )
 
     @property
     def theta_max(self) -> Tensor:
@@ -88,4 +91,11 @@ class EUCM(CameraModel):
         return _unit(rays, valid), valid
 
     def _affine_pixels(self, sx, sy, ox, oy, width, height):  # type: ignore[no-untyped-def]
-        return self.replace(fx=self.fx * sx, fy=self.fy * sy, cx=self.cx * sx + ox, cy=self.cy * sy + oy, width=width, height=height)
+        return self.replace(
+            fx=self.fx * sx,
+            fy=self.fy * sy,
+            cx=self.cx * sx + ox,
+            cy=self.cy * sy + oy,
+            width=width,
+            height=height,
+        )

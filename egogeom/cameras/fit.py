@@ -85,7 +85,9 @@ def fit(
     if not isinstance(source, CameraModel):
         raise TypeError(f"fit: source must be a CameraModel, got {type(source).__name__}")
     if len(source.batch_shape) != 0:
-        raise ValueError(f"fit: source must be a single camera, got batch_shape {tuple(source.batch_shape)}")
+        raise ValueError(
+            f"fit: source must be a single camera, got batch_shape {tuple(source.batch_shape)}"
+        )
     if not isinstance(n, int) or n < 16:
         raise ValueError(f"fit: n must be an integer >= 16, got {n!r}")
     if max_theta is not None and not (isinstance(max_theta, (int, float)) and max_theta > 0):
@@ -98,10 +100,13 @@ def fit(
     return cam.to(dtype=source.dtype, device=source.device), residual
 
 
-def sample_rays(source: CameraModel, n: int = 2000, max_theta: float | None = None) -> tuple[Tensor, Tensor]:
-    """``(M, 2)`` pixels on a grid over ``source``'s valid image region and their ``(M, 3)`` unit rays
-    (float64), M ~ n. A sample is kept where the source unprojects it, projects its ray back, and
-    the ray is at most ``max_theta`` (and 1 degree less than the source's theta_max) off-axis.
+def sample_rays(
+    source: CameraModel, n: int = 2000, max_theta: float | None = None
+) -> tuple[Tensor, Tensor]:
+    """``(M, 2)`` pixels on a grid over ``source``'s valid image region and their ``(M, 3)`` unit
+    rays (float64), M ~ n. A sample is kept where the source unprojects it and projects its ray
+    back, and the ray is at most ``max_theta`` (and 1 degree less than the source's theta_max)
+    off-axis.
 
     A coarse pass finds the bounding box of the valid region, the grid of ~n pixels covers it.
     """
@@ -112,7 +117,9 @@ def sample_rays(source: CameraModel, n: int = 2000, max_theta: float | None = No
     if max_theta is not None:
         limit = min(limit, float(max_theta))
 
-    def grid(u0: float, u1: float, v0: float, v1: float, side: int) -> tuple[Tensor, Tensor, Tensor]:
+    def grid(
+        u0: float, u1: float, v0: float, v1: float, side: int
+    ) -> tuple[Tensor, Tensor, Tensor]:
         u = torch.linspace(u0, u1, side, dtype=F64)
         v = torch.linspace(v0, v1, side, dtype=F64)
         vv, uu = torch.meshgrid(v, u, indexing="ij")
@@ -129,9 +136,14 @@ def sample_rays(source: CameraModel, n: int = 2000, max_theta: float | None = No
         pad = torch.tensor([w, h], dtype=F64) / (coarse - 1)
         lo = torch.maximum(lo - pad, torch.zeros(2, dtype=F64))
         hi = torch.minimum(hi + pad, torch.tensor([w, h], dtype=F64))
-        uv, rays, keep = grid(float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]), max(4, math.ceil(math.sqrt(n))))
+        uv, rays, keep = grid(
+            float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]), max(4, math.ceil(math.sqrt(n)))
+        )
     if int(keep.sum()) < 10:
-        raise ValueError(f"fit: only {int(keep.sum())} valid samples in the source's image region; increase n or max_theta")
+        raise ValueError(
+            f"fit: only {int(keep.sum())} valid samples in the source's image region; "
+            "increase n or max_theta"
+        )
     return uv[keep], rays[keep]
 
 
@@ -157,11 +169,15 @@ def fit_samples(
     names = target_model.param_names()
     unknown = sorted(set(init) - set(names))
     if unknown:
-        raise ValueError(f"fit: unknown parameters {unknown} for {target_model.__name__}; known: {list(names)}")
+        raise ValueError(
+            f"fit: unknown parameters {unknown} for {target_model.__name__}; known: {list(names)}"
+        )
     fixed = tuple(_DEFAULT_FIXED.get(target_model.model, ()) if fixed is None else fixed)
     bad = sorted(set(fixed) - set(names))
     if bad:
-        raise ValueError(f"fit: fixed names {bad} are not parameters of {target_model.__name__}: {list(names)}")
+        raise ValueError(
+            f"fit: fixed names {bad} are not parameters of {target_model.__name__}: {list(names)}"
+        )
 
     src = source.to(dtype=F64, device="cpu")
     cx, cy, fx, fy = _centre_and_focal(src)
@@ -173,7 +189,7 @@ def fit_samples(
         raise ValueError("fit: every parameter is fixed; nothing to fit")
     shapes = {n: guess[n].shape for n in names}
     sizes = {n: int(np.prod(shapes[n])) for n in free}
-    lo, hi = zip(*(_bounds(target_model.model, n, guess[n]) for n in free))
+    lo, hi = zip(*(_bounds(target_model.model, n, guess[n]) for n in free), strict=True)
     lb, ub = np.concatenate(lo), np.concatenate(hi)
     x0 = np.clip(np.concatenate([guess[n].reshape(-1).numpy() for n in free]), lb, ub)
 
@@ -213,16 +229,33 @@ def fit_samples(
         # Columns of J by double backward: g(v) = J^T v is linear in v, so dg_k/dv = J[:, k].
         # One backward per parameter, on a single camera (no per-sample batch of cameras).
         v = torch.zeros_like(res, requires_grad=True)
-        grads = torch.autograd.grad(res, list(leaves.values()), grad_outputs=v, create_graph=True, allow_unused=True)
+        grads = torch.autograd.grad(
+            res, list(leaves.values()), grad_outputs=v, create_graph=True, allow_unused=True
+        )
         cols = []
-        for n, g in zip(free, grads):
+        for n, g in zip(free, grads, strict=True):
             for k in range(sizes[n]):
                 gk = None if g is None or not g.requires_grad else g.reshape(-1)[k]
-                col = None if gk is None else torch.autograd.grad(gk, v, retain_graph=True, allow_unused=True)[0]
+                col = (
+                    None
+                    if gk is None
+                    else torch.autograd.grad(gk, v, retain_graph=True, allow_unused=True)[0]
+                )
                 cols.append(torch.zeros_like(res) if col is None else col)
         return torch.stack(cols, -1).detach().numpy()
 
-    sol = least_squares(fun, x0, jac=jac, bounds=(lb, ub), x_scale="jac", method="trf", max_nfev=max_iter, ftol=1e-12, xtol=1e-12, gtol=1e-12)
+    sol = least_squares(
+        fun,
+        x0,
+        jac=jac,
+        bounds=(lb, ub),
+        x_scale="jac",
+        method="trf",
+        max_nfev=max_iter,
+        ftol=1e-12,
+        xtol=1e-12,
+        gtol=1e-12,
+    )
     best = unflatten(sol.x)
     cam = target_model(**best, width=width, height=height)  # type: ignore[call-arg]
     with torch.no_grad():
@@ -271,7 +304,9 @@ def _ucm_alpha(uv: Tensor, rays: Tensor, cx: float, cy: float, fx: float, fy: fl
     return min(max(alpha, lo), hi) if lo < hi else 0.5
 
 
-def _ds_xi_alpha(uv: Tensor, rays: Tensor, cx: float, cy: float, fx: float, fy: float) -> tuple[float, float]:
+def _ds_xi_alpha(
+    uv: Tensor, rays: Tensor, cx: float, cy: float, fx: float, fy: float
+) -> tuple[float, float]:
     """Double Sphere (xi, alpha) by a grid over xi with alpha in closed form for each.
 
     On the unit sphere m = sin t / (alpha d2 + (1 - alpha) zs) with zs = xi + cos t,
@@ -303,7 +338,16 @@ def _ds_xi_alpha(uv: Tensor, rays: Tensor, cx: float, cy: float, fx: float, fy: 
     return best[1], best[2]
 
 
-def _guess(model: type[CameraModel], src: CameraModel, uv: Tensor, rays: Tensor, cx: float, cy: float, fx: float, fy: float) -> dict[str, Tensor]:
+def _guess(
+    model: type[CameraModel],
+    src: CameraModel,
+    uv: Tensor,
+    rays: Tensor,
+    cx: float,
+    cy: float,
+    fx: float,
+    fy: float,
+) -> dict[str, Tensor]:
     hook: Callable[..., dict[str, Any]] | None = getattr(model, "_initial_guess", None)
     if hook is not None:
         return {k: torch.as_tensor(v, dtype=F64) for k, v in hook(src, uv, rays).items()}
@@ -319,10 +363,21 @@ def _guess(model: type[CameraModel], src: CameraModel, uv: Tensor, rays: Tensor,
     if name == "double_sphere":
         xi, alpha = _ds_xi_alpha(uv, rays, cx, cy, fx, fy)
         # near the centre u ~ fx theta / (1 + xi)
-        return {**base, "fx": t(fx * (1 + xi)), "fy": t(fy * (1 + xi)), "xi": t(xi), "alpha": t(alpha)}
+        return {
+            **base,
+            "fx": t(fx * (1 + xi)),
+            "fy": t(fy * (1 + xi)),
+            "xi": t(xi),
+            "alpha": t(alpha),
+        }
     if name == "kannala_brandt":  # equidistant start, valid as far as the source was sampled
         theta_limit = min(math.pi, float(src.theta_max))
-        return {**base, "k": torch.zeros(4, dtype=F64), "skew": t(0.0), "theta_limit": t(theta_limit)}
+        return {
+            **base,
+            "k": torch.zeros(4, dtype=F64),
+            "skew": t(0.0),
+            "theta_limit": t(theta_limit),
+        }
     if name == "ocam":
         return _ocam_guess(uv, rays, cx, cy)
     raise ValueError(
@@ -331,24 +386,31 @@ def _guess(model: type[CameraModel], src: CameraModel, uv: Tensor, rays: Tensor,
     )
 
 
-def _ocam_guess(uv: Tensor, rays: Tensor, cx: float, cy: float, n_c2w: int = 5, n_w2c: int = 11) -> dict[str, Tensor]:
+def _ocam_guess(
+    uv: Tensor, rays: Tensor, cx: float, cy: float, n_c2w: int = 5, n_w2c: int = 11
+) -> dict[str, Tensor]:
     """OCam with identity affine and both polynomials fitted linearly to the samples."""
     q = uv - torch.tensor([cx, cy], dtype=F64)
     rho = q.norm(dim=-1).numpy()
     phi = _angle_from_axis(rays).numpy()
     radius = float(rho.max()) * 1.0001
     # W2C: rho as a polynomial of the elevation phi - pi/2 (ascending powers)
-    w2c = np.linalg.lstsq(np.stack([(phi - math.pi / 2) ** i for i in range(n_w2c)], 1), rho, rcond=None)[0]
+    w2c = np.linalg.lstsq(
+        np.stack([(phi - math.pi / 2) ** i for i in range(n_w2c)], 1), rho, rcond=None
+    )[0]
     # C2W: the ray (q, -C2W(rho)) has angle phi, so C2W(rho) = -rho / tan(phi); fit in rho / radius
     use = rho > 1e-3 * radius
     s = rho[use] / radius
     r = rays.numpy()[use]
     z = -rho[use] * r[:, 2] / np.maximum(np.linalg.norm(r[:, :2], axis=1), 1e-300)
-    c2w = np.linalg.lstsq(np.stack([s**i for i in range(n_c2w)], 1), z, rcond=None)[0] / radius ** np.arange(n_c2w)
+    c2w = np.linalg.lstsq(np.stack([s**i for i in range(n_c2w)], 1), z, rcond=None)[
+        0
+    ] / radius ** np.arange(n_c2w)
     t = lambda x: torch.tensor(x, dtype=F64)  # noqa: E731
     return {
         "xc": t(cx), "yc": t(cy), "c": t(1.0), "d": t(0.0), "e": t(0.0),
-        "poly_c2w": torch.as_tensor(c2w, dtype=F64), "poly_w2c": torch.as_tensor(w2c, dtype=F64), "radius": t(radius),
+        "poly_c2w": torch.as_tensor(c2w, dtype=F64), "poly_w2c": torch.as_tensor(w2c, dtype=F64),
+        "radius": t(radius),
     }  # fmt: skip
 
 
@@ -358,7 +420,9 @@ def _fill_defaults(model: type[CameraModel], guess: dict[str, Tensor]) -> None:
         if f.name in model.meta_fields or f.name in guess:
             continue
         if f.default is dataclasses.MISSING:
-            raise ValueError(f"fit: no initial value for {model.__name__}.{f.name}; pass {f.name}=...")
+            raise ValueError(
+                f"fit: no initial value for {model.__name__}.{f.name}; pass {f.name}=..."
+            )
         guess[f.name] = torch.as_tensor(f.default, dtype=F64)
 
 

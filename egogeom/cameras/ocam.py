@@ -7,7 +7,8 @@ the column. The egocentric datasets' code instead uses x = image column (right),
 (down) and flips z, so that z points into the scene. That is exactly the z-forward camera frame
 of this library, so no further axis change is needed; in it:
 
-* **world2cam** (:meth:`OCam.project`): elevation :math:`\vartheta = \operatorname{atan2}(-z, \lVert(x, y)\rVert)`
+* **world2cam** (:meth:`OCam.project`): elevation
+  :math:`\vartheta = \operatorname{atan2}(-z, \lVert(x, y)\rVert)`
   (:math:`-\pi/2` on the optical axis, 0 at 90 degrees off-axis), pixel radius
   :math:`\rho = \sum_i b_i \vartheta^i` (``poly_w2c``, ascending powers), then
   :math:`q = \rho\,(x, y) / \lVert(x, y)\rVert` and :math:`(u, v) = A q + (x_c, y_c)`.
@@ -71,12 +72,20 @@ def _axis_eps(dtype: torch.dtype) -> float:
 
 
 def ocam_project(
-    points: Tensor, xc: Tensor, yc: Tensor, c: Tensor, d: Tensor, e: Tensor, poly_w2c: Tensor, theta_max: Tensor
+    points: Tensor,
+    xc: Tensor,
+    yc: Tensor,
+    c: Tensor,
+    d: Tensor,
+    e: Tensor,
+    poly_w2c: Tensor,
+    theta_max: Tensor,
 ) -> tuple[Tensor, Tensor]:
     """OCamCalib world2cam in the z-forward frame (see the module docstring).
 
     Args:
-        points: ``(..., N, 3)``; xc, yc, c, d, e, theta_max: ``(*batch,)``; poly_w2c: ``(*batch, m)``.
+        points: ``(..., N, 3)``; xc, yc, c, d, e, theta_max: ``(*batch,)``;
+        poly_w2c: ``(*batch, m)``.
 
     Returns:
         uv ``(..., N, 2)`` and valid ``(..., N)`` (not the origin, angle <= theta_max).
@@ -104,7 +113,9 @@ def ocam_project(
     return torch.where(valid[..., None], uv, torch.zeros_like(uv)), valid
 
 
-def _ocam_rays(uv: Tensor, xc: Tensor, yc: Tensor, c: Tensor, d: Tensor, e: Tensor, poly_c2w: Tensor) -> tuple[Tensor, Tensor]:
+def _ocam_rays(
+    uv: Tensor, xc: Tensor, yc: Tensor, c: Tensor, d: Tensor, e: Tensor, poly_c2w: Tensor
+) -> tuple[Tensor, Tensor]:
     """Unnormalised cam2world rays ``(..., N, 3)`` and the undistorted radius rho ``(..., N)``."""
     xc, yc, c, d, e = (p[..., None] for p in (xc, yc, c, d, e))
     du, dv = uv[..., 0] - xc, uv[..., 1] - yc
@@ -113,12 +124,21 @@ def _ocam_rays(uv: Tensor, xc: Tensor, yc: Tensor, c: Tensor, d: Tensor, e: Tens
     qy = (c * dv - e * du) / det
     rho2 = qx * qx + qy * qy
     pos = rho2 > 0
-    rho = torch.where(pos, torch.sqrt(torch.where(pos, rho2, torch.ones_like(rho2))), torch.zeros_like(rho2))
+    rho = torch.where(
+        pos, torch.sqrt(torch.where(pos, rho2, torch.ones_like(rho2))), torch.zeros_like(rho2)
+    )
     return torch.stack([qx, qy, -polyval(poly_c2w, rho)], -1), rho
 
 
 def ocam_unproject(
-    uv: Tensor, xc: Tensor, yc: Tensor, c: Tensor, d: Tensor, e: Tensor, poly_c2w: Tensor, radius: Tensor
+    uv: Tensor,
+    xc: Tensor,
+    yc: Tensor,
+    c: Tensor,
+    d: Tensor,
+    e: Tensor,
+    poly_c2w: Tensor,
+    radius: Tensor,
 ) -> tuple[Tensor, Tensor]:
     """OCamCalib cam2world: unit rays ``(..., N, 3)`` and valid ``(..., N)`` (rho <= radius)."""
     rays, rho = _ocam_rays(uv, xc, yc, c, d, e, poly_c2w)
@@ -161,12 +181,17 @@ class OCam(CameraModel):
         for n, t in self.params().items():
             check_finite(f"OCam.{n}", t)
         if not bool((self.radius > 0).all()):
-            raise ValueError(f"OCam.radius: expected positive values, got {self.radius.detach().cpu().tolist()}")
+            raise ValueError(
+                f"OCam.radius: expected positive values, got {self.radius.detach().cpu().tolist()}"
+            )
         if not bool((self.c - self.d * self.e > 0).all()):
-            raise ValueError("OCam: the affine matrix [[c, d], [e, 1]] must have a positive determinant c - d e")
+            raise ValueError(
+                "OCam: the affine matrix [[c, d], [e, 1]] must have a positive determinant c - d e"
+            )
         if not bool((self.poly_c2w[..., 0] < 0).all()):
             raise ValueError(
-                "OCam.poly_c2w: the constant term a0 must be negative (OCamCalib's sign: the optical axis "
+                "OCam.poly_c2w: the constant term a0 must be negative (OCamCalib's sign: the "
+                "optical axis "
                 f"ray is (0, 0, -a0)), got {self.poly_c2w[..., 0].detach().cpu().tolist()}"
             )
 
@@ -177,10 +202,14 @@ class OCam(CameraModel):
         return torch.atan2(self.radius, z)
 
     def _project(self, points: Tensor) -> tuple[Tensor, Tensor]:
-        return ocam_project(points, self.xc, self.yc, self.c, self.d, self.e, self.poly_w2c, self.theta_max)
+        return ocam_project(
+            points, self.xc, self.yc, self.c, self.d, self.e, self.poly_w2c, self.theta_max
+        )
 
     def _unproject(self, uv: Tensor) -> tuple[Tensor, Tensor]:
-        return ocam_unproject(uv, self.xc, self.yc, self.c, self.d, self.e, self.poly_c2w, self.radius)
+        return ocam_unproject(
+            uv, self.xc, self.yc, self.c, self.d, self.e, self.poly_c2w, self.radius
+        )
 
     def _affine_pixels(self, sx, sy, ox, oy, width, height):  # type: ignore[no-untyped-def]
         # diag(sx, sy) A = sy [[c sx/sy, d sx/sy], [e, 1]]: the rho plane scales by sy, so
@@ -189,7 +218,8 @@ class OCam(CameraModel):
         powers = torch.arange(self.poly_c2w.shape[-1], dtype=self.dtype, device=self.device)
         return self.replace(
             xc=self.xc * sx + ox, yc=self.yc * sy + oy, c=self.c * k, d=self.d * k, e=self.e,
-            poly_c2w=self.poly_c2w * sy[..., None] ** (1 - powers), poly_w2c=self.poly_w2c * sy[..., None],
+            poly_c2w=self.poly_c2w * sy[..., None] ** (1 - powers),
+            poly_w2c=self.poly_w2c * sy[..., None],
             radius=self.radius * sy, width=width, height=height,
         )  # fmt: skip
 
@@ -207,11 +237,15 @@ class OCam(CameraModel):
         qy = (rho[:, None] * torch.sin(ang)).reshape(-1)
         qx, qy = qx * self.radius[..., None], qy * self.radius[..., None]
         c, d, e = (p[..., None] for p in (self.c, self.d, self.e))
-        uv = torch.stack([c * qx + d * qy + self.xc[..., None], e * qx + qy + self.yc[..., None]], -1)
+        uv = torch.stack(
+            [c * qx + d * qy + self.xc[..., None], e * qx + qy + self.yc[..., None]], -1
+        )
         params = (self.xc, self.yc, self.c, self.d, self.e, self.poly_c2w)
         rays, _ = _ocam_rays(uv, *params)
         rays = rays / rays.norm(dim=-1, keepdim=True)
-        inf = torch.full_like(self.theta_max, math.pi)  # no angle cap: the rim may reproject just outside
+        inf = torch.full_like(
+            self.theta_max, math.pi
+        )  # no angle cap: the rim may reproject just outside
         uv2, _ = ocam_project(rays, self.xc, self.yc, self.c, self.d, self.e, self.poly_w2c, inf)
         rays2, _ = _ocam_rays(uv2, *params)
         rays2 = rays2 / rays2.norm(dim=-1, keepdim=True)
@@ -220,13 +254,16 @@ class OCam(CameraModel):
 
     # ------------------------------------------------------------------ dataset JSON
     @classmethod
-    def from_json(cls, source: str | os.PathLike[str] | dict[str, Any], dtype: torch.dtype | None = None) -> OCam:
+    def from_json(
+        cls, source: str | os.PathLike[str] | dict[str, Any], dtype: torch.dtype | None = None
+    ) -> OCam:
         """Reads a SceneEgo/EgoWholeBody or UnrealEgo calibration (a path or the parsed dict).
 
         Keys: ``size`` [w, h]; the centre either as ``intrinsic`` (4x4, [0][2] = column xc,
         [1][2] = row yc; SceneEgo/EgoWholeBody) or ``image_center`` [xc, yc] (UnrealEgo);
         ``imageCircleRadius``; ``polynomialC2W`` and ``polynomialW2C`` (ascending powers);
-        ``affine`` [c, d, e], or keys ``c``, ``d``, ``e``; when none is present the identity is used,
+        ``affine`` [c, d, e], or keys ``c``, ``d``, ``e``; when none is present the identity is
+        used,
         which is what those datasets' code does (it ignores the affine term). UnrealEgo's images are
         square, so the order of ``size`` does not matter there.
         """
@@ -241,22 +278,33 @@ class OCam(CameraModel):
                 raise ValueError(f"{where}: cannot read calibration JSON: {err}") from err
         if not isinstance(data, dict):
             raise ValueError(f"{where}: expected a JSON object, got {type(data).__name__}")
-        missing = [k for k in ("size", "polynomialC2W", "polynomialW2C", "imageCircleRadius") if k not in data]
+        missing = [
+            k
+            for k in ("size", "polynomialC2W", "polynomialW2C", "imageCircleRadius")
+            if k not in data
+        ]
         if missing:
             raise ValueError(f"{where}: missing keys {missing}")
         dtype = dtype or torch.get_default_dtype()
         if "intrinsic" in data:
             K = as_tensor("intrinsic", data["intrinsic"], dtype=dtype)
             if K.ndim != 2 or K.shape[0] < 2 or K.shape[1] < 3:
-                raise ValueError(f"{where}: 'intrinsic' must be a 3x3 or 4x4 matrix, got shape {tuple(K.shape)}")
+                raise ValueError(
+                    f"{where}: 'intrinsic' must be a 3x3 or 4x4 matrix, got shape {tuple(K.shape)}"
+                )
             xc, yc = K[0, 2], K[1, 2]
         elif "image_center" in data:
             centre = as_tensor("image_center", data["image_center"], dtype=dtype)
             if centre.shape != (2,):
-                raise ValueError(f"{where}: 'image_center' must be [xc, yc], got shape {tuple(centre.shape)}")
+                raise ValueError(
+                    f"{where}: 'image_center' must be [xc, yc], got shape {tuple(centre.shape)}"
+                )
             xc, yc = centre[0], centre[1]
         else:
-            raise ValueError(f"{where}: expected 'intrinsic' (SceneEgo/EgoWholeBody) or 'image_center' (UnrealEgo)")
+            raise ValueError(
+                f"{where}: expected 'intrinsic' (SceneEgo/EgoWholeBody) or 'image_center' "
+                "(UnrealEgo)"
+            )
         if "affine" in data:
             affine = as_tensor("affine", data["affine"], dtype=dtype)
         elif all(k in data for k in ("c", "d", "e")):
@@ -264,7 +312,9 @@ class OCam(CameraModel):
         else:
             affine = torch.tensor([1.0, 0.0, 0.0], dtype=dtype)
         if affine.shape != (3,):
-            raise ValueError(f"{where}: 'affine' must be [c, d, e], got shape {tuple(affine.shape)}")
+            raise ValueError(
+                f"{where}: 'affine' must be [c, d, e], got shape {tuple(affine.shape)}"
+            )
         size = data["size"]
         if not (isinstance(size, (list, tuple)) and len(size) == 2):
             raise ValueError(f"{where}: 'size' must be [width, height], got {size!r}")
@@ -276,11 +326,20 @@ class OCam(CameraModel):
             width=int(size[0]), height=int(size[1]),
         )  # fmt: skip
 
-    def to_json(self, path: str | os.PathLike[str] | None = None, name: str = "egogeom") -> dict[str, Any]:
+    def to_json(
+        self, path: str | os.PathLike[str] | None = None, name: str = "egogeom"
+    ) -> dict[str, Any]:
         """The SceneEgo/EgoWholeBody JSON form (single camera); written to ``path`` when given."""
         if len(self.batch_shape) != 0:
-            raise ValueError(f"OCam.to_json: expected a single camera, got batch_shape {tuple(self.batch_shape)}")
-        K = [[1.0, 0.0, float(self.xc), 0.0], [0.0, 1.0, float(self.yc), 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+            raise ValueError(
+                f"OCam.to_json: expected a single camera, got batch_shape {tuple(self.batch_shape)}"
+            )
+        K = [
+            [1.0, 0.0, float(self.xc), 0.0],
+            [0.0, 1.0, float(self.yc), 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
         data = {
             "name": name,
             "size": [self.width, self.height],

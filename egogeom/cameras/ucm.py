@@ -12,12 +12,14 @@ pinhole, :math:`\alpha = 1/2` the stereographic projection :math:`r = 2 f \tan(\
 
 Validity. With :math:`w = \min(\alpha, 1 - \alpha) / \max(\alpha, 1 - \alpha)` a point projects
 validly (the map is injective and the denominator positive) iff :math:`z > -w d`, i.e.
-:math:`\theta < \theta_{max} = \arccos(-w)`. A pixel with :math:`m = ((u - c_x)/f_x, (v - c_y)/f_y)`,
+:math:`\theta < \theta_{max} = \arccos(-w)`. A pixel with
+:math:`m = ((u - c_x)/f_x, (v - c_y)/f_y)`,
 :math:`r^2 = \lVert m \rVert^2` back-projects iff :math:`1 - (2\alpha - 1) r^2 > 0` (always true
 for :math:`\alpha \le 1/2`), to the ray
 
 .. math::
-    \big(m_x,\; m_y,\; \frac{1 - \alpha^2 r^2}{\alpha \sqrt{1 - (2\alpha - 1) r^2} + 1 - \alpha}\big).
+    \Big(m_x,\; m_y,\;
+    \frac{1 - \alpha^2 r^2}{\alpha \sqrt{1 - (2\alpha - 1) r^2} + 1 - \alpha}\Big).
 """
 
 from __future__ import annotations
@@ -62,7 +64,9 @@ def _check_focal_alpha(name: str, fx: Tensor, fy: Tensor, alpha: Tensor) -> None
     if not bool((fx > 0).all() and (fy > 0).all()):
         raise ValueError(f"{name}: focal lengths fx, fy must be positive")
     if not bool(((alpha >= 0) & (alpha <= 1)).all()):
-        raise ValueError(f"{name}.alpha: expected values in [0, 1], got {alpha.detach().cpu().tolist()}")
+        raise ValueError(
+            f"{name}.alpha: expected values in [0, 1], got {alpha.detach().cpu().tolist()}"
+        )
 
 
 @register_model
@@ -89,7 +93,9 @@ class UCM(CameraModel):
 
     def _project(self, points: Tensor) -> tuple[Tensor, Tensor]:
         x, y, z = points.unbind(-1)
-        fx, fy, cx, cy, alpha = (p[..., None] for p in (self.fx, self.fy, self.cx, self.cy, self.alpha))
+        fx, fy, cx, cy, alpha = (
+            p[..., None] for p in (self.fx, self.fy, self.cx, self.cy, self.alpha)
+        )
         d = _safe_norm(points)
         valid = z > -_ucm_w(alpha) * d  # false at the origin (0 > 0)
         den = alpha * d + (1 - alpha) * z  # > 0 wherever valid
@@ -98,7 +104,9 @@ class UCM(CameraModel):
         return torch.where(valid[..., None], uv, torch.zeros_like(uv)), valid
 
     def _unproject(self, uv: Tensor) -> tuple[Tensor, Tensor]:
-        fx, fy, cx, cy, alpha = (p[..., None] for p in (self.fx, self.fy, self.cx, self.cy, self.alpha))
+        fx, fy, cx, cy, alpha = (
+            p[..., None] for p in (self.fx, self.fy, self.cx, self.cy, self.alpha)
+        )
         mx = (uv[..., 0] - cx) / fx
         my = (uv[..., 1] - cy) / fy
         r2 = mx * mx + my * my
@@ -112,4 +120,11 @@ class UCM(CameraModel):
         return _unit(rays, valid), valid
 
     def _affine_pixels(self, sx, sy, ox, oy, width, height):  # type: ignore[no-untyped-def]
-        return self.replace(fx=self.fx * sx, fy=self.fy * sy, cx=self.cx * sx + ox, cy=self.cy * sy + oy, width=width, height=height)
+        return self.replace(
+            fx=self.fx * sx,
+            fy=self.fy * sy,
+            cx=self.cx * sx + ox,
+            cy=self.cy * sy + oy,
+            width=width,
+            height=height,
+        )
