@@ -149,7 +149,12 @@ class ResNetTrunk(nn.Module):
                 if k.startswith(a):
                     k = b + k[len(a) :]
             mine[k] = v
-        missing, unexpected = self.load_state_dict(mine, strict=False)
+        try:
+            missing, unexpected = self.load_state_dict(mine, strict=False)
+        except RuntimeError as err:  # shape mismatches
+            raise ValueError(
+                f"weights: {os.fspath(path)!r} does not match the {self.config.arch} trunk: {err}"
+            ) from err
         if missing or unexpected:
             raise ValueError(
                 f"weights: {os.fspath(path)!r} does not match the {self.config.arch} trunk "
