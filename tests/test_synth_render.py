@@ -21,7 +21,7 @@ from egogeom.synth.render import (
     require_embree,
     save_jpeg,
 )
-from egogeom.synth.rig import default_rig, fisheye_camera, rotation_y
+from egogeom.synth.rig import default_rig, fisheye_camera, rotation_x, rotation_y
 from egogeom.synth.scene import CHECKER, PLAIN, TILES, WOOD, Material, make_room, shade_materials
 from egogeom.synth.visibility import joint_visibility, own_link_matrix, own_links_from_tree
 
@@ -161,6 +161,37 @@ def test_hit_points_project_back_to_their_pixels():
     assert np.abs(uv[:, 0].numpy() - u).max() < 1e-3 and np.abs(uv[:, 1].numpy() - v).max() < 1e-3
     # the same hit point in world coordinates lies on a surface: re-casting finds it again
     assert (out.body_face[hit] >= 0).sum() > 0.1 * hit.sum()
+
+
+@given(
+    st.floats(-2.0, 2.0),
+    st.floats(0.3, 2.4),
+    st.floats(-2.0, 2.0),
+    st.floats(-math.pi, math.pi),
+    st.floats(-1.4, 0.6),
+    st.floats(-0.05, 0.05),
+    st.floats(math.radians(150.0), math.radians(200.0)),
+)
+def test_rendered_points_project_to_their_pixels_any_pose(x, y, z, yaw, pitch, k1, fov):
+    """Random camera poses in a room and random fisheye intrinsics: hit points project back to
+    their own pixel centres, and every pixel inside the image circle sees the closed room."""
+    cam = fisheye_camera(40, 32, fov=fov, k=(k1, 0.0, 0.0, 0.0))
+    rays = camera_rays(cam)
+    pose = se3.from_Rt(
+        rotation_y(yaw) @ rotation_x(pitch), torch.tensor([x, y, z], dtype=torch.float64)
+    )
+    out = _ROOM_RENDERER.render(None, pose, rays)
+    hit = np.isfinite(out.depth)
+    assert np.array_equal(hit, rays.mask) and np.array_equal(rays.mask, cam.valid_mask().numpy())
+    r, _ = cam.pixel_rays()
+    pts = r.numpy()[hit] * out.depth[hit][:, None].astype(np.float64)
+    uv, valid = cam.project(torch.tensor(pts))
+    v, u = np.nonzero(hit)
+    assert bool(valid.all())
+    assert np.abs(uv[:, 0].numpy() - u).max() < 1e-3 and np.abs(uv[:, 1].numpy() - v).max() < 1e-3
+
+
+_ROOM_RENDERER = Renderer(make_room(0, (-2.5, -2.5, 2.5, 2.5)), shadows=False)
 
 
 @pytest.mark.parametrize("res", [64, 128])

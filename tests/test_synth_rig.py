@@ -146,6 +146,24 @@ def test_poses_batched_and_validation():
     assert small.camera_left.width == 16 and small.camera_right.height == 16
 
 
+def test_float32_rig_ego_rig_and_gradients():
+    rig32 = default_rig(32, dtype=torch.float32)
+    assert rig32.camera_left.dtype == torch.float32 and rig32.T_head_device.dtype == torch.float32
+    poses = rig32.poses(_head_pose(0.2).float())
+    assert bool(se3.is_rigid(poses["left"], 1e-5))
+    rig = default_rig(32)
+    ego = rig.ego_rig()
+    T_dev = rig.poses(_head_pose(0.3, 0.2))["middle"]
+    left, right = ego.camera_poses(T_dev)
+    assert torch.allclose(left, T_dev @ rig.T_device_left) and torch.allclose(
+        right, T_dev @ rig.T_device_right
+    )
+    assert torch.allclose(ego.T_world_middle(T_dev), T_dev, atol=1e-12)  # the device frame is M
+    # camera poses are differentiable in the head pose
+    T = _head_pose(0.3, -0.2, 0.1).requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda x: rig.poses(x)["left"], (T,))
+
+
 def test_builders_match_their_parameters():
     left, right = device_extrinsics(0.1, math.radians(15.0), pitch=0.0)
     assert torch.allclose(left[:3, 3], torch.tensor([-0.05, 0.0, 0.0], dtype=torch.float64))

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import torch
 from torch import Tensor
@@ -201,6 +202,14 @@ class HeadsetRig:
             "left": dev @ self.T_device_left.to(dev),
             "right": dev @ self.T_device_right.to(dev),
         }
+
+    def ego_rig(self) -> Any:
+        """The rig as :class:`egogeom.frames.EgoRig` (device frame = M, both cameras, y up)."""
+        from egogeom.frames import EgoRig
+
+        return EgoRig(
+            self.T_device_left, self.T_device_right, (self.camera_left, self.camera_right)
+        )
 
     def resized(self, width: int, height: int | None = None) -> HeadsetRig:
         """The same rig with both cameras resized to ``width`` x ``height`` images."""
