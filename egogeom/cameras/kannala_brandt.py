@@ -177,16 +177,16 @@ def kb_project(
     """
     info = torch.finfo(points.dtype)
     x, y, z = points.unbind(-1)
-    r2 = torch.addcmul(x * x, y, y)
-    rc2 = torch.addcmul(r2, z, z, value=info.eps * info.eps).add_(info.tiny)
+    tiny = torch.tensor(info.tiny, dtype=points.dtype, device=points.device)
+    r2 = torch.addcmul(torch.addcmul(tiny, x, x), y, y)  # r^2 + tiny
+    rc2 = torch.addcmul(r2, z, z, value=info.eps * info.eps)
     r = torch.sqrt(rc2)
     theta = torch.atan2(r, z)
     s = theta / r  # theta / r, smooth through r = 0
     k1, k2, k3, k4 = _coefs(k)
     scale = s * _poly(theta * theta, k1, k2, k3, k4)  # d / r
-    valid = (theta <= theta_max[..., None]) & (
-        torch.maximum(r2, z) > 0
-    )  # not on the axis behind / at 0
+    # Invalid past theta_max, at the camera centre and exactly behind it (r = 0, z <= 0).
+    valid = (theta <= theta_max[..., None]) & (torch.maximum(r2, z) > tiny)
     f2 = torch.stack([fx, fy], -1)[..., None, :]
     c2 = torch.stack([cx, cy], -1)[..., None, :]
     m = points[..., :2] * scale[..., None]
