@@ -1,10 +1,11 @@
-"""Ray-cast fisheye rendering of a posed body in a room with embree (through trimesh).
+"""Ray-cast fisheye rendering of a posed body in a room with embree (embreex, trimesh's engine).
 
 Every pixel gets the ray that the egogeom camera model unprojects it to (``pixel_rays()``), so a
 rendered image and the ``project``-ed 2D joints agree exactly: a 3D point seen at pixel (u, v) is
 the point ``project`` maps to (u, v). Rays are moved to the world by the camera pose
-``T_world_cam`` and cast against the room (one intersector, built once, reused for every frame)
-and the posed body (one intersector per frame); the nearer hit wins.
+``T_world_cam`` and cast against one embree scene per frame that holds the room (a few hundred
+triangles, ~0.1 ms to add) and the posed body (~6k triangles, a few ms): embree returns the
+nearest hit over both and its distance in one query, and both views of a frame share the scene.
 
 Shading: albedo (the body's per-face colour, or the room's procedural texture at the hit point)
 times ambient + Lambert from a point light, with a hard shadow ray toward the light (the body's
