@@ -1,0 +1,286 @@
+"""Cross-training caching (paper Sec. 4.4): realistic first-stage errors for the second stage.
+
+The training sequences are split into ``k`` folds by actor (:func:`egogeom.io.folds_by_actor`).
+For each fold a fresh first-stage model is trained on the other ``k - 1`` folds and predicts the
+held-out fold; the test sequences get predictions from the final model, trained on all training
+sequences. So every cached prediction comes from a model that never saw its sequence, and a
+refiner trained on the cache sees the errors it will meet at test time.
+
+Layout (the reference one, or the same tree under a separate cache root)::
+
+    <root>/<sequence>/actions/<action>/cache/<name>/predictions.npz   joints_cam (n, V, J, 3)
+                                                                       float32, frames (n,) int64
+    <root>/<sequence>/actions/<action>/cache/<name>/meta.json          fold, trained_on, hash, ...
+
+Both files are written atomically; an action whose ``meta.json`` matches the run's config hash
+is not recomputed, and fold trainings resume from their checkpoints, so a killed caching run
+continues where it stopped.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from egogeom.io import folds_by_actor, split_by_actor
+from egogeom.io.reader import DatasetError
+from egogeom.io.writer import atomic_write_bytes
+
+__all__ = [
+    "CacheReport",
+    "cache_dir",
+    "config_hash",
+    "cross_train_cache",
+    "read_cache",
+    "write_cache",
+    "cache_predictions",
+]
+
+PREDICTIONS = "predictions.npz"
+META = "meta.json"
+
+
+def cache_dir(root: Path | str, sequence: str, action: str, name: str) -> Path:
+    """``<root>/<sequence>/actions/<action>/cache/<name>``."""
+    return Path(root) / sequence / "actions" / action / "cache" / name
+
+
+def config_hash(obj: Any) -> str:
+    """16 hex digits of SHA-256 over the canonical JSON of ``obj`` (a config dict)."""
+    text = json.dumps(obj, sort_keys=True, default=str, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def write_cache(
+    folder: Path | str, joints_cam: np.ndarray, frames: np.ndarray, meta: dict[str, Any]
+) -> None:
+    """Writes ``predictions.npz`` then ``meta.json`` atomically (meta last: it marks completion).
+
+    Args:
+        joints_cam: (n, V_pred, J, 3) predictions in the camera frames (view 0: left), metres.
+        frames: (n,) frame indices of the rows.
+    """
+    joints_cam = np.asarray(joints_cam, dtype=np.float32)
+    frames = np.asarray(frames, dtype=np.int64)
+    if joints_cam.ndim != 4 or joints_cam.shape[-1] != 3 or joints_cam.shape[0] != frames.shape[0]:
+        raise ValueError(
+            f"joints_cam: expected (n, V, J, 3) with n = len(frames) = {frames.shape[0]}, "
+            f"got {joints_cam.shape}"
+        )
+    if not np.isfinite(joints_cam).all():
+        raise ValueError("joints_cam: predictions contain NaN or inf")
+    folder = Path(folder)
+    buf = io.BytesIO()
+    np.savez(buf, joints_cam=joints_cam, frames=frames)
+    atomic_write_bytes(folder / PREDICTIONS, buf.getvalue())
+    atomic_write_bytes(folder / META, (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode())
+
+
+def read_cache(folder: Path | str) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """``(joints_cam (n, V, J, 3) float32, frames (n,) int64, meta)`` of one action's cache."""
+    folder = Path(folder)
+    try:
+        with np.load(folder / PREDICTIONS, allow_pickle=False) as z:
+            joints, frames = z["joints_cam"], z["frames"]
+        meta = json.loads((folder / META).read_text())
+    except (OSError, KeyError, ValueError) as err:
+        raise DatasetError(folder, f"unreadable cached predictions: {err}") from err
+    return joints, frames, meta
+
+
+def _is_done(folder: Path, hash_: str) -> bool:
+    try:
+        meta = json.loads((folder / META).read_text())
+    except (OSError, ValueError):
+        return False
+    return meta.get("config_hash") == hash_ and (folder / PREDICTIONS).is_file()
+
+
+@torch.no_grad()
+def cache_predictions(
+    model: torch.nn.Module,
+    data: Any,
+    sequences: Sequence[str],
+    name: str,
+    meta: dict[str, Any],
+    *,
+    cache_root: Path | str | None = None,
+    batch_size: int = 16,
+    device: str | torch.device = "cpu",
+    progress: bool = False,
+) -> list[tuple[str, str]]:
+    """Predicts every window of ``sequences`` with ``model`` and writes one cache per action.
+
+    Rows are the windows' last frames (all frames when ``data.window == 1``, stride 1).
+    Returns the ``(sequence, action)`` pairs written.
+    """
+    from egogeom_models.data import ResumableSampler, build_dataset, make_loader, model_needs
+    from egogeom_models.training.evaluate import predict_batches
+
+    if not sequences:
+        return []
+    needs = model_needs(model)
+    if needs["cached"]:
+        raise ValueError("cache_predictions: the model reads cached predictions itself")
+    ds = build_dataset(data, sequences, **needs)
+    sampler = ResumableSampler(len(ds), shuffle=False)
+    loader = make_loader(ds, sampler, batch_size, num_workers=data.num_workers)
+    rows: dict[tuple[str, str], tuple[list[np.ndarray], list[np.ndarray]]] = {}
+    for batch, pred in predict_batches(
+        model, loader, device, progress=progress, desc=f"cache {name}"
+    ):
+        p = pred.detach().to("cpu", torch.float32).numpy()
+        last = batch["frames"][:, -1].numpy()
+        for b, (s, a) in enumerate(zip(batch["sequence"], batch["action"], strict=True)):
+            js, fs = rows.setdefault((s, a), ([], []))
+            js.append(p[b][None])
+            fs.append(last[b : b + 1])
+    root = Path(cache_root) if cache_root is not None else Path(data.root)
+    for (s, a), (js, fs) in rows.items():
+        write_cache(
+            cache_dir(root, s, a, name),
+            np.stack(js, 0),  # (n, 1, J, 3): the left view
+            np.concatenate(fs),
+            {**meta, "sequence": s, "action": a, "written": time.strftime("%Y-%m-%dT%H:%M:%S")},
+        )
+    return sorted(rows)
+
+
+@dataclass
+class CacheReport:
+    """What :func:`cross_train_cache` did.
+
+    Attributes:
+        folds: the training sequences of each fold (held out in turn).
+        test: the held-out test sequences (predicted by the final model).
+        trained_on: run name (``fold0``, ..., ``final``) -> the sequences its model saw.
+        written: run name -> the ``(sequence, action)`` caches it wrote (skipped: already done).
+        final_checkpoint: the final model's last checkpoint.
+    """
+
+    folds: list[list[str]]
+    test: list[str]
+    trained_on: dict[str, list[str]] = field(default_factory=dict)
+    written: dict[str, list[tuple[str, str]]] = field(default_factory=dict)
+    final_checkpoint: Path | None = None
+
+
+def cross_train_cache(
+    cfg: Any,
+    *,
+    k: int = 3,
+    name: str | None = None,
+    test_sequences: Sequence[str] | None = None,
+    model_factory: Callable[[], torch.nn.Module] | None = None,
+    final: bool = True,
+) -> CacheReport:
+    """Cross-training caching of a first-stage model (paper Sec. 4.4).
+
+    Args:
+        cfg: a :class:`~egogeom_models.config.TrainConfig` of the first-stage model; runs go to
+            ``cfg.out/fold<i>`` and ``cfg.out/final``; the cache to ``cfg.data.cache_root`` (or
+            the dataset) under ``name`` (default ``cfg.data.cache_name``).
+        k: folds by actor over the training sequences (``cfg.data.test_actors`` excluded).
+        test_sequences: override the test split (default: every sequence of the test actors).
+        model_factory: builds a fresh model per run (default: the registry, from ``cfg.model``).
+        final: also train the final model on all training data and cache the test split.
+    """
+    import dataclasses
+
+    from egogeom_models.training.loop import train
+
+    name = name or cfg.data.cache_name
+    root = Path(cfg.data.root)
+    if test_sequences is None:
+        train_seqs, test_seqs = split_by_actor(root, cfg.data.test_actors)
+    else:
+        test_seqs = list(test_sequences)
+        from egogeom.io import list_sequences
+
+        train_seqs = [s for s in list_sequences(root) if s not in test_seqs]
+    folds = folds_by_actor(root, k, train_seqs)
+    from egogeom_models.config import to_dict
+
+    body = to_dict(cfg)
+    hashed = {key: body[key] for key in ("model", "data", "optim", "seed") if key in body}
+    hashed["data"] = {
+        kk: v
+        for kk, v in hashed.get("data", {}).items()
+        if kk not in ("cache_root", "num_workers", "image_cache_mb")
+    }
+    hashed["k"] = k
+    h = config_hash(hashed)
+    report = CacheReport(folds=folds, test=list(test_seqs))
+    cache_root = cfg.data.cache_root
+    out_root = Path(cfg.out)
+
+    runs: list[tuple[str, list[str], list[str]]] = []
+    for i, held in enumerate(folds):
+        runs.append((f"fold{i}", [s for s in train_seqs if s not in held], held))
+    if final:
+        runs.append(("final", list(train_seqs), list(test_seqs)))
+
+    for run, seen, predict_on in runs:
+        report.trained_on[run] = seen
+        overlap = sorted(set(seen) & set(predict_on))
+        if overlap:  # cannot happen with disjoint folds; guards the bookkeeping itself
+            raise RuntimeError(
+                f"cross_train_cache: {run} would predict its own training data {overlap}"
+            )
+        todo = _pending(cfg.data, predict_on, name, h)
+        report.written[run] = []
+        if not todo and run != "final":  # the final run is resumed anyway: its checkpoint is wanted
+            continue
+        run_cfg = dataclasses.replace(cfg, out=out_root / run, resume=True)
+        result = train(
+            run_cfg, train_sequences=seen, eval_sequences=None, model_factory=model_factory
+        )
+        if run == "final":
+            report.final_checkpoint = result.checkpoint
+        if result.is_main and todo:
+            meta = {
+                "name": name,
+                "run": run,
+                "fold": run,
+                "trained_on": sorted(seen),
+                "config_hash": h,
+                "checkpoint": str(result.checkpoint),
+                "epochs": result.epoch,
+                "global_step": result.global_step,
+            }
+            report.written[run] = cache_predictions(
+                result.module,
+                cfg.data,
+                todo,
+                name,
+                meta,
+                cache_root=cache_root,
+                batch_size=cfg.optim.eval_batch_size,
+                device=result.device,
+                progress=cfg.progress,
+            )
+        from egogeom_models.distributed import barrier
+
+        barrier()
+    return report
+
+
+def _pending(data: Any, sequences: Sequence[str], name: str, h: str) -> list[str]:
+    """Sequences with at least one action whose cache is missing or from another config."""
+    from egogeom.io import list_actions
+
+    root = Path(data.cache_root) if data.cache_root is not None else Path(data.root)
+    out = []
+    for s in sequences:
+        if any(not _is_done(cache_dir(root, s, a, name), h) for a in list_actions(data.root, s)):
+            out.append(s)
+    return out

@@ -1,0 +1,124 @@
+"""``egogeom-models``: train, cache and evaluate the learners from the command line (tyro).
+
+Examples::
+
+    egogeom-models train tiny --data.root data/toy --out runs/tiny      # first stage
+    egogeom-models train cpu --data.root data/synth --resume             # continue a killed run
+    egogeom-models cache cpu --data.root data/synth --folds 3            # cross-training caching
+    egogeom-models train cpu-refiner --data.root data/synth --model.frame F
+    egogeom-models evaluate --checkpoint runs/cpu/refiner/checkpoints/last.pt
+    torchrun --nproc_per_node 2 -m egogeom_models.cli train cpu --device cpu   # DDP (gloo)
+
+Every field of :class:`~egogeom_models.config.TrainConfig` is a flag (``--optim.lr``,
+``--data.test-actors actor08 actor09``, ...); ``<preset> --help`` lists them with the preset's
+values.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Literal
+
+import tyro
+
+from egogeom_models.config import TrainConfig, train_presets
+
+__all__ = ["main"]
+
+_PRESETS = train_presets()
+if TYPE_CHECKING:
+    PresetConfig = TrainConfig
+    BackbonePreset = TrainConfig
+else:
+    PresetConfig = tyro.extras.subcommand_type_from_defaults(
+        {k: v[1] for k, v in _PRESETS.items()}, {k: v[0] for k, v in _PRESETS.items()}
+    )
+    BackbonePreset = tyro.extras.subcommand_type_from_defaults(
+        {k: v[1] for k, v in _PRESETS.items() if not k.endswith("-refiner")},
+        {k: v[0] for k, v in _PRESETS.items() if not k.endswith("-refiner")},
+    )
+
+
+def train(cfg: Annotated[PresetConfig, tyro.conf.arg(name="")]) -> None:
+    """Train one model on the training split and evaluate it on the test actors."""
+    from egogeom_models.distributed import cleanup, is_main
+    from egogeom_models.training.loop import split_sequences
+    from egogeom_models.training.loop import train as run
+
+    _, _, test = split_sequences(cfg.data)
+    try:
+        res = run(cfg, eval_sequences=test or None)
+        if is_main():
+            print(
+                f"trained {res.global_step} steps ({res.epoch} epochs) in {res.seconds:.1f} s; "
+                f"checkpoint {res.checkpoint}"
+            )
+            if res.eval is not None:
+                print(res.eval.table(type(cfg.model).__name__))
+    finally:
+        cleanup()
+
+
+def cache(cfg: Annotated[BackbonePreset, tyro.conf.arg(name="")]) -> None:
+    """Cross-training caching: k folds by actor, each held-out fold predicted by a model that
+    never saw it; the test actors by the final model trained on all training data."""
+    from egogeom_models.caching import cross_train_cache
+    from egogeom_models.distributed import cleanup, is_main
+
+    try:
+        rep = cross_train_cache(cfg, k=cfg.folds)
+        if is_main():
+            for run_name, seen in rep.trained_on.items():
+                print(
+                    f"{run_name}: trained on {len(seen)} sequences, wrote "
+                    f"{len(rep.written.get(run_name, []))} caches"
+                )
+            print(f"final checkpoint: {rep.final_checkpoint}")
+    finally:
+        cleanup()
+
+
+@dataclass
+class EvaluateArgs:
+    """Evaluate a checkpoint on a split of its own data config.
+
+    Attributes:
+        checkpoint: a ``.pt`` written by ``egogeom-models train``.
+        split: ``test`` (the test actors), ``val`` or ``train``.
+        device: ``cpu`` or ``cuda``.
+        out: also write the full result as JSON here.
+    """
+
+    checkpoint: Path
+    split: Literal["test", "val", "train"] = "test"
+    device: str = "cpu"
+    out: Path | None = None
+
+
+def evaluate(args: Annotated[EvaluateArgs, tyro.conf.arg(name="")]) -> None:
+    """Evaluate a checkpoint (MPJPE, PA-MPJPE, 3D-PCK, Jitter, NPP, MPE, FS)."""
+    from egogeom_models.training.evaluate import evaluate_checkpoint
+
+    res = evaluate_checkpoint(args.checkpoint, args.split, device=args.device)
+    print(res.table(args.checkpoint.parent.parent.name or "model"))
+    if args.out is not None:
+        res.to_json(args.out)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``egogeom-models`` console script."""
+    tyro.extras.subcommand_cli_from_dict(
+        {"train": train, "cache": cache, "evaluate": evaluate},
+        prog="egogeom-models",
+        description="Train, cache and evaluate the FRAME learners.",
+        args=list(sys.argv[1:] if argv is None else argv),
+        config=(tyro.conf.AvoidSubcommands,),
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

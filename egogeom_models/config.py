@@ -1,0 +1,293 @@
+"""Typed run configs (dataclasses parsed by ``tyro``) and the named presets ``tiny``, ``cpu`` and
+``paper``.
+
+A :class:`TrainConfig` trains one model: its ``model`` field is a model config owned by the model
+(:class:`~egogeom_models.models.EgoWholeBodyConfig` for the monocular first stage,
+:class:`~egogeom_models.models.RefinerConfig` for the refiner), plus :class:`DataConfig` and
+:class:`OptimConfig`. An :class:`Experiment` pairs the two stages of the monocular ablation with
+the fold count of cross-training caching.
+
+Presets (paper Sec. 5 for ``paper``):
+
+=========  =============================================  ====================================
+preset     first stage (backbone)                         refiner
+=========  =============================================  ====================================
+paper      ResNet-50 trunk, 256 x 256, AdamW lr 3e-5,     MLP 512-512, AdamW lr 3e-4,
+           wd 1e-5, 6 epochs, batch 16                    wd 1e-4, 2 epochs, batch 16
+cpu        ResNet-18 trunk at width 16, 1 block per       the same MLP, lr 1e-3, 30 epochs,
+           stage, 96 x 96, lr 1e-3, 4 epochs, batch 16    batch 64 (seconds on 2 cores)
+tiny       width-8 ResNet-18 trunk, 64 x 48, 2 epochs     MLP 64-64, 3 epochs (tests, CI)
+=========  =============================================  ====================================
+
+The ``cpu`` and ``tiny`` learning rates are larger than the paper's: their trunks start from
+random weights (no download), not ImageNet.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from egogeom_models.models.egowholebody import EgoWholeBodyConfig
+from egogeom_models.models.refiner import RefinerConfig
+from egogeom_models.nn.trunk import TrunkConfig
+
+__all__ = [
+    "DataConfig",
+    "OptimConfig",
+    "TrainConfig",
+    "Experiment",
+    "ModelConfig",
+    "PRESETS",
+    "preset",
+    "experiment",
+    "train_presets",
+    "to_dict",
+    "from_dict",
+]
+
+ModelConfig = EgoWholeBodyConfig | RefinerConfig
+
+
+@dataclass
+class DataConfig:
+    """Which data a run reads and how.
+
+    Attributes:
+        root: FRAME-layout dataset folder.
+        test_actors: held-out actors (never trained on, never cached from a model that saw them).
+        val_actors: training actors held out for per-epoch validation (default: none).
+        window, undersample, stride: windows of :class:`egogeom.io.FrameDataset`.
+        joints: joint selection (``"mo2cap2"``: the 15 evaluated joints).
+        views: cameras loaded; view 0 must be the left camera.
+        image_size: ``(W, H)`` images are resized to (the cameras follow).
+        image_cache_mb: decoded-frame cache per worker.
+        num_workers: data loader workers.
+        fps: frame rate of the frame indices (temporal metrics).
+        cache_name: name of the cross-training cache (``actions/<action>/cache/<name>/``).
+        cache_root: separate root for the cache (``None``: inside the dataset folder).
+    """
+
+    root: Path = Path("data/synth")
+    test_actors: tuple[str, ...] = ()
+    val_actors: tuple[str, ...] = ()
+    window: int = 1
+    undersample: int = 1
+    stride: int = 1
+    joints: str = "mo2cap2"
+    views: tuple[str, ...] = ("left",)
+    image_size: tuple[int, int] | None = (256, 256)
+    image_cache_mb: float = 0.0
+    num_workers: int = 0
+    fps: float = 30.0
+    cache_name: str = "egowholebody"
+    cache_root: Path | None = None
+
+
+@dataclass
+class OptimConfig:
+    """AdamW and its schedule.
+
+    Attributes:
+        lr, weight_decay, betas: AdamW.
+        epochs: passes over the training set.
+        batch_size: global batch (split evenly over DDP ranks).
+        eval_batch_size: batch for evaluation and caching (per process).
+        grad_clip: max gradient norm (``None``: no clipping).
+        schedule: ``"constant"`` or ``"cosine"`` (to 0 over the run), after ``warmup_steps``.
+    """
+
+    lr: float = 3e-5
+    weight_decay: float = 1e-5
+    betas: tuple[float, float] = (0.9, 0.999)
+    epochs: int = 6
+    batch_size: int = 16
+    eval_batch_size: int = 64
+    grad_clip: float | None = None
+    schedule: Literal["constant", "cosine"] = "constant"
+    warmup_steps: int = 0
+
+
+@dataclass
+class TrainConfig:
+    """One training run.
+
+    Attributes:
+        model: the model's config (its type selects the model in the registry).
+        data, optim: see :class:`DataConfig`, :class:`OptimConfig`.
+        out: run folder (``config.json``, ``log.jsonl``, ``checkpoints/``, ``eval.json``).
+        seed: seeds model init, data order and workers.
+        device: ``"auto"``, ``"cpu"``, ``"cuda"``; under torchrun ``cuda:<LOCAL_RANK>``.
+        resume: continue from ``out/checkpoints/last.pt`` when it exists.
+        max_steps: stop (with a checkpoint) after this many optimizer steps in total.
+        checkpoint_every: also checkpoint every N steps (0: at epoch ends only).
+        log_every: steps between JSONL loss records.
+        eval_every: epochs between validations (when ``data.val_actors`` is set).
+        progress: tqdm progress bars (rank 0).
+        deterministic: deterministic cuDNN (exact resume on GPU; a little slower).
+        folds: k of cross-training caching (``egogeom-models cache``).
+        find_unused_parameters: passed to DistributedDataParallel.
+    """
+
+    model: ModelConfig = field(default_factory=EgoWholeBodyConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    out: Path = Path("runs/train")
+    seed: int = 0
+    device: str = "auto"
+    resume: bool = False
+    max_steps: int | None = None
+    checkpoint_every: int = 0
+    log_every: int = 10
+    eval_every: int = 1
+    progress: bool = True
+    deterministic: bool = True
+    folds: int = 3
+    find_unused_parameters: bool = False
+
+
+@dataclass
+class Experiment:
+    """The two stages of the monocular frame ablation."""
+
+    backbone: TrainConfig
+    refiner: TrainConfig
+
+
+# ------------------------------------------------------------------------------------ presets
+def _paper() -> Experiment:
+    data = DataConfig(image_size=(256, 256))
+    backbone = TrainConfig(
+        model=EgoWholeBodyConfig(trunk=TrunkConfig(arch="resnet50")),
+        data=data,
+        optim=OptimConfig(lr=3e-5, weight_decay=1e-5, epochs=6, batch_size=16),
+        out=Path("runs/paper/backbone"),
+        folds=3,
+    )
+    refiner = TrainConfig(
+        model=RefinerConfig(hidden=(512, 512)),
+        data=dataclasses.replace(data, image_size=None),
+        optim=OptimConfig(lr=3e-4, weight_decay=1e-4, epochs=2, batch_size=16, eval_batch_size=256),
+        out=Path("runs/paper/refiner"),
+    )
+    return Experiment(backbone, refiner)
+
+
+def _cpu() -> Experiment:
+    data = DataConfig(image_size=(96, 96), image_cache_mb=256.0)
+    backbone = TrainConfig(
+        model=EgoWholeBodyConfig(
+            trunk=TrunkConfig(arch="resnet18", width=16, blocks=(1, 1, 1)), head_hidden=64
+        ),
+        data=data,
+        optim=OptimConfig(lr=1e-3, weight_decay=1e-5, epochs=4, batch_size=16, eval_batch_size=64),
+        out=Path("runs/cpu/backbone"),
+        device="cpu",
+        folds=3,
+    )
+    refiner = TrainConfig(
+        model=RefinerConfig(hidden=(512, 512)),
+        data=dataclasses.replace(data, image_size=None),
+        optim=OptimConfig(
+            lr=1e-3, weight_decay=1e-4, epochs=30, batch_size=64, eval_batch_size=512
+        ),
+        out=Path("runs/cpu/refiner"),
+        device="cpu",
+        log_every=50,
+    )
+    return Experiment(backbone, refiner)
+
+
+def _tiny() -> Experiment:
+    data = DataConfig(image_size=(64, 48))
+    backbone = TrainConfig(
+        model=EgoWholeBodyConfig(
+            trunk=TrunkConfig(arch="resnet18", width=8, blocks=(1, 1, 1)), head_hidden=16
+        ),
+        data=data,
+        optim=OptimConfig(lr=1e-3, weight_decay=1e-5, epochs=2, batch_size=4, eval_batch_size=16),
+        out=Path("runs/tiny/backbone"),
+        device="cpu",
+        folds=2,
+        log_every=1,
+        progress=False,
+    )
+    refiner = TrainConfig(
+        model=RefinerConfig(hidden=(64, 64)),
+        data=dataclasses.replace(data, image_size=None),
+        optim=OptimConfig(lr=1e-3, weight_decay=1e-4, epochs=3, batch_size=8, eval_batch_size=64),
+        out=Path("runs/tiny/refiner"),
+        device="cpu",
+        log_every=1,
+        progress=False,
+    )
+    return Experiment(backbone, refiner)
+
+
+PRESETS = {"tiny": _tiny, "cpu": _cpu, "paper": _paper}
+
+
+def experiment(name: str) -> Experiment:
+    """A fresh copy of the named experiment preset (``tiny``, ``cpu`` or ``paper``)."""
+    if name not in PRESETS:
+        raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {name!r}")
+    return PRESETS[name]()
+
+
+def preset(name: str, stage: Literal["backbone", "refiner"] = "backbone") -> TrainConfig:
+    """The :class:`TrainConfig` of one stage of a preset."""
+    if stage not in ("backbone", "refiner"):
+        raise ValueError(f"stage: expected 'backbone' or 'refiner', got {stage!r}")
+    return getattr(experiment(name), stage)
+
+
+def train_presets() -> dict[str, tuple[str, TrainConfig]]:
+    """CLI presets: ``tiny``/``cpu``/``paper`` (first stage) and ``<name>-refiner``."""
+    out: dict[str, tuple[str, TrainConfig]] = {}
+    for name in PRESETS:
+        out[name] = (f"{name}: monocular first stage (EgoWholeBody-style)", preset(name))
+    for name in PRESETS:
+        out[f"{name}-refiner"] = (f"{name}: refiner on cached predictions", preset(name, "refiner"))
+    return out
+
+
+# ------------------------------------------------------------------------------ serialization
+def _plain(v: Any) -> Any:
+    if isinstance(v, Path):
+        return str(v)
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    return v
+
+
+def to_dict(cfg: TrainConfig) -> dict[str, Any]:
+    """JSON-ready dict of a run config; ``model`` carries its registry name."""
+    from egogeom_models.registry import config_to_dict
+
+    out = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
+    out["model"] = _plain(config_to_dict(cfg.model))
+    out["data"] = _plain(dataclasses.asdict(cfg.data))
+    out["optim"] = _plain(dataclasses.asdict(cfg.optim))
+    return _plain(out)
+
+
+def from_dict(data: dict[str, Any]) -> TrainConfig:
+    """Inverse of :func:`to_dict`."""
+    from egogeom_models.registry import config_from_dict, dataclass_from_dict
+
+    body = dict(data)
+    model = config_from_dict(body.pop("model"))
+    d = dataclass_from_dict(DataConfig, body.pop("data"))
+    d = dataclasses.replace(
+        d,
+        root=Path(d.root),
+        cache_root=None if d.cache_root is None else Path(d.cache_root),
+        image_size=None if d.image_size is None else tuple(d.image_size),
+    )
+    o = dataclass_from_dict(OptimConfig, body.pop("optim"))
+    cfg = dataclass_from_dict(TrainConfig, {**body, "model": None, "data": None, "optim": None})
+    return dataclasses.replace(cfg, model=model, data=d, optim=o, out=Path(cfg.out))

@@ -1,0 +1,269 @@
+"""Datasets and loaders for training: frames (with images) for first-stage models, cached
+predictions for refiners, resumable (distributed) samplers and worker seeding.
+
+* :func:`build_dataset` — a :class:`egogeom.io.FrameDataset` configured by a
+  :class:`~egogeom_models.config.DataConfig`, wrapped in :class:`CachedPredictions` when the model
+  reads ``initial_cam``.
+* :class:`CachedPredictions` — adds ``initial_cam`` (T, J, 3), the cached left-camera prediction
+  of a first-stage model (see :mod:`egogeom_models.caching`), to every item, and refuses an item
+  whose sequence the producing model was trained on (no leak from training into the cache).
+* :class:`ResumableSampler` — the shuffled (and, under DDP, sharded) order of an epoch is a pure
+  function of ``(seed, epoch)``, and an epoch can start at any batch: exact resume mid-epoch.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from egogeom.io import FrameDataset, collate
+from egogeom.io.reader import DatasetError
+
+__all__ = [
+    "CachedPredictions",
+    "ResumableSampler",
+    "build_dataset",
+    "model_needs",
+    "make_loader",
+    "seed_worker",
+    "jointset_name",
+]
+
+
+def jointset_name(joints: str) -> str:
+    """The :mod:`egogeom.skeleton` joint set of a ``FrameDataset(joints=...)`` selection."""
+    return "frame69" if joints == "all" else joints
+
+
+class CachedPredictions(Dataset):
+    """A :class:`FrameDataset` whose items also carry ``initial_cam`` (T, J, 3), the cached
+    left-camera predictions of a first-stage model for the item's frames.
+
+    Args:
+        frames: the underlying dataset (any window; its joint selection must match the cache's).
+        name: the cache name (``actions/<action>/cache/<name>/``).
+        cache_root: a separate cache root mirroring the dataset layout; ``None``: the dataset
+            folder itself (the reference layout).
+        check_leak: refuse items whose sequence is among the producing model's training
+            sequences (the sidecar's ``trained_on``).
+    """
+
+    def __init__(
+        self,
+        frames: FrameDataset,
+        name: str,
+        cache_root: Path | str | None = None,
+        *,
+        check_leak: bool = True,
+    ) -> None:
+        from egogeom_models.caching import cache_dir, read_cache
+
+        self.frames, self.name, self.check_leak = frames, name, check_leak
+        self.cache_root = Path(cache_root) if cache_root is not None else frames.reader.root
+        self._read = read_cache
+        self._dirs = {k: cache_dir(self.cache_root, k[0], k[1], name) for k in frames.keys}
+        missing = [k for k, d in self._dirs.items() if not (d / "predictions.npz").is_file()]
+        if missing:
+            more = " ..." if len(missing) > 4 else ""
+            raise DatasetError(
+                self.cache_root,
+                f"no cached predictions {name!r} for {missing[:4]}{more}"
+                " (run the cross-training cache first: egogeom-models cache ...)",
+            )
+        self._loaded: dict[tuple[str, str], tuple[torch.Tensor, np.ndarray, dict]] = {}
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    @property
+    def keys(self) -> list[tuple[str, str]]:
+        return self.frames.keys
+
+    def meta(self, sequence: str, action: str) -> dict[str, Any]:
+        """The sidecar of one action's cache (fold, trained_on, config hash, ...)."""
+        return self._load(sequence, action)[2]
+
+    def _load(self, sequence: str, action: str) -> tuple[torch.Tensor, np.ndarray, dict]:
+        key = (sequence, action)
+        hit = self._loaded.get(key)
+        if hit is None:
+            joints, frames, meta = self._read(self._dirs[key])
+            n = self.frames.reader.n_frames(sequence, action)
+            lookup = np.full(n, -1, dtype=np.int64)
+            ok = (frames >= 0) & (frames < n)
+            lookup[frames[ok]] = np.nonzero(ok)[0]
+            hit = (torch.from_numpy(joints[:, 0]).to(self.frames.dtype), lookup, meta)
+            self._loaded[key] = hit
+        return hit
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        item = self.frames[index]
+        seq, act = item["sequence"], item["action"]
+        joints, lookup, meta = self._load(seq, act)
+        if self.check_leak and seq in meta.get("trained_on", ()):
+            raise DatasetError(
+                self._dirs[(seq, act)],
+                f"cached predictions {self.name!r} for {seq} come from a model trained on {seq}",
+            )
+        rows = lookup[item["frames"].numpy()]
+        if (rows < 0).any():
+            raise DatasetError(
+                self._dirs[(seq, act)],
+                f"frames {item['frames'][torch.from_numpy(rows < 0)].tolist()} of {seq}/{act} "
+                "have no cached prediction",
+            )
+        init = joints.index_select(0, torch.from_numpy(rows))
+        J = item["joints_world"].shape[-2]
+        if init.shape[-2] != J:
+            raise DatasetError(
+                self._dirs[(seq, act)],
+                f"cached predictions have {init.shape[-2]} joints, the dataset selects {J}",
+            )
+        item["initial_cam"] = init
+        return item
+
+
+def model_needs(model: Any) -> dict[str, bool]:
+    """``build_dataset`` flags from a model's ``inputs``: images, cached predictions, cameras."""
+    inputs = getattr(model, "inputs", frozenset())
+    return {
+        "images": "images" in inputs,
+        "cached": "initial_cam" in inputs,
+        "cameras": "cameras" in inputs,
+    }
+
+
+def build_dataset(
+    data: Any,
+    sequences: Sequence[str] | None,
+    *,
+    images: bool,
+    cached: bool = False,
+    cameras: bool = True,
+) -> FrameDataset | CachedPredictions:
+    """The training/evaluation dataset of a :class:`~egogeom_models.config.DataConfig`.
+
+    Args:
+        data: the data config (root, window, views, image size, cache name/root, ...).
+        sequences: sequences to use (``None``: all).
+        images: decode images (first-stage models); refiners do not need them.
+        cached: add ``initial_cam`` from the cross-training cache ``data.cache_name``.
+        cameras: add the camera batch (models that do not read ``cameras`` skip its cost).
+    """
+    views = tuple(data.views)
+    if not views or views[0] not in ("left", "egocam_left"):
+        raise ValueError(f"data.views: view 0 must be the left camera, got {views}")
+    ds = FrameDataset(
+        data.root,
+        sequences=sequences,
+        window=data.window,
+        undersample=data.undersample,
+        stride=data.stride,
+        joints=data.joints,
+        views=views,
+        images=images,
+        image_size=tuple(data.image_size) if data.image_size is not None else None,
+        image_cache_mb=data.image_cache_mb,
+        cameras=cameras,
+    )
+    if cached:
+        return CachedPredictions(ds, data.cache_name, data.cache_root)
+    return ds
+
+
+class ResumableSampler(Sampler[int]):
+    """Indices of one epoch: a permutation drawn from ``seed + epoch`` (or the identity),
+    padded by wrapping to a multiple of ``num_replicas`` (or truncated with ``drop_last``), this
+    rank's share ``rank::num_replicas``, minus its first ``skip`` indices.
+
+    ``set_epoch(epoch, skip)`` selects the epoch and where it starts, so a run resumed after
+    ``k`` batches of ``b`` items replays the uninterrupted order from item ``k * b`` on.
+    """
+
+    def __init__(
+        self,
+        n: int,
+        *,
+        num_replicas: int = 1,
+        rank: int = 0,
+        shuffle: bool = True,
+        seed: int = 0,
+        drop_last: bool = False,
+    ) -> None:
+        if n < 1:
+            raise ValueError(f"ResumableSampler: the dataset is empty (n={n})")
+        if not 0 <= rank < num_replicas:
+            raise ValueError(f"rank: expected 0 <= rank < {num_replicas}, got {rank}")
+        self.n, self.num_replicas, self.rank = n, num_replicas, rank
+        self.shuffle, self.seed, self.drop_last = shuffle, seed, drop_last
+        self.epoch, self.skip = 0, 0
+
+    def set_epoch(self, epoch: int, skip: int = 0) -> None:
+        self.epoch, self.skip = int(epoch), int(skip)
+
+    def per_rank(self) -> int:
+        """Indices per rank in a full epoch."""
+        if self.drop_last:
+            return self.n // self.num_replicas
+        return -(-self.n // self.num_replicas)
+
+    def indices(self) -> list[int]:
+        """This rank's full epoch (before ``skip``)."""
+        if self.shuffle:
+            g = torch.Generator().manual_seed(self.seed + self.epoch)
+            order = torch.randperm(self.n, generator=g).tolist()
+        else:
+            order = list(range(self.n))
+        total = self.per_rank() * self.num_replicas
+        if total > len(order):  # wrap around as often as needed (tiny sets, many ranks)
+            order = (order * (-(-total // len(order))))[:total]
+        else:
+            order = order[:total]
+        return order[self.rank :: self.num_replicas]
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self.indices()[self.skip :])
+
+    def __len__(self) -> int:
+        return max(self.per_rank() - self.skip, 0)
+
+
+def seed_worker(worker_id: int) -> None:
+    """``worker_init_fn``: numpy and ``random`` in a worker follow its torch seed (which the
+    loader derives from its generator), so workers are reproducible and distinct."""
+    s = torch.initial_seed() % 2**32
+    np.random.seed(s)
+    random.seed(s)
+
+
+def make_loader(
+    dataset: Dataset,
+    sampler: ResumableSampler,
+    batch_size: int,
+    *,
+    num_workers: int = 0,
+    drop_last: bool = False,
+    seed: int = 0,
+    pin_memory: bool = False,
+) -> DataLoader:
+    """A loader over ``sampler`` with :func:`egogeom.io.collate`; the worker seeds depend on
+    ``(seed, sampler.epoch)`` only (a loader rebuilt on resume seeds its workers the same)."""
+    g = torch.Generator().manual_seed(seed * 1_000_003 + sampler.epoch)
+    return DataLoader(
+        dataset,
+        batch_size=batch_size,
+        sampler=sampler,
+        num_workers=num_workers,
+        collate_fn=collate,
+        drop_last=drop_last,
+        worker_init_fn=seed_worker if num_workers else None,
+        generator=g,
+        pin_memory=pin_memory,
+        persistent_workers=False,
+    )

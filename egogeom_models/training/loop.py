@@ -1,0 +1,394 @@
+"""The training loop over any :class:`~egogeom_models.base.PoseModel`.
+
+One function, :func:`train`, for one process or many (``torchrun``): AdamW, an optional cosine
+schedule with warm-up, a checkpoint at every epoch end (and every ``checkpoint_every`` steps),
+exact resume from ``out/checkpoints/last.pt``, a JSONL log (losses every ``log_every`` steps,
+validation metrics every ``eval_every`` epochs), a tqdm bar with the run's ETA on rank 0, and
+evaluation with :func:`~egogeom_models.training.evaluate.evaluate`.
+
+Exact resume: the epoch's order is a function of ``(seed, epoch)``
+(:class:`~egogeom_models.data.ResumableSampler`), a checkpoint records the next batch and the
+RNG states, and the optimizer/scheduler states are restored, so a resumed run takes the same
+steps as an uninterrupted one (bitwise on CPU).
+
+Run folder: ``config.json``, ``log.jsonl``, ``checkpoints/{last,epoch_NNN}.pt``, ``eval.json``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import random
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from egogeom.io import split_by_actor
+from egogeom.metrics import EvaluationResult
+from egogeom_models.data import (
+    ResumableSampler,
+    build_dataset,
+    jointset_name,
+    make_loader,
+    model_needs,
+)
+from egogeom_models.distributed import (
+    DistInfo,
+    all_reduce_mean,
+    barrier,
+    init_distributed,
+    wrap_ddp,
+)
+from egogeom_models.training.checkpoint import (
+    checkpoint_config,
+    load_checkpoint,
+    restore,
+    save_checkpoint,
+)
+from egogeom_models.training.evaluate import evaluate, to_device
+from egogeom_models.training.logging import JSONLLogger
+
+__all__ = ["TrainResult", "train", "split_sequences", "seed_everything", "build_optimizer"]
+
+# Fields whose change makes a checkpoint another run's (the rest may change on resume).
+_RUN_IDENTITY = ("model", "data", "seed")
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train` returns (on every rank).
+
+    Attributes:
+        module: the trained model (unwrapped from DDP), on ``device``, in eval mode.
+        checkpoint: the last checkpoint written (``None`` if none).
+        epoch: epochs completed; global_step: optimizer steps taken in total.
+        history: this process's per-step records ``{"global_step", "epoch", "loss", ...parts}``
+            of the steps run in this call.
+        eval: the evaluation on ``eval_sequences`` after training (rank 0; else ``None``).
+        device, is_main: where it ran, and whether this is rank 0.
+        seconds: wall time of this call.
+    """
+
+    module: nn.Module
+    checkpoint: Path | None
+    epoch: int
+    global_step: int
+    history: list[dict[str, float]] = field(default_factory=list)
+    eval: EvaluationResult | None = None
+    device: torch.device = torch.device("cpu")
+    is_main: bool = True
+    seconds: float = 0.0
+
+
+def seed_everything(seed: int) -> None:
+    """Seeds torch (all devices), numpy's global generator and ``random``."""
+    torch.manual_seed(seed)
+    np.random.seed(seed % 2**32)
+    random.seed(seed)
+
+
+def split_sequences(data: Any) -> tuple[list[str], list[str], list[str]]:
+    """``(train, val, test)`` sequences: test = the test actors', val = the validation actors'
+    (from the rest), train = everything else. Disjoint by actor by construction."""
+    rest, test = split_by_actor(data.root, data.test_actors)
+    if data.val_actors:
+        overlap = set(data.val_actors) & set(data.test_actors)
+        if overlap:
+            raise ValueError(f"data.val_actors: {sorted(overlap)} are also test actors")
+        from egogeom.io import actor_of
+
+        val = [s for s in rest if actor_of(s) in set(data.val_actors)]
+        missing = set(data.val_actors) - {actor_of(s) for s in val}
+        if missing:
+            raise ValueError(f"data.val_actors: {sorted(missing)} not among the training actors")
+        rest = [s for s in rest if s not in val]
+    else:
+        val = []
+    return rest, val, test
+
+
+def build_optimizer(
+    model: nn.Module, optim: Any, total_steps: int
+) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LambdaLR]:
+    """AdamW with the config's lr/weight decay/betas and a (warm-up +) constant or cosine
+    schedule stepped once per optimizer step."""
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(
+        params, lr=optim.lr, weight_decay=optim.weight_decay, betas=tuple(optim.betas)
+    )
+    warm, total, kind = int(optim.warmup_steps), max(int(total_steps), 1), optim.schedule
+
+    def factor(step: int) -> float:
+        if warm and step < warm:
+            return (step + 1) / warm
+        if kind == "cosine":
+            p = min((step - warm) / max(total - warm, 1), 1.0)
+            return 0.5 * (1.0 + math.cos(math.pi * p))
+        return 1.0
+
+    return opt, torch.optim.lr_scheduler.LambdaLR(opt, factor)
+
+
+def _identity(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: d.get(k) for k in _RUN_IDENTITY}
+
+
+def _default_factory(cfg: Any) -> Callable[[], nn.Module]:
+    from egogeom_models.registry import build_model
+
+    return lambda: build_model(cfg.model)
+
+
+def _config_dict(cfg: Any) -> dict[str, Any]:
+    from egogeom_models.config import to_dict
+
+    try:
+        return to_dict(cfg)
+    except TypeError:  # a model config outside the registry (tests): plain dataclass fields
+        return json.loads(json.dumps(dataclasses.asdict(cfg), default=str))
+
+
+def train(
+    cfg: Any,
+    *,
+    train_sequences: Sequence[str] | None = None,
+    eval_sequences: Sequence[str] | None = None,
+    model_factory: Callable[[], nn.Module] | None = None,
+    dist_info: DistInfo | None = None,
+) -> TrainResult:
+    """Trains ``cfg.model`` (or ``model_factory()``) on ``train_sequences``.
+
+    Args:
+        cfg: a :class:`~egogeom_models.config.TrainConfig`.
+        train_sequences: default: the training split of ``cfg.data`` (test and validation
+            actors excluded).
+        eval_sequences: evaluated after the last epoch (result in ``eval.json`` and
+            :attr:`TrainResult.eval`); default: none. Per-epoch validation uses
+            ``cfg.data.val_actors``.
+        model_factory: builds the model (default: the registry, from ``cfg.model``). The model
+            reads cached predictions when its ``inputs`` contain ``initial_cam``, images when
+            they contain ``images``.
+        dist_info: the process group (default: :func:`init_distributed` from the environment).
+    """
+    t_start = time.time()
+    info = dist_info or init_distributed(cfg.device)
+    device, main = info.device, info.is_main
+    if train_sequences is None or cfg.data.val_actors:
+        split_train, val_seqs, _ = split_sequences(cfg.data)
+        train_sequences = split_train if train_sequences is None else train_sequences
+    else:
+        val_seqs = []
+    train_sequences = list(train_sequences)
+    if not train_sequences:
+        raise ValueError("train: no training sequences")
+    leak = set(train_sequences) & set(val_seqs)
+    if leak:
+        raise ValueError(f"train: validation sequences {sorted(leak)} are in the training set")
+    if info.device.type == "cuda" and cfg.deterministic:
+        torch.backends.cudnn.deterministic, torch.backends.cudnn.benchmark = True, False
+
+    seed_everything(cfg.seed)
+    module = (model_factory or _default_factory(cfg))().to(device)
+    needs = model_needs(module)
+    train_ds = build_dataset(cfg.data, train_sequences, **needs)
+
+    world = info.world_size
+    if cfg.optim.batch_size % world:
+        raise ValueError(
+            f"optim.batch_size: {cfg.optim.batch_size} is not divisible by the {world} processes"
+        )
+    per_rank = cfg.optim.batch_size // world
+    sampler = ResumableSampler(
+        len(train_ds),
+        num_replicas=world,
+        rank=info.rank,
+        shuffle=True,
+        seed=cfg.seed,
+        drop_last=False,
+    )
+    steps_per_epoch = sampler.per_rank() // per_rank
+    if steps_per_epoch < 1:
+        raise ValueError(
+            f"train: {len(train_ds)} windows give no full batch of {cfg.optim.batch_size} "
+            f"over {world} process(es)"
+        )
+    total_steps = steps_per_epoch * cfg.optim.epochs
+    if cfg.max_steps is not None:
+        total_steps = min(total_steps, int(cfg.max_steps))
+    opt, sched = build_optimizer(module, cfg.optim, steps_per_epoch * cfg.optim.epochs)
+
+    out = Path(cfg.out)
+    ckpt_dir = out / "checkpoints"
+    last = ckpt_dir / "last.pt"
+    logger = JSONLLogger(out / "log.jsonl", enabled=main)
+    config = _config_dict(cfg)
+    epoch, batch_in_epoch, global_step = 0, 0, 0
+    if cfg.resume and last.is_file():
+        blob = load_checkpoint(last, map_location=device)
+        stored = checkpoint_config(blob)
+        if _identity(stored) != _identity(config):
+            diff = [k for k in _RUN_IDENTITY if stored.get(k) != config.get(k)]
+            raise ValueError(f"resume: {last} belongs to another run (differs in {diff})")
+        prog = restore(blob, module, opt, sched)
+        epoch, batch_in_epoch, global_step = (
+            int(prog["epoch"]),
+            int(prog["batch"]),
+            int(prog["global_step"]),
+        )
+        logger.truncate_after(global_step)
+        logger.log("resume", global_step=global_step, epoch=epoch, batch=batch_in_epoch)
+    elif main:
+        logger.path.unlink(missing_ok=True)  # a fresh run starts a fresh log
+    if main:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
+    barrier()
+
+    model = wrap_ddp(module, info, find_unused_parameters=cfg.find_unused_parameters)
+    val_loader = None
+    if val_seqs:
+        val_ds = build_dataset(cfg.data, val_seqs, **needs)
+        vs = ResumableSampler(len(val_ds), num_replicas=world, rank=info.rank, shuffle=False)
+        val_loader = make_loader(
+            val_ds, vs, cfg.optim.eval_batch_size, num_workers=cfg.data.num_workers
+        )
+    jointset = jointset_name(cfg.data.joints)
+
+    def checkpoint(path: Path, e: int, b: int) -> Path:
+        return save_checkpoint(
+            path,
+            model=module,
+            optimizer=opt,
+            scheduler=sched,
+            config=config,
+            progress={"epoch": e, "batch": b, "global_step": global_step},
+        )
+
+    from tqdm.auto import tqdm
+
+    bar = tqdm(
+        total=total_steps,
+        initial=min(global_step, total_steps),
+        disable=not (cfg.progress and main),
+        dynamic_ncols=True,
+        unit="step",
+    )
+    history: list[dict[str, float]] = []
+    window: list[dict[str, float]] = []
+    last_ckpt: Path | None = last if last.is_file() else None
+    stop = global_step >= total_steps
+    module.train()
+    while epoch < cfg.optim.epochs and not stop:
+        sampler.set_epoch(epoch, skip=batch_in_epoch * per_rank)
+        loader = make_loader(
+            train_ds,
+            sampler,
+            per_rank,
+            num_workers=cfg.data.num_workers,
+            drop_last=True,
+            seed=cfg.seed,
+            pin_memory=device.type == "cuda",
+        )
+        bar.set_description(f"epoch {epoch + 1}/{cfg.optim.epochs}")
+        for batch in loader:
+            batch = to_device(batch, device)
+            out_ = model(batch)
+            loss, parts = module.loss(batch, out_)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if cfg.optim.grad_clip is not None:
+                torch.nn.utils.clip_grad_norm_(module.parameters(), cfg.optim.grad_clip)
+            opt.step()
+            sched.step()
+            global_step += 1
+            batch_in_epoch += 1
+            rec = {
+                "global_step": global_step,
+                "epoch": epoch,
+                "loss": float(loss.detach()),
+                **{k: float(v) for k, v in parts.items()},
+            }
+            history.append(rec)
+            window.append(rec)
+            bar.update(1)
+            if main:
+                bar.set_postfix(loss=f"{rec['loss']:.4g}")
+            if global_step % max(cfg.log_every, 1) == 0:
+                means = {
+                    k: sum(r[k] for r in window) / len(window)
+                    for k in window[0]
+                    if k not in ("global_step", "epoch")
+                }
+                means = all_reduce_mean(means, device)
+                logger.log(
+                    "train",
+                    global_step=global_step,
+                    epoch=epoch,
+                    lr=sched.get_last_lr()[0],
+                    **means,
+                )
+                window = []
+            if global_step >= total_steps:
+                stop = True
+            if main and (
+                stop or (cfg.checkpoint_every and global_step % cfg.checkpoint_every == 0)
+            ):
+                if batch_in_epoch < steps_per_epoch:
+                    last_ckpt = checkpoint(last, epoch, batch_in_epoch)
+            if stop:
+                break
+        if batch_in_epoch >= steps_per_epoch:  # the epoch is complete
+            epoch, batch_in_epoch = epoch + 1, 0
+            if main:
+                checkpoint(ckpt_dir / f"epoch_{epoch:03d}.pt", epoch, 0)
+                last_ckpt = checkpoint(last, epoch, 0)
+            if val_loader is not None and (
+                epoch % max(cfg.eval_every, 1) == 0 or epoch == cfg.optim.epochs
+            ):
+                res = evaluate(
+                    model, val_loader, device=device, jointset=jointset, fps=cfg.data.fps
+                )
+                if res is not None:
+                    logger.log("val", global_step=global_step, epoch=epoch, **res.metrics)
+                module.train()
+        barrier()
+    bar.close()
+
+    module.eval()
+    result = None
+    if eval_sequences:
+        ev_ds = build_dataset(cfg.data, list(eval_sequences), **needs)
+        es = ResumableSampler(len(ev_ds), num_replicas=world, rank=info.rank, shuffle=False)
+        ev_loader = make_loader(
+            ev_ds, es, cfg.optim.eval_batch_size, num_workers=cfg.data.num_workers
+        )
+        result = evaluate(
+            model,
+            ev_loader,
+            device=device,
+            jointset=jointset,
+            fps=cfg.data.fps,
+            progress=cfg.progress and main,
+        )
+        if result is not None and main:
+            result.to_json(out / "eval.json")
+            logger.log("eval", global_step=global_step, epoch=epoch, **result.metrics)
+    barrier()
+    return TrainResult(
+        module=module,
+        checkpoint=last_ckpt,
+        epoch=epoch,
+        global_step=global_step,
+        history=history,
+        eval=result,
+        device=device,
+        is_main=main,
+        seconds=time.time() - t_start,
+    )

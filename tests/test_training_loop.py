@@ -1,0 +1,225 @@
+"""The training loop: learning, exact resume, checkpoints, JSONL logs, samplers, evaluation."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given
+from hypothesis import strategies as st
+from test_training_support import mlp_config, toy_root
+from torch import Tensor
+
+from egogeom.io import FrameDataset
+from egogeom_models.base import PoseModel, target_left_cam
+from egogeom_models.config import preset
+from egogeom_models.data import ResumableSampler
+from egogeom_models.training import JSONLLogger, read_jsonl, train
+from egogeom_models.training.checkpoint import load_checkpoint, rng_state, set_rng_state
+from egogeom_models.training.evaluate import evaluate
+from egogeom_models.training.loop import split_sequences
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return toy_root(tmp_path_factory.mktemp("toy"), n_actors=3, n_frames=24)
+
+
+@pytest.fixture(scope="module")
+def image_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return toy_root(tmp_path_factory.mktemp("toyimg"), n_actors=3, n_frames=8, images=True)
+
+
+def test_loss_decreases(root: Path, tmp_path: Path) -> None:
+    cfg = mlp_config(root, tmp_path / "run", epochs=5, batch_size=4)
+    res = train(cfg)
+    losses = [h["loss"] for h in res.history]
+    assert len(losses) == 5 * (2 * 24 * 2 // 4)  # 2 train actors x 2 actions x 24 frames
+    assert np.mean(losses[-10:]) < 0.5 * np.mean(losses[:10])
+    log = read_jsonl(tmp_path / "run" / "log.jsonl")
+    assert [r["global_step"] for r in log if r["kind"] == "train"] == list(
+        range(1, len(losses) + 1)
+    )
+    assert sorted(p.name for p in (tmp_path / "run" / "checkpoints").iterdir()) == [
+        "epoch_001.pt",
+        "epoch_002.pt",
+        "epoch_003.pt",
+        "epoch_004.pt",
+        "epoch_005.pt",
+        "last.pt",
+    ]
+
+
+def test_resume_reproduces_uninterrupted_run(root: Path, tmp_path: Path) -> None:
+    # 24 steps per epoch: stop mid-epoch 1 (step 30), resume, compare steps 31..36 bitwise
+    full = train(mlp_config(root, tmp_path / "full", max_steps=36))
+    part = train(mlp_config(root, tmp_path / "part", max_steps=30))
+    assert part.global_step == 30 and part.checkpoint is not None
+    blob = load_checkpoint(part.checkpoint)
+    assert blob["progress"] == {"epoch": 1, "batch": 6, "global_step": 30}
+    rest = train(mlp_config(root, tmp_path / "part", max_steps=36, resume=True))
+    assert [h["global_step"] for h in rest.history] == list(range(31, 37))
+    assert [h["loss"] for h in rest.history] == [h["loss"] for h in full.history[30:]]
+    for a, b in zip(
+        full.module.state_dict().values(), rest.module.state_dict().values(), strict=True
+    ):
+        assert torch.equal(a, b)
+    # the log holds each step once, in order, after the resume marker
+    steps = [
+        r["global_step"]
+        for r in read_jsonl(tmp_path / "part" / "log.jsonl")
+        if r["kind"] == "train"
+    ]
+    assert steps == list(range(1, 37))
+
+
+def test_resume_at_epoch_end_and_extending_epochs(root: Path, tmp_path: Path) -> None:
+    full = train(mlp_config(root, tmp_path / "full", epochs=2))
+    train(mlp_config(root, tmp_path / "part", epochs=1))
+    rest = train(mlp_config(root, tmp_path / "part", epochs=2, resume=True))
+    assert rest.history[0]["global_step"] == 25
+    assert [h["loss"] for h in rest.history] == [h["loss"] for h in full.history[24:]]
+    # nothing left to do: a resumed, finished run takes no step
+    again = train(mlp_config(root, tmp_path / "part", epochs=2, resume=True))
+    assert again.history == [] and again.global_step == 48
+
+
+def test_resume_refuses_another_run(root: Path, tmp_path: Path) -> None:
+    train(mlp_config(root, tmp_path / "r", max_steps=2))
+    with pytest.raises(ValueError, match="another run"):
+        train(mlp_config(root, tmp_path / "r", max_steps=4, resume=True, seed=1))
+
+
+def test_egowholebody_tiny_learns_and_resumes_exactly(image_root: Path, tmp_path: Path) -> None:
+    base = preset("tiny")
+    data = dataclasses.replace(base.data, root=image_root, test_actors=("actor02",))
+    cfg = dataclasses.replace(base, data=data, out=tmp_path / "full", max_steps=5)
+    full = train(cfg)
+    train(dataclasses.replace(cfg, out=tmp_path / "part", max_steps=3))
+    rest = train(dataclasses.replace(cfg, out=tmp_path / "part", max_steps=5, resume=True))
+    np.testing.assert_allclose(
+        [h["loss"] for h in rest.history], [h["loss"] for h in full.history[3:]], rtol=1e-6, atol=0
+    )
+
+
+def test_checkpoint_is_weights_only_with_config_versions_and_rng(
+    root: Path, tmp_path: Path
+) -> None:
+    res = train(mlp_config(root, tmp_path / "r", max_steps=3))
+    blob = torch.load(res.checkpoint, weights_only=True)
+    cfg = json.loads(blob["config_json"])
+    assert cfg["model"]["model"] == "test_mlp2d" and cfg["optim"]["lr"] == 3e-3
+    assert {"torch", "numpy", "python", "egogeom"} <= set(blob["versions"])
+    assert isinstance(blob["rng"]["torch"], torch.Tensor)
+    assert set(blob["optimizer"]) == {"state", "param_groups"}
+    assert (tmp_path / "r" / "config.json").is_file()
+
+
+def test_rng_state_round_trip() -> None:
+    import random
+
+    s = rng_state()
+    a = (torch.rand(3), np.random.rand(3), random.random())
+    set_rng_state(s)
+    b = (torch.rand(3), np.random.rand(3), random.random())
+    assert torch.equal(a[0], b[0]) and np.array_equal(a[1], b[1]) and a[2] == b[2]
+
+
+def test_jsonl_logger_truncates_and_skips_torn_lines(tmp_path: Path) -> None:
+    log = JSONLLogger(tmp_path / "log.jsonl")
+    for s in range(1, 6):
+        log.log("train", global_step=s, loss=float(s), bad=float("nan"))
+    with open(tmp_path / "log.jsonl", "a") as f:
+        f.write('{"kind": "train", "glob')  # a writer killed mid-line
+    recs = read_jsonl(tmp_path / "log.jsonl")
+    assert [r["global_step"] for r in recs] == [1, 2, 3, 4, 5] and recs[0]["bad"] is None
+    log.truncate_after(3)
+    assert [r["global_step"] for r in read_jsonl(tmp_path / "log.jsonl")] == [1, 2, 3]
+    JSONLLogger(tmp_path / "other.jsonl", enabled=False).log("train", global_step=1)
+    assert not (tmp_path / "other.jsonl").exists()
+
+
+@given(
+    n=st.integers(1, 40),
+    world=st.integers(1, 4),
+    seed=st.integers(0, 5),
+    epoch=st.integers(0, 3),
+    drop_last=st.booleans(),
+    skip=st.integers(0, 12),
+)
+def test_sampler_shards_cover_and_skip_is_a_suffix(n, world, seed, epoch, drop_last, skip) -> None:
+    shards = []
+    for r in range(world):
+        s = ResumableSampler(n, num_replicas=world, rank=r, seed=seed, drop_last=drop_last)
+        s.set_epoch(epoch)
+        full = list(s)
+        assert len(full) == len(s) == s.per_rank()
+        s.set_epoch(epoch, skip)
+        assert list(s) == full[skip:] and len(s) == len(full[skip:])
+        shards.append(full)
+    flat = [i for sh in shards for i in sh]
+    if drop_last:
+        assert len(set(flat)) == len(flat) == (n // world) * world  # disjoint
+    else:
+        assert set(flat) == set(range(n))  # covering (padding repeats a few)
+    again = ResumableSampler(n, num_replicas=world, rank=0, seed=seed, drop_last=drop_last)
+    again.set_epoch(epoch)
+    assert list(again) == shards[0]  # a function of (seed, epoch) only
+
+
+class _Offset(PoseModel):
+    """Predicts the ground truth in L plus a fixed offset (an oracle for the protocol test)."""
+
+    inputs: ClassVar[frozenset[str]] = frozenset()
+
+    def __init__(self, offset: Tensor) -> None:
+        super().__init__()
+        self.offset = offset
+
+    def forward(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
+        return {"j": target_left_cam(batch) + self.offset}
+
+    def loss(self, batch, out):  # pragma: no cover - not trained
+        raise NotImplementedError
+
+    def predict_camera(self, batch, out):
+        return out["j"]
+
+
+@pytest.mark.parametrize("offset_mm", [0.0, 37.0])
+def test_evaluation_protocol_maps_L_to_world_with_gt_pose(root: Path, offset_mm: float) -> None:
+    from egogeom_models.data import make_loader
+
+    ds = FrameDataset(root, sequences=["actor00_seq1"], views=("left", "right"), window=2)
+    loader = make_loader(ds, ResumableSampler(len(ds), shuffle=False), 8)
+    d = torch.tensor([0.0, offset_mm / 1000, 0.0])
+    res = evaluate(_Offset(d), loader)
+    assert res.num_frames == 2 * 23  # every window's last frame, per action
+    assert res["MPJPE"] == pytest.approx(offset_mm, abs=1e-3)  # rigid map keeps distances
+    if offset_mm == 0:
+        assert res["NPP"] == res.gt_reference["NPP"]  # the world floor of the ground truth
+
+
+def test_split_is_disjoint_by_actor(root: Path) -> None:
+    cfg = mlp_config(root, Path("unused"))
+    data = dataclasses.replace(cfg.data, val_actors=("actor01",))
+    tr, va, te = split_sequences(data)
+    assert (tr, va, te) == (["actor00_seq1"], ["actor01_seq1"], ["actor02_seq1"])
+    with pytest.raises(ValueError, match="also test"):
+        split_sequences(dataclasses.replace(data, val_actors=("actor02",)))
+
+
+def test_validation_metrics_are_logged_per_epoch(root: Path, tmp_path: Path) -> None:
+    cfg = mlp_config(root, tmp_path / "r", epochs=2)
+    cfg = dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, val_actors=("actor01",)))
+    res = train(cfg, eval_sequences=["actor02_seq1"])
+    val = [r for r in read_jsonl(tmp_path / "r" / "log.jsonl") if r["kind"] == "val"]
+    assert [r["epoch"] for r in val] == [1, 2] and all(r["MPJPE"] > 0 for r in val)
+    assert res.eval is not None and (tmp_path / "r" / "eval.json").is_file()
+    assert not ({"actor01_seq1", "actor02_seq1"} & res.module.seen)  # never trained on
