@@ -37,10 +37,12 @@ def _errors(T_gt, T_tr, up=Y_UP):
 
 
 def test_drift_statistics_in_range():
-    T = _walk(600)  # 20 s
-    drift_only = TrackingNoise(translation_jitter=0.0, rotation_jitter=0.0)
+    """The drift's spread at the last frame: ~1 cm, ~0.5 deg yaw, much less tilt (400 seeds of
+    a 2 s sequence with 0.5 s knots: the end spread is set per sequence, whatever its length)."""
+    T = _walk(61)
+    drift_only = TrackingNoise(translation_jitter=0.0, rotation_jitter=0.0, knot_s=0.5)
     ends_p, ends_yaw, ends_tilt = [], [], []
-    for seed in range(120):
+    for seed in range(400):
         dp, yaw, tilt = _errors(T, track_poses(T, FPS, seed, drift_only))
         ends_p.append(dp[-1].norm().item())
         ends_yaw.append(yaw[-1].item())
@@ -48,9 +50,18 @@ def test_drift_statistics_in_range():
     rms_p = math.sqrt(np.mean(np.square(ends_p)))
     rms_yaw = math.degrees(math.sqrt(np.mean(np.square(ends_yaw))))
     rms_tilt = math.degrees(math.sqrt(np.mean(np.square(ends_tilt))))
-    assert 0.0085 < rms_p < 0.0115  # ~1 cm over the sequence
-    assert 0.42 < rms_yaw < 0.58  # ~0.5 deg
+    assert 0.009 < rms_p < 0.011  # ~1 cm over the sequence (sampling sd ~2.5 %)
+    assert 0.45 < rms_yaw < 0.55  # ~0.5 deg (sampling sd ~3.5 %)
     assert rms_tilt < 0.1 and rms_tilt < 0.2 * rms_yaw  # gravity is observable: much less tilt
+
+
+def test_drift_of_a_long_sequence():
+    T = _walk(900)  # 30 s, 15 knots
+    dp, yaw, _ = _errors(
+        T, track_poses(T, FPS, 1, TrackingNoise(translation_jitter=0.0, rotation_jitter=0.0))
+    )
+    assert 0.001 < dp[-1].norm().item() < 0.04 and abs(math.degrees(yaw[-1].item())) < 2.0
+    assert dp.norm(dim=-1).max().item() < 0.05
 
 
 def test_jitter_is_white_and_mm_level():
