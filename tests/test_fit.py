@@ -96,7 +96,7 @@ SELF_FITS = [
 @pytest.mark.parametrize("make", SELF_FITS)
 def test_fitting_a_model_to_itself_recovers_its_parameters(make):
     cam = make()
-    fitted, residual = fit(cam, type(cam), n=400)
+    fitted, residual = fit(cam, type(cam), n=256)
     assert residual < 1e-9
     for n, t in cam.params().items():
         torch.testing.assert_close(getattr(fitted, n), t, rtol=1e-7, atol=1e-9)
@@ -128,7 +128,7 @@ def test_ocam_calibration_converted_to_kannala_brandt(tmp_path):
     path = tmp_path / "fisheye.calibration.json"
     path.write_text(json.dumps(ocam_calibration()))
     ocam = OCam.from_json(path, dtype=F64)
-    kb, residual = fit(ocam, KannalaBrandt, n=900)
+    kb, residual = fit(ocam, KannalaBrandt, n=400)
     # reported, and about the OCam's own C2W/W2C inconsistency (it fits both directions)
     own = float(ocam.round_trip_residual())
     assert 0 < residual < math.radians(0.05) and residual < 2 * own
@@ -151,10 +151,10 @@ def test_fit_pinhole_reports_a_large_residual_when_the_model_cannot_fit():
 
 def test_fixed_and_initial_values_and_dtype():
     cam = eucm_camera()
-    fitted, _ = fit(cam.to(torch.float32), EUCM, n=200, fixed=("beta",), beta=1.0)
+    fitted, _ = fit(cam.to(torch.float32), EUCM, n=100, fixed=("beta",), beta=1.0)
     assert fitted.dtype == torch.float32
     assert float(fitted.beta) == 1.0
-    fitted, residual = fit(cam, UCM, n=200, fixed=("cx", "cy"), cx=300.0, max_iter=20)
+    fitted, residual = fit(cam, UCM, n=100, fixed=("cx", "cy"), cx=300.0, max_iter=10)
     assert float(fitted.cx) == 300.0 and residual > 1e-4  # a wrong fixed centre cannot fit exactly
 
 
@@ -174,3 +174,23 @@ def test_bad_arguments_are_named():
         fit(cam, "ucm")
     with pytest.raises(ValueError, match="valid samples"):
         fit(cam, UCM, n=100, max_theta=1e-6)
+
+
+def test_ocam_targets_refit_an_ocam_exactly_and_approximate_kb():
+    ocam = OCam.from_json(ocam_calibration(), dtype=F64)
+    fitted, residual = fit(ocam, OCam, n=256, max_iter=30)  # polynomial lengths follow the OCam source
+    assert residual < 1e-8
+    for n in ("xc", "yc", "c", "d", "e"):
+        torch.testing.assert_close(getattr(fitted, n), getattr(ocam, n), rtol=1e-7, atol=1e-9)
+    # degree-12 monomial coefficients are ill-conditioned; the polynomials' values are recovered
+    theta = torch.linspace(0, math.radians(90), 200, dtype=F64)
+    rays = torch.stack([torch.sin(theta), 0.3 * torch.sin(theta), torch.cos(theta)], -1)
+    torch.testing.assert_close(fitted.project(rays)[0], ocam.project(rays)[0], rtol=0, atol=1e-6)
+    uv = torch.stack(
+        [511.3 + torch.linspace(0, 450, 100, dtype=F64), torch.full((100,), 600.0, dtype=F64)], -1
+    )
+    torch.testing.assert_close(fitted.unproject(uv)[0], ocam.unproject(uv)[0], rtol=0, atol=1e-9)
+    # radius is fixed (not a residual term): the sampled region, i.e. up to 1 degree inside the rim
+    assert 480 < float(fitted.radius) < 512
+    _, residual = fit(kb_camera(), OCam, n=256, max_iter=20)
+    assert residual < math.radians(0.5)

@@ -93,9 +93,12 @@ def fit(
     if max_theta is not None and not (isinstance(max_theta, (int, float)) and max_theta > 0):
         raise ValueError(f"fit: max_theta must be a positive angle in radians, got {max_theta!r}")
     uv, rays = sample_rays(source, n=n, max_theta=max_theta)
+    # project is fitted to the source's project, unproject to its unproject: they differ for
+    # models whose two directions are separate fits (OCam).
+    uv_project, _ = source.to(F64).project(rays)
     cam, residual = fit_samples(
         uv, rays, target_model, source=source, width=source.width, height=source.height,
-        fixed=fixed, max_iter=max_iter, **init,
+        fixed=fixed, max_iter=max_iter, uv_project=uv_project, **init,
     )  # fmt: skip
     return cam.to(dtype=source.dtype, device=source.device), residual
 
@@ -157,15 +160,19 @@ def fit_samples(
     height: int,
     fixed: Sequence[str] | None = None,
     max_iter: int = 100,
+    uv_project: Tensor | None = None,
     **init: Any,
 ) -> tuple[C, float]:
     """:func:`fit` on given correspondences ``uv (M, 2)`` <-> unit ``rays (M, 3)``.
 
-    ``source`` provides the initial guess (centre, focal length); the fit is done in float64.
+    The target's ``unproject(uv)`` is fitted to ``rays`` and its ``project(rays)`` to
+    ``uv_project`` (default ``uv``). ``source`` provides the initial guess (centre, focal length);
+    the fit is done in float64.
     """
     if not (isinstance(target_model, type) and issubclass(target_model, CameraModel)):
         raise TypeError(f"fit: target_model must be a CameraModel subclass, got {target_model!r}")
     uv, rays = uv.detach().to(F64).cpu(), rays.detach().to(F64).cpu()
+    uv_p = uv if uv_project is None else uv_project.detach().to(F64).cpu()
     names = target_model.param_names()
     unknown = sorted(set(init) - set(names))
     if unknown:
@@ -208,7 +215,7 @@ def fit_samples(
         cam = target_model(**params, width=width, height=height)  # type: ignore[call-arg]
         uv_t, ok_p = cam.project(rays)
         rays_t, ok_u = cam.unproject(uv)
-        res_p = torch.where(ok_p[..., None], uv_t - uv, torch.full_like(uv_t, penalty))
+        res_p = torch.where(ok_p[..., None], uv_t - uv_p, torch.full_like(uv_t, penalty))
         res_u = torch.where(ok_u[..., None], (rays_t - rays) * f0, torch.full_like(rays_t, penalty))
         return torch.cat([res_p, res_u], -1).reshape(-1)  # (5 M,)
 
@@ -378,8 +385,11 @@ def _guess(
             "skew": t(0.0),
             "theta_limit": t(theta_limit),
         }
-    if name == "ocam":
-        return _ocam_guess(uv, rays, cx, cy)
+    if name == "ocam":  # polynomial lengths of an OCam source, else OCamCalib-like defaults
+        lengths = {}
+        if src.model == "ocam":
+            lengths = {"n_c2w": src.poly_c2w.shape[-1], "n_w2c": src.poly_w2c.shape[-1]}  # type: ignore[attr-defined]
+        return _ocam_guess(uv, rays, cx, cy, **lengths)
     raise ValueError(
         f"fit: no initial guess for model {name!r}; pass every parameter as a keyword or give "
         f"{model.__name__} a classmethod _initial_guess(source, uv, rays)"
@@ -387,7 +397,7 @@ def _guess(
 
 
 def _ocam_guess(
-    uv: Tensor, rays: Tensor, cx: float, cy: float, n_c2w: int = 5, n_w2c: int = 11
+    uv: Tensor, rays: Tensor, cx: float, cy: float, n_c2w: int = 6, n_w2c: int = 13
 ) -> dict[str, Tensor]:
     """OCam with identity affine and both polynomials fitted linearly to the samples."""
     q = uv - torch.tensor([cx, cy], dtype=F64)
