@@ -71,7 +71,9 @@ class PoseModel(nn.Module, ABC):
         """Raw outputs of the model for a collated batch."""
 
     @abstractmethod
-    def loss(self, batch: Mapping[str, Any], out: Mapping[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
+    def loss(
+        self, batch: Mapping[str, Any], out: Mapping[str, Tensor]
+    ) -> tuple[Tensor, dict[str, float]]:
         """``(scalar loss, {part name: float})`` for ``out = self(batch)``."""
 
     @abstractmethod
@@ -90,7 +92,9 @@ class PoseModel(nn.Module, ABC):
 
 
 # ---------------------------------------------------------------------------------- helpers
-def check_batch(batch: Mapping[str, Any], keys: frozenset[str] | set[str], who: str = "model") -> None:
+def check_batch(
+    batch: Mapping[str, Any], keys: frozenset[str] | set[str], who: str = "model"
+) -> None:
     """Raises ``KeyError`` when ``batch`` lacks some of ``keys`` (named, with what it has)."""
     missing = sorted(k for k in keys if k not in batch)
     if missing:
@@ -100,7 +104,9 @@ def check_batch(batch: Mapping[str, Any], keys: frozenset[str] | set[str], who: 
 def last_frame(x: Tensor, name: str = "tensor") -> Tensor:
     """``(B, T, ...) -> (B, ...)``: the window's last frame (the one a model predicts)."""
     if not isinstance(x, Tensor) or x.ndim < 2:
-        raise ValueError(f"{name}: expected a (B, T, ...) tensor, got {getattr(x, 'shape', type(x))}")
+        raise ValueError(
+            f"{name}: expected a (B, T, ...) tensor, got {getattr(x, 'shape', type(x))}"
+        )
     return x[:, -1]
 
 
@@ -124,7 +130,7 @@ def normalize_images(images: Tensor, dtype: torch.dtype = torch.float32) -> Tens
 
 
 def left_images(batch: Mapping[str, Any], dtype: torch.dtype = torch.float32) -> Tensor:
-    """``images (B, T, V, 3, H, W)`` -> the last frame's left images ``(B, 3, H, W)``, normalized."""
+    """``images (B, T, V, 3, H, W)`` -> last frame's left images ``(B, 3, H, W)``, normalized."""
     imgs = batch["images"]
     if imgs.ndim != 6:
         raise ValueError(f"images: expected shape (B, T, V, 3, H, W), got {tuple(imgs.shape)}")
@@ -156,7 +162,9 @@ def joints_loss(pred: Tensor, target: Tensor, kind: str = "mse") -> tuple[Tensor
     joint error (MPJPE). Parts: ``{"loss", "mpjpe_mm"}`` as floats (a host sync, for logs).
     """
     if pred.shape != target.shape:
-        raise ValueError(f"joints_loss: pred {tuple(pred.shape)} and target {tuple(target.shape)} differ")
+        raise ValueError(
+            f"joints_loss: pred {tuple(pred.shape)} and target {tuple(target.shape)} differ"
+        )
     diff = pred - target.to(pred.dtype)
     sq = diff.square().sum(-1)
     # sqrt with a safe argument: a zero error has a zero (not NaN) gradient.

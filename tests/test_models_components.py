@@ -11,9 +11,21 @@ from torchvision.models import resnet18
 
 from egogeom.cameras import KannalaBrandt
 from egogeom.keypoints import pixels_to_cells
-from egogeom_models.base import PoseModel, check_batch, joints_loss, normalize_images, tracked_T_world_left
+from egogeom_models.base import (
+    PoseModel,
+    check_batch,
+    joints_loss,
+    normalize_images,
+    tracked_T_world_left,
+)
 from egogeom_models.models import EgoWholeBody, EgoWholeBodyConfig, Refiner, RefinerConfig
-from egogeom_models.nn import FisheyeViTConfig, HeatmapDepthHead, HeatmapsDepths, ResNetTrunk, TrunkConfig
+from egogeom_models.nn import (
+    FisheyeViTConfig,
+    HeatmapDepthHead,
+    HeatmapsDepths,
+    ResNetTrunk,
+    TrunkConfig,
+)
 from egogeom_models.registry import (
     build_model,
     config_from_dict,
@@ -43,11 +55,14 @@ def test_basic_block_trunks(arch):
     assert not any(n.startswith(("layer4", "fc")) for n, _ in trunk.named_parameters())
 
 
-@pytest.mark.parametrize(("arch", "width", "blocks", "channels"), [
-    ("resnet18", 16, (1, 1, 1), 64),
-    ("resnet18", 32, None, 128),
-    ("resnet50", 16, (1, 1, 1), 256),
-])
+@pytest.mark.parametrize(
+    ("arch", "width", "blocks", "channels"),
+    [
+        ("resnet18", 16, (1, 1, 1), 64),
+        ("resnet18", 32, None, 128),
+        ("resnet50", 16, (1, 1, 1), 256),
+    ],
+)
 def test_small_trunks(arch, width, blocks, channels):
     trunk = ResNetTrunk(TrunkConfig(arch, width=width, blocks=blocks))
     f = trunk(torch.randn(2, 3, 128, 128))
@@ -110,9 +125,19 @@ class _FixedMaps(torch.nn.Module):
 def _kb(width, dtype=torch.float64, B=2):
     cams = []
     for i in range(B):
-        K = torch.tensor([[width / 3.0 + i, 0, (width - 1) / 2 + 0.7 * i], [0, width / 3.1, (width - 1) / 2 - 0.4], [0, 0, 1]],
-                         dtype=dtype)
-        cams.append(KannalaBrandt.from_K_d(K, torch.tensor([0.03, -0.01, 0.002, 0.0], dtype=dtype), width, width))
+        K = torch.tensor(
+            [
+                [width / 3.0 + i, 0, (width - 1) / 2 + 0.7 * i],
+                [0, width / 3.1, (width - 1) / 2 - 0.4],
+                [0, 0, 1],
+            ],
+            dtype=dtype,
+        )
+        cams.append(
+            KannalaBrandt.from_K_d(
+                K, torch.tensor([0.03, -0.01, 0.002, 0.0], dtype=dtype), width, width
+            )
+        )
     left = KannalaBrandt.stack(cams, 0)
     return KannalaBrandt.stack([left, left], 1)  # (B, V=2)
 
@@ -124,8 +149,13 @@ def test_head_and_unprojection_recover_a_known_joint_through_kb():
     B, J, S, h = 2, 3, 256, 16
     cams = _kb(S)
     # joints well inside the image and beyond 90 degrees off-axis is not needed here
-    X = torch.tensor([[[0.1, 0.2, 0.6], [-0.3, 0.15, 0.5], [0.05, -0.1, 0.9]],
-                      [[0.2, 0.3, 0.7], [-0.1, 0.4, 0.8], [0.0, 0.0, 1.0]]], dtype=torch.float64)
+    X = torch.tensor(
+        [
+            [[0.1, 0.2, 0.6], [-0.3, 0.15, 0.5], [0.05, -0.1, 0.9]],
+            [[0.2, 0.3, 0.7], [-0.1, 0.4, 0.8], [0.0, 0.0, 1.0]],
+        ],
+        dtype=torch.float64,
+    )
     uv, valid = cams[:, 0].project(X)
     assert valid.all()
     cells = pixels_to_cells(uv, (h, h), (S, S))  # (B, J, 2)
@@ -135,7 +165,9 @@ def test_head_and_unprojection_recover_a_known_joint_through_kb():
     gy = (cols - cells[..., 1, None]) ** 2
     heat = -(gy[..., :, None] + gx[..., None, :]) / (2 * 1.0**2)  # sigma = 1 cell, beta = 1
     depth = X.norm(dim=-1)[..., None, None].expand(B, J, h, h).clone()
-    cfg = EgoWholeBodyConfig(num_joints=J, trunk=TrunkConfig("resnet18", width=8, blocks=(1, 1, 1)), head_hidden=8)
+    cfg = EgoWholeBodyConfig(
+        num_joints=J, trunk=TrunkConfig("resnet18", width=8, blocks=(1, 1, 1)), head_hidden=8
+    )
     model = EgoWholeBody(cfg).double()
     model.head = _FixedMaps(heat, depth)
     batch = {"images": torch.zeros(B, 1, 2, 3, S, S, dtype=torch.uint8), "cameras": cams}
@@ -153,11 +185,19 @@ def test_head_and_unprojection_recover_a_known_joint_through_kb():
 def test_base_helpers():
     x = torch.full((2, 1, 2, 3, 4, 4), 255, dtype=torch.uint8)
     n = normalize_images(x[:, 0, 0])
-    torch.testing.assert_close(n[0, :, 0, 0], (1 - torch.tensor([0.485, 0.456, 0.406])) / torch.tensor([0.229, 0.224, 0.225]))
+    torch.testing.assert_close(
+        n[0, :, 0, 0],
+        (1 - torch.tensor([0.485, 0.456, 0.406])) / torch.tensor([0.229, 0.224, 0.225]),
+    )
     with pytest.raises(KeyError, match="initial_cam"):
         check_batch({"cameras": 1}, {"cameras", "initial_cam"}, "Refiner")
     with pytest.raises(KeyError, match="initial_cam"):
-        Refiner()({"T_world_middle_tracked": torch.eye(4).expand(1, 1, 4, 4), "T_middle_cam": torch.eye(4).expand(1, 2, 4, 4)})
+        Refiner()(
+            {
+                "T_world_middle_tracked": torch.eye(4).expand(1, 1, 4, 4),
+                "T_middle_cam": torch.eye(4).expand(1, 2, 4, 4),
+            }
+        )
     T = torch.eye(4).repeat(2, 3, 1, 1)
     T[:, -1, 1, 3] = 1.5
     rig = torch.eye(4).repeat(2, 2, 1, 1)
@@ -192,7 +232,8 @@ def test_registry_builds_and_round_trips():
     r = build_model(RefinerConfig(frame="M", condition=True, hidden=(32,)))
     assert isinstance(r, Refiner) and r.config.frame == "M"
     cfg = EgoWholeBodyConfig(
-        front_end="fisheye_vit", trunk=TrunkConfig("resnet18", width=16, blocks=(1, 2, 1)),
+        front_end="fisheye_vit",
+        trunk=TrunkConfig("resnet18", width=16, blocks=(1, 2, 1)),
         vit=FisheyeViTConfig(grid=4, patch=4, dim=16, depth=1, heads=2),
     )
     d = config_to_dict(cfg)

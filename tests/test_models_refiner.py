@@ -28,18 +28,30 @@ def _batch(seed: int, B: int = 3, T: int = 2):
     yaw = r(B, T) * 2.0
     pitch = -0.35 - 0.5 * torch.rand(B, T, generator=g, dtype=DT)
     roll = 0.1 * r(B, T)
-    R = _rot(torch.stack([torch.zeros_like(yaw), yaw, torch.zeros_like(yaw)], -1)) @ _rot(
-        torch.stack([pitch, torch.zeros_like(yaw), torch.zeros_like(yaw)], -1)
-    ) @ _rot(torch.stack([torch.zeros_like(yaw), torch.zeros_like(yaw), roll], -1))
+    R = (
+        _rot(torch.stack([torch.zeros_like(yaw), yaw, torch.zeros_like(yaw)], -1))
+        @ _rot(torch.stack([pitch, torch.zeros_like(yaw), torch.zeros_like(yaw)], -1))
+        @ _rot(torch.stack([torch.zeros_like(yaw), torch.zeros_like(yaw), roll], -1))
+    )
     t = torch.stack([r(B, T), 1.4 + 0.4 * torch.rand(B, T, generator=g, dtype=DT), r(B, T)], -1)
     T_wm = se3.from_Rt(R, t)
     T_wm_tr = T_wm @ se3.from_Rt(_rot(0.01 * r(B, T, 3)), 0.02 * r(B, T, 3))  # tracking error
-    rig = torch.stack([se3.from_Rt(_rot([0.6, 0.1 * s, 0.0]), torch.tensor([0.04 * s, 0.0, 0.0], dtype=DT))
-                       for s in (-1.0, 1.0)])  # (V, 4, 4) toe-out, pitched down
+    rig = torch.stack(
+        [
+            se3.from_Rt(_rot([0.6, 0.1 * s, 0.0]), torch.tensor([0.04 * s, 0.0, 0.0], dtype=DT))
+            for s in (-1.0, 1.0)
+        ]
+    )  # (V, 4, 4) toe-out, pitched down
     rig = rig.expand(B, 2, 4, 4)
     T_wc = T_wm[:, :, None] @ rig[:, None]
-    joints_world = torch.stack([t[:, :, 0:1] + 0.3 * r(B, T, J), 1.6 * torch.rand(B, T, J, generator=g, dtype=DT),
-                                t[:, :, 2:3] + 0.3 * r(B, T, J)], -1)
+    joints_world = torch.stack(
+        [
+            t[:, :, 0:1] + 0.3 * r(B, T, J),
+            1.6 * torch.rand(B, T, J, generator=g, dtype=DT),
+            t[:, :, 2:3] + 0.3 * r(B, T, J),
+        ],
+        -1,
+    )
     joints_cam = se3.transform_points(se3.inverse(T_wc), joints_world[:, :, None])
     initial = joints_cam[:, :, 0] + 0.05 * r(B, T, J, 3)
     return {
@@ -56,7 +68,9 @@ def _batch(seed: int, B: int = 3, T: int = 2):
 
 def _model(frame, condition=False, seed=0):
     torch.manual_seed(seed)
-    m = Refiner(RefinerConfig(frame=frame, condition=condition, num_joints=J, hidden=(64, 64))).double()
+    m = Refiner(
+        RefinerConfig(frame=frame, condition=condition, num_joints=J, hidden=(64, 64))
+    ).double()
     # the residual refiner starts as the identity; give its last layer weights so that the
     # output depends non-trivially on the input (an identity map is trivially invariant)
     torch.nn.init.normal_(m.mlp[-1].weight, std=0.1)
@@ -84,27 +98,45 @@ angles = st.floats(-math.pi, math.pi)
 shifts = st.floats(-5.0, 5.0)
 
 
-@given(yaw=angles, tx=shifts, tz=shifts, seed=st.integers(0, 5), frame=st.sampled_from(["F", "L", "M"]),
-       condition=st.booleans())
-def test_floor_preserving_world_motion_leaves_every_refiner_unchanged(yaw, tx, tz, seed, frame, condition):
+@given(
+    yaw=angles,
+    tx=shifts,
+    tz=shifts,
+    seed=st.integers(0, 5),
+    frame=st.sampled_from(["F", "L", "M"]),
+    condition=st.booleans(),
+)
+def test_floor_preserving_world_motion_leaves_every_refiner_unchanged(
+    yaw, tx, tz, seed, frame, condition
+):
     """A rotation about up + a horizontal translation keeps the floor plane and gravity, hence
     F, T_F_L, T_L_F: every variant (F, F+, L+, M+, L, M) predicts the same joints in L."""
     batch = _batch(seed)
     m = _model(frame, condition)
     G = se3.from_Rt(_rot([0.0, yaw, 0.0]), torch.tensor([tx, 0.0, tz], dtype=DT))
-    torch.testing.assert_close(_predict(m, _move_world(batch, G)), _predict(m, batch), atol=1e-9, rtol=0)
+    torch.testing.assert_close(
+        _predict(m, _move_world(batch, G)), _predict(m, batch), atol=1e-9, rtol=0
+    )
 
 
-@given(aa=st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3), t=st.lists(shifts, min_size=3, max_size=3),
-       seed=st.integers(0, 5), frame=st.sampled_from(["L", "M"]))
+@given(
+    aa=st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3),
+    t=st.lists(shifts, min_size=3, max_size=3),
+    seed=st.integers(0, 5),
+    frame=st.sampled_from(["L", "M"]),
+)
 def test_L_and_M_refiners_ignore_any_rigid_world_motion(aa, t, seed, frame):
     batch = _batch(seed)
     m = _model(frame)
     G = se3.from_Rt(_rot(aa), torch.tensor(t, dtype=DT))
-    torch.testing.assert_close(_predict(m, _move_world(batch, G)), _predict(m, batch), atol=1e-9, rtol=0)
+    torch.testing.assert_close(
+        _predict(m, _move_world(batch, G)), _predict(m, batch), atol=1e-9, rtol=0
+    )
 
 
-@pytest.mark.parametrize(("frame", "condition"), [("F", False), ("F", True), ("L", True), ("M", True)])
+@pytest.mark.parametrize(
+    ("frame", "condition"), [("F", False), ("F", True), ("L", True), ("M", True)]
+)
 def test_floor_frame_variants_see_height_and_tilt(frame, condition):
     """F and the conditioned variants are NOT invariant to a vertical shift or a tilt of the world
     (the floor stays at y = 0): the invariance above is exactly the floor's symmetry group."""
@@ -122,8 +154,12 @@ def test_refiner_reads_tracked_poses_never_ground_truth():
     m = _model("F", condition=True)
     ref = _predict(m, batch)
     G = se3.from_Rt(_rot([0.2, 0.5, 0.1]), torch.tensor([0.1, 0.4, -0.3], dtype=DT))
-    gt_moved = {**batch, "T_world_middle": G @ batch["T_world_middle"], "T_world_cam": G @ batch["T_world_cam"],
-                "joints_world": batch["joints_world"] + 1.0}
+    gt_moved = {
+        **batch,
+        "T_world_middle": G @ batch["T_world_middle"],
+        "T_world_cam": G @ batch["T_world_cam"],
+        "joints_world": batch["joints_world"] + 1.0,
+    }
     torch.testing.assert_close(_predict(m, gt_moved), ref)
     tr_moved = {**batch, "T_world_middle_tracked": G @ batch["T_world_middle_tracked"]}
     assert (_predict(m, tr_moved) - ref).abs().max() > 1e-4

@@ -73,12 +73,16 @@ class EgoWholeBody(PoseModel):
         super().__init__()
         cfg = config or EgoWholeBodyConfig()
         if cfg.front_end not in ("resnet", "fisheye_vit"):
-            raise ValueError(f"front_end: expected 'resnet' or 'fisheye_vit', got {cfg.front_end!r}")
+            raise ValueError(
+                f"front_end: expected 'resnet' or 'fisheye_vit', got {cfg.front_end!r}"
+            )
         self.config = cfg
         J = cfg.num_joints
         if cfg.front_end == "resnet":
             self.trunk = ResNetTrunk(cfg.trunk)
-            self.head = HeatmapDepthHead(self.trunk.out_channels, J, cfg.head_hidden, 1, cfg.depth_init)
+            self.head = HeatmapDepthHead(
+                self.trunk.out_channels, J, cfg.head_hidden, 1, cfg.depth_init
+            )
             self.unproject = Unproject25D(J, cfg.init_beta, cfg.depth_kind)
         else:
             self.vit = FisheyeViT(cfg.vit, J, cfg.depth_init)
@@ -92,7 +96,7 @@ class EgoWholeBody(PoseModel):
         if (cam.width, cam.height) != (images.shape[-1], images.shape[-2]):
             raise ValueError(
                 f"cameras: left camera is {cam.width}x{cam.height} but images are "
-                f"{images.shape[-1]}x{images.shape[-2]} (resize both with FrameDataset(image_size=...))"
+                f"{images.shape[-1]}x{images.shape[-2]} (FrameDataset(image_size=...) resizes both)"
             )
         if self.config.front_end == "resnet":
             H, W = images.shape[-2:]
@@ -112,9 +116,18 @@ class EgoWholeBody(PoseModel):
             d = integrate_depth(depth, probs)
             points, ok = cam.unproject_depth(uv, d, kind=self.config.depth_kind)
             valid = ok & (d > 0)
-        return {"joints_cam": points, "uv": uv, "depth": d, "valid": valid, "heatmaps": heat, "depthmaps": depth}
+        return {
+            "joints_cam": points,
+            "uv": uv,
+            "depth": d,
+            "valid": valid,
+            "heatmaps": heat,
+            "depthmaps": depth,
+        }
 
-    def loss(self, batch: Mapping[str, Any], out: Mapping[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
+    def loss(
+        self, batch: Mapping[str, Any], out: Mapping[str, Tensor]
+    ) -> tuple[Tensor, dict[str, float]]:
         return joints_loss(out["joints_cam"], target_left_cam(batch), self.config.loss)
 
     def predict_camera(self, batch: Mapping[str, Any], out: Mapping[str, Tensor]) -> Tensor:

@@ -102,7 +102,9 @@ def frame_from_left(
         return eye.expand_as(T_world_left), se3.inverse(T_floor_left)
     if frame == "M":
         T_floor_middle = se3.compose(se3.inverse(T_world_floor), T_world_middle)
-        return T_middle_left.to(T_world_left.dtype).expand_as(T_world_left), se3.inverse(T_floor_middle)
+        return T_middle_left.to(T_world_left.dtype).expand_as(T_world_left), se3.inverse(
+            T_floor_middle
+        )
     if frame == "F":
         return T_floor_left, T_floor_left
     raise ValueError(f"frame: expected 'L', 'M' or 'F', got {frame!r}")
@@ -116,7 +118,9 @@ class Refiner(PoseModel):
     ``initial_frame (B, J, 3)`` its input, ``T_frame_L (B, 4, 4)``.
     """
 
-    inputs: ClassVar[frozenset[str]] = frozenset({"initial_cam", "T_world_middle_tracked", "T_middle_cam"})
+    inputs: ClassVar[frozenset[str]] = frozenset(
+        {"initial_cam", "T_world_middle_tracked", "T_middle_cam"}
+    )
 
     def __init__(self, config: RefinerConfig | None = None) -> None:
         super().__init__()
@@ -126,7 +130,9 @@ class Refiner(PoseModel):
         if cfg.loss not in ("mse", "l2"):
             raise ValueError(f"loss: expected 'mse' or 'l2', got {cfg.loss!r}")
         if cfg.num_joints < 1 or any(h < 1 for h in cfg.hidden):
-            raise ValueError(f"num_joints/hidden: expected positive sizes, got {cfg.num_joints}, {cfg.hidden}")
+            raise ValueError(
+                f"num_joints/hidden: expected positive sizes, got {cfg.num_joints}, {cfg.hidden}"
+            )
         self.config = cfg
         n_in = 3 * cfg.num_joints + (12 if cfg.condition else 0)
         layers: list[nn.Module] = []
@@ -148,7 +154,8 @@ class Refiner(PoseModel):
         initial = last_frame(batch["initial_cam"], "initial_cam")  # (B, J, 3)
         if initial.shape[-2:] != (cfg.num_joints, 3):
             raise ValueError(
-                f"initial_cam: expected shape (B, T, {cfg.num_joints}, 3), got {tuple(batch['initial_cam'].shape)}"
+                f"initial_cam: expected shape (B, T, {cfg.num_joints}, 3), "
+                f"got {tuple(batch['initial_cam'].shape)}"
             )
         dtype = self.mlp[0].weight.dtype
         T_wm = last_frame(batch["T_world_middle_tracked"], "T_world_middle_tracked").to(dtype)
@@ -162,8 +169,12 @@ class Refiner(PoseModel):
         y = x + delta if cfg.residual else delta
         return {"joints_frame": y, "initial_frame": x, "T_frame_L": T_frame_L}
 
-    def loss(self, batch: Mapping[str, Any], out: Mapping[str, Tensor]) -> tuple[Tensor, dict[str, float]]:
-        target = se3.transform_points(out["T_frame_L"], target_left_cam(batch).to(out["joints_frame"].dtype))
+    def loss(
+        self, batch: Mapping[str, Any], out: Mapping[str, Tensor]
+    ) -> tuple[Tensor, dict[str, float]]:
+        target = se3.transform_points(
+            out["T_frame_L"], target_left_cam(batch).to(out["joints_frame"].dtype)
+        )
         return joints_loss(out["joints_frame"], target, self.config.loss)
 
     def predict_camera(self, batch: Mapping[str, Any], out: Mapping[str, Tensor]) -> Tensor:

@@ -112,7 +112,7 @@ def tangent_patch_grid(camera: CameraModel, grid: int, patch: int) -> PatchGrid:
     half = torch.where(r_valid, _angle(rays, r_rays), _angle(rays, l_rays))
     half = half.clamp(1e-4, 1.4)  # a tangent plane covers less than 180 degrees
     e1, e2 = _tangent_basis(rays)
-    t = ((torch.arange(patch, dtype=dt, device=dev) + 0.5) / patch * 2.0 - 1.0)  # (P,)
+    t = (torch.arange(patch, dtype=dt, device=dev) + 0.5) / patch * 2.0 - 1.0  # (P,)
     scale = torch.tan(half)[..., None, None, None]  # (..., N, 1, 1, 1)
     ty, tx = torch.meshgrid(t, t, indexing="ij")  # rows = e2 (down), columns = e1 (right)
     pts = (
@@ -123,9 +123,7 @@ def tangent_patch_grid(camera: CameraModel, grid: int, patch: int) -> PatchGrid:
     flat = pts.flatten(-4, -2)
     uv, valid = camera.project(flat)
     shape = pts.shape[:-1]
-    return PatchGrid(
-        uv.reshape(*shape, 2), valid.reshape(shape), centre_uv, rays, c_valid, pts
-    )
+    return PatchGrid(uv.reshape(*shape, 2), valid.reshape(shape), centre_uv, rays, c_valid, pts)
 
 
 def sample_patches(images: Tensor, uv: Tensor, valid: Tensor) -> Tensor:
@@ -140,7 +138,9 @@ def sample_patches(images: Tensor, uv: Tensor, valid: Tensor) -> Tensor:
     if images.ndim != 4:
         raise ValueError(f"images: expected shape (B, C, H, W), got {tuple(images.shape)}")
     if uv.ndim != 5 or uv.shape[-1] != 2 or uv.shape[0] != images.shape[0]:
-        raise ValueError(f"uv: expected shape (B={images.shape[0]}, N, P, P, 2), got {tuple(uv.shape)}")
+        raise ValueError(
+            f"uv: expected shape (B={images.shape[0]}, N, P, P, 2), got {tuple(uv.shape)}"
+        )
     B, C, H, W = images.shape
     _, N, P, Q, _ = uv.shape
     size = uv.new_tensor([W, H])

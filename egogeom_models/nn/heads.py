@@ -44,7 +44,12 @@ class HeatmapDepthHead(nn.Module):
         depth_init: float = 1.0,
     ) -> None:
         super().__init__()
-        for n, v in (("in_channels", in_channels), ("num_joints", num_joints), ("hidden", hidden), ("views", views)):
+        for n, v in (
+            ("in_channels", in_channels),
+            ("num_joints", num_joints),
+            ("hidden", hidden),
+            ("views", views),
+        ):
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{n}: expected a positive integer, got {v!r}")
         self.num_joints, self.views, self.depth_init = num_joints, views, float(depth_init)

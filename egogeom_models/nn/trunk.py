@@ -115,7 +115,9 @@ class ResNetTrunk(nn.Module):
         if cfg.weights is not None:
             self.load_weights(cfg.weights)
 
-    def _make_layer(self, block: type[nn.Module], planes: int, n: int, stride: int) -> nn.Sequential:
+    def _make_layer(
+        self, block: type[nn.Module], planes: int, n: int, stride: int
+    ) -> nn.Sequential:
         expansion = block.expansion  # type: ignore[attr-defined]
         down = None
         if stride != 1 or self._inplanes != planes * expansion:

@@ -1,0 +1,100 @@
+"""egogeom_models.models.egowholebody on a toy FRAME-layout dataset: shapes, left-only, training."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from egogeom.io import FrameDataset, collate
+from egogeom.io.toy import write_toy_dataset
+from egogeom_models.models import EgoWholeBody, EgoWholeBodyConfig
+from egogeom_models.nn import FisheyeViTConfig, TrunkConfig
+from egogeom_models.registry import build_model
+
+SMALL = dict(
+    trunk=TrunkConfig("resnet18", width=16, blocks=(1, 1, 1)),
+    head_hidden=32,
+    vit=FisheyeViTConfig(grid=4, patch=8, dim=32, depth=1, heads=2),
+)
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory):
+    root = tmp_path_factory.mktemp("toy")
+    write_toy_dataset(root, n_frames=4, image_size=(64, 48))
+    ds = FrameDataset(root, images=True, image_size=(64, 64))
+    return collate([ds[i] for i in (0, 3, 5, 10, 12, 15)])  # from 2 sequences x 2 actions
+
+
+@pytest.mark.parametrize("front_end", ["resnet", "fisheye_vit"])
+def test_shapes_and_left_view_only(batch, front_end):
+    torch.manual_seed(0)
+    m = build_model(EgoWholeBodyConfig(front_end=front_end, **SMALL)).eval()
+    assert isinstance(m, EgoWholeBody)
+    B = batch["images"].shape[0]
+    with torch.no_grad():
+        out = m(batch)
+    g = 4
+    assert out["joints_cam"].shape == (B, 15, 3) and out["uv"].shape == (B, 15, 2)
+    assert out["depth"].shape == out["valid"].shape == (B, 15)
+    assert out["heatmaps"].shape == out["depthmaps"].shape == (B, 15, g, g)
+    assert torch.isfinite(out["joints_cam"]).all()
+    torch.testing.assert_close(m.predict_camera(batch, out), out["joints_cam"])
+    # the right image and the right camera are never read
+    other = dict(batch)
+    imgs = batch["images"].clone()
+    imgs[:, :, 1] = 255 - imgs[:, :, 1]
+    other["images"] = imgs
+    other["cameras"] = batch["cameras"].replace(cx=batch["cameras"].cx + torch.tensor([0.0, 5.0]))
+    with torch.no_grad():
+        torch.testing.assert_close(m(other)["joints_cam"], out["joints_cam"])
+        imgs = batch["images"].clone()
+        imgs[:, :, 0] = 255 - imgs[:, :, 0]
+        assert (m({**batch, "images": imgs})["joints_cam"] - out["joints_cam"]).abs().max() > 0
+
+
+@pytest.mark.parametrize("front_end", ["resnet", "fisheye_vit"])
+def test_loss_decreases_without_nan(batch, front_end):
+    torch.manual_seed(0)
+    m = EgoWholeBody(EgoWholeBodyConfig(front_end=front_end, **SMALL))
+    opt = torch.optim.AdamW(m.parameters(), 3e-3)
+    losses = []
+    for _ in range(25):
+        out = m(batch)
+        loss, parts = m.loss(batch, out)
+        opt.zero_grad()
+        loss.backward()
+        assert all(torch.isfinite(p.grad).all() for p in m.parameters() if p.grad is not None)
+        opt.step()
+        losses.append(parts["loss"])
+    assert all(math.isfinite(v) for v in losses)
+    assert losses[-1] < 0.5 * losses[0], losses
+
+
+def test_z_depth_and_errors(batch):
+    m = EgoWholeBody(EgoWholeBodyConfig(depth_kind="z", **SMALL)).eval()
+    with torch.no_grad():
+        out = m(batch)
+    # z depth: the joints' z coordinate is the integrated depth
+    torch.testing.assert_close(out["joints_cam"][..., 2], out["depth"], atol=1e-5, rtol=0)
+    with pytest.raises(KeyError, match="images"):
+        m({"cameras": batch["cameras"]})
+    with pytest.raises(ValueError, match="images"):
+        m(
+            {
+                **batch,
+                "images": batch["images"][:, :, :, :, :40, :40],
+                "cameras": batch["cameras"].resized(40, 40),
+            }
+        )
+    with pytest.raises(ValueError, match="left camera"):
+        m({**batch, "cameras": batch["cameras"].resized(32, 32)})
+    with pytest.raises(ValueError, match="front_end"):
+        EgoWholeBody(EgoWholeBodyConfig(front_end="vit"))  # type: ignore[arg-type]
+
+
+def test_paper_configuration_builds():
+    m = EgoWholeBody(EgoWholeBodyConfig())  # ResNet-50 trunk, 1024 channels into the head
+    assert m.trunk.out_channels == 1024 and m.head.net[0].in_channels == 1024
