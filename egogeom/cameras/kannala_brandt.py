@@ -50,7 +50,8 @@ _ROOT_SAMPLES = 2048
 _ROOT_BISECTIONS = 40
 # Table of the inverse, uniform in w = sqrt(1 - theta_d / d_max), that brackets and seeds Newton.
 _TABLE_SIZE = 1024
-_TABLE_BISECTIONS = 56
+_TABLE_BISECTIONS = 20
+_TABLE_NEWTON = 3
 # Newton steps after the seed (the final differentiable step comes on top).
 _NEWTON_STEPS = {torch.float16: 1, torch.bfloat16: 1, torch.float32: 1, torch.float64: 2}
 
@@ -133,6 +134,10 @@ def kb_inverse_table(
             hi = torch.where(above, mid, hi)
             lo = torch.where(above, lo, mid)
         table = 0.5 * (lo + hi)
+        for _ in range(_TABLE_NEWTON):  # polish inside the (tight) bracket
+            dp = kb_distort_derivative(table, k64)
+            step = (kb_distort(table, k64) - target) / torch.where(dp > 0, dp, 1.0)
+            table = torch.minimum(torch.maximum(table - step, lo), hi)
         table[..., 0] = tmax[..., 0]
         table[..., -1] = 0.0
         return dmax[..., 0].to(k.dtype), table.to(k.dtype)
