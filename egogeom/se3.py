@@ -155,7 +155,10 @@ def _rigid_errors(T: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     ortho = (R.transpose(-1, -2) @ R - eye).abs().amax((-1, -2))
     last = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=T.dtype, device=T.device)
     row = (T[..., 3, :] - last).abs().amax(-1)
-    return ortho, row, torch.linalg.det(R)
+    # det as the triple product r0 . (r1 x r2): torch.linalg.det's LU path costs ~10 ms even for a
+    # few dozen 3x3 matrices on CPU.
+    det = (R[..., 0, :] * torch.linalg.cross(R[..., 1, :], R[..., 2, :], dim=-1)).sum(-1)
+    return ortho, row, det
 
 
 def is_rigid(T: Tensor, atol: float = DEFAULT_RIGID_ATOL) -> Tensor:
