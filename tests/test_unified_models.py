@@ -275,7 +275,8 @@ def test_no_nan_in_values_or_gradients_at_singular_points(model, alpha):
     assert bool(ok[0])
     torch.testing.assert_close(rays[0], torch.tensor([0.0, 0.0, 1.0], dtype=F64))
     loss = (
-        uv.sum()
+        cam.theta_max
+        + uv.sum()
         + rays.sum()
         + cam.unproject_depth(pix, torch.ones(3, dtype=F64), kind="z")[0].sum()
     )

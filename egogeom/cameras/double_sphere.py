@@ -39,7 +39,14 @@ import torch
 from torch import Tensor
 
 from egogeom.cameras.base import CameraModel, register_model
-from egogeom.cameras.ucm import _check_focal_alpha, _safe_norm, _safe_sqrt, _ucm_w, _unit
+from egogeom.cameras.ucm import (
+    _angle_of_cos,
+    _check_focal_alpha,
+    _safe_norm,
+    _safe_sqrt,
+    _ucm_w,
+    _unit,
+)
 
 __all__ = ["DoubleSphere"]
 
@@ -79,7 +86,7 @@ class DoubleSphere(CameraModel):
 
     @property
     def theta_max(self) -> Tensor:
-        return torch.acos((-_ds_w2(self.xi, self.alpha)).clamp(-1.0, 1.0))
+        return _angle_of_cos((-_ds_w2(self.xi, self.alpha)).clamp(-1.0, 1.0))
 
     def _project(self, points: Tensor) -> tuple[Tensor, Tensor]:
         x, y, z = points.unbind(-1)

@@ -59,7 +59,8 @@ class EUCM(CameraModel):
     @property
     def theta_max(self) -> Tensor:
         w = _ucm_w(self.alpha)
-        return torch.atan2(torch.sqrt(1 - w * w), -w * torch.sqrt(self.beta))
+        s2 = 1 - w * w
+        return torch.atan2(_safe_sqrt(s2, s2 > 0), -w * torch.sqrt(self.beta))
 
     def _project(self, points: Tensor) -> tuple[Tensor, Tensor]:
         x, y, z = points.unbind(-1)

@@ -60,6 +60,12 @@ def _ucm_w(alpha: Tensor) -> Tensor:
     return torch.minimum(alpha, 1 - alpha) / torch.maximum(alpha, 1 - alpha)
 
 
+def _angle_of_cos(c: Tensor) -> Tensor:
+    """arccos(c) as atan2(sqrt(1 - c^2), c): finite gradients at c = +-1 (acos' is infinite)."""
+    s2 = 1 - c * c
+    return torch.atan2(_safe_sqrt(s2, s2 > 0), c)
+
+
 def _check_focal_alpha(name: str, fx: Tensor, fy: Tensor, alpha: Tensor) -> None:
     if not bool((fx > 0).all() and (fy > 0).all()):
         raise ValueError(f"{name}: focal lengths fx, fy must be positive")
@@ -89,7 +95,8 @@ class UCM(CameraModel):
 
     @property
     def theta_max(self) -> Tensor:
-        return torch.acos(-_ucm_w(self.alpha))
+        w = _ucm_w(self.alpha)
+        return _angle_of_cos(-w)
 
     def _project(self, points: Tensor) -> tuple[Tensor, Tensor]:
         x, y, z = points.unbind(-1)
