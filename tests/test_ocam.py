@@ -370,3 +370,15 @@ def test_bad_json_and_params_are_named(tmp_path):
         cam.replace(radius=torch.tensor(-1.0, dtype=F64))
     with pytest.raises(ValueError, match="single camera"):
         OCam.stack([cam, cam]).to_json()
+
+
+def test_kernels_trace_without_graph_breaks():
+    """No host syncs or data-dependent Python control flow in the kernels (torch.compile)."""
+    pts = torch.tensor(
+        [[0.1, -0.2, 1.0], [0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, -0.5]], dtype=F64
+    )
+    uv = torch.tensor([[511.3, 509.8], [100.0, 400.0], [9000.0, 0.0]], dtype=F64)
+    proj = torch.compile(CAM._project, backend="eager", fullgraph=True)
+    unproj = torch.compile(CAM._unproject, backend="eager", fullgraph=True)
+    torch.testing.assert_close(proj(pts)[0], CAM.project(pts)[0])
+    torch.testing.assert_close(unproj(uv)[0], CAM.unproject(uv)[0])

@@ -382,3 +382,15 @@ def test_eucm_theta_max_formula_against_brute_force():
         )
         assert float(cam.theta_max) == pytest.approx(t, abs=1e-10)
         assert np.isfinite(t)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_kernels_trace_without_graph_breaks(model):
+    """No host syncs or data-dependent Python control flow in the kernels (torch.compile)."""
+    cam = make(model)
+    pts = torch.tensor([[0.1, -0.2, 1.0], [0.0, 0.0, 0.0], [1.0, 0.0, -0.5]], dtype=F64)
+    uv = torch.tensor([[320.5, 239.0], [100.0, 400.0], [9000.0, 0.0]], dtype=F64)
+    proj = torch.compile(cam._project, backend="eager", fullgraph=True)
+    unproj = torch.compile(cam._unproject, backend="eager", fullgraph=True)
+    torch.testing.assert_close(proj(pts)[0], cam.project(pts)[0])
+    torch.testing.assert_close(unproj(uv)[0], cam.unproject(uv)[0])

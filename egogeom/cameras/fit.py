@@ -92,12 +92,13 @@ def fit(
         raise ValueError(f"fit: n must be an integer >= 16, got {n!r}")
     if max_theta is not None and not (isinstance(max_theta, (int, float)) and max_theta > 0):
         raise ValueError(f"fit: max_theta must be a positive angle in radians, got {max_theta!r}")
-    uv, rays = sample_rays(source, n=n, max_theta=max_theta)
+    src = source.to(dtype=F64, device="cpu")  # the fit runs on the CPU in float64
+    uv, rays = sample_rays(src, n=n, max_theta=max_theta)
     # project is fitted to the source's project, unproject to its unproject: they differ for
     # models whose two directions are separate fits (OCam).
-    uv_project, _ = source.to(F64).project(rays)
+    uv_project, _ = src.project(rays)
     cam, residual = fit_samples(
-        uv, rays, target_model, source=source, width=source.width, height=source.height,
+        uv, rays, target_model, source=src, width=source.width, height=source.height,
         fixed=fixed, max_iter=max_iter, uv_project=uv_project, **init,
     )  # fmt: skip
     return cam.to(dtype=source.dtype, device=source.device), residual
@@ -123,8 +124,8 @@ def sample_rays(
     def grid(
         u0: float, u1: float, v0: float, v1: float, side: int
     ) -> tuple[Tensor, Tensor, Tensor]:
-        u = torch.linspace(u0, u1, side, dtype=F64)
-        v = torch.linspace(v0, v1, side, dtype=F64)
+        u = torch.linspace(u0, u1, side, dtype=F64, device=src.device)
+        v = torch.linspace(v0, v1, side, dtype=F64, device=src.device)
         vv, uu = torch.meshgrid(v, u, indexing="ij")
         uv = torch.stack([uu.reshape(-1), vv.reshape(-1)], -1)
         rays, ok = src.unproject(uv)
@@ -135,13 +136,11 @@ def sample_rays(
     coarse = 65
     uv, _, keep = grid(0.0, w, 0.0, h, coarse)
     if bool(keep.any()):
-        lo, hi = uv[keep].amin(0), uv[keep].amax(0)
-        pad = torch.tensor([w, h], dtype=F64) / (coarse - 1)
-        lo = torch.maximum(lo - pad, torch.zeros(2, dtype=F64))
-        hi = torch.minimum(hi + pad, torch.tensor([w, h], dtype=F64))
-        uv, rays, keep = grid(
-            float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]), max(4, math.ceil(math.sqrt(n)))
-        )
+        lo, hi = uv[keep].amin(0).tolist(), uv[keep].amax(0).tolist()
+        pu, pv = w / (coarse - 1), h / (coarse - 1)
+        lo = [max(lo[0] - pu, 0.0), max(lo[1] - pv, 0.0)]
+        hi = [min(hi[0] + pu, w), min(hi[1] + pv, h)]
+        uv, rays, keep = grid(lo[0], hi[0], lo[1], hi[1], max(4, math.ceil(math.sqrt(n))))
     if int(keep.sum()) < 10:
         raise ValueError(
             f"fit: only {int(keep.sum())} valid samples in the source's image region; "
