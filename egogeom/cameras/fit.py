@@ -38,7 +38,7 @@ from torch import Tensor
 
 from egogeom.cameras.base import CameraModel
 
-__all__ = ["fit", "fit_samples"]
+__all__ = ["fit", "fit_samples", "sample_rays"]
 
 C = TypeVar("C", bound=CameraModel)
 F64 = torch.float64
