@@ -178,7 +178,8 @@ def test_bad_arguments_are_named():
 
 def test_ocam_targets_refit_an_ocam_exactly_and_approximate_kb():
     ocam = OCam.from_json(ocam_calibration(), dtype=F64)
-    fitted, residual = fit(ocam, OCam, n=256, max_iter=30)  # polynomial lengths follow the OCam source
+    # polynomial lengths follow the OCam source
+    fitted, residual = fit(ocam, OCam, n=256, max_iter=30)
     assert residual < 1e-8
     for n in ("xc", "yc", "c", "d", "e"):
         torch.testing.assert_close(getattr(fitted, n), getattr(ocam, n), rtol=1e-7, atol=1e-9)
