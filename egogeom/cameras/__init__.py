@@ -1,17 +1,30 @@
-"""Camera models behind one interface (:class:`CameraModel`), one file per model."""
+"""Camera models behind one interface (:class:`CameraModel`), one file per model.
+
+Models: :class:`KannalaBrandt` (OpenCV fisheye, the FRAME dataset's model; :func:`equidistant`),
+:class:`OCam` (Scaramuzza OCamCalib), :class:`DoubleSphere`, :class:`UCM`, :class:`EUCM`,
+:class:`Pinhole`. :func:`fit` converts any model to another by least squares.
+"""
 
 from egogeom.cameras.base import CameraModel, DepthKind, camera_from_dict, register_model
+from egogeom.cameras.double_sphere import DoubleSphere
+from egogeom.cameras.eucm import EUCM
+from egogeom.cameras.fit import fit
+from egogeom.cameras.kannala_brandt import KannalaBrandt, equidistant
+from egogeom.cameras.ocam import OCam
 from egogeom.cameras.pinhole import Pinhole
+from egogeom.cameras.ucm import UCM
 
-__all__ = ["CameraModel", "DepthKind", "Pinhole", "camera_from_dict", "register_model"]
-from egogeom.cameras.kannala_brandt import KannalaBrandt, equidistant  # noqa: E402
-__all__ += ["KannalaBrandt", "equidistant"]
-from egogeom.cameras.double_sphere import DoubleSphere  # noqa: E402
-from egogeom.cameras.eucm import EUCM  # noqa: E402
-from egogeom.cameras.ocam import OCam  # noqa: E402
-from egogeom.cameras.ucm import UCM  # noqa: E402
-
-__all__ += ["DoubleSphere", "EUCM", "OCam", "UCM"]
-from egogeom.cameras.fit import fit  # noqa: E402
-
-__all__ += ["fit"]
+__all__ = [
+    "CameraModel",
+    "DepthKind",
+    "DoubleSphere",
+    "EUCM",
+    "KannalaBrandt",
+    "OCam",
+    "Pinhole",
+    "UCM",
+    "camera_from_dict",
+    "equidistant",
+    "fit",
+    "register_model",
+]
