@@ -19,6 +19,7 @@ continues where it stopped.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import io
 import json
@@ -31,7 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from egogeom.io import folds_by_actor, split_by_actor
+from egogeom.io import folds_by_actor, list_actions, list_sequences, split_by_actor
 from egogeom.io.reader import DatasetError
 from egogeom.io.writer import atomic_write_bytes
 
@@ -194,22 +195,21 @@ def cross_train_cache(
         model_factory: builds a fresh model per run (default: the registry, from ``cfg.model``).
         final: also train the final model on all training data and cache the test split.
     """
-    import dataclasses
-
+    from egogeom_models.config import to_dict
+    from egogeom_models.distributed import barrier
     from egogeom_models.training.loop import train
 
     name = name or cfg.data.cache_name
     root = Path(cfg.data.root)
+    # Validation actors are training actors here: their cache comes from the fold that holds
+    # them out, so a refiner can validate on them; fold runs themselves do not validate.
+    cfg = dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, val_actors=()))
     if test_sequences is None:
         train_seqs, test_seqs = split_by_actor(root, cfg.data.test_actors)
     else:
         test_seqs = list(test_sequences)
-        from egogeom.io import list_sequences
-
         train_seqs = [s for s in list_sequences(root) if s not in test_seqs]
     folds = folds_by_actor(root, k, train_seqs)
-    from egogeom_models.config import to_dict
-
     body = to_dict(cfg)
     hashed = {key: body[key] for key in ("model", "data", "optim", "seed") if key in body}
     hashed["data"] = {
@@ -268,16 +268,12 @@ def cross_train_cache(
                 device=result.device,
                 progress=cfg.progress,
             )
-        from egogeom_models.distributed import barrier
-
         barrier()
     return report
 
 
 def _pending(data: Any, sequences: Sequence[str], name: str, h: str) -> list[str]:
     """Sequences with at least one action whose cache is missing or from another config."""
-    from egogeom.io import list_actions
-
     root = Path(data.cache_root) if data.cache_root is not None else Path(data.root)
     out = []
     for s in sequences:

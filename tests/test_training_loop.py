@@ -94,18 +94,25 @@ def test_resume_refuses_another_run(root: Path, tmp_path: Path) -> None:
     train(mlp_config(root, tmp_path / "r", max_steps=2))
     with pytest.raises(ValueError, match="another run"):
         train(mlp_config(root, tmp_path / "r", max_steps=4, resume=True, seed=1))
+    with pytest.raises(ValueError, match="other sequences"):
+        train(
+            mlp_config(root, tmp_path / "r", max_steps=4, resume=True),
+            train_sequences=["actor00_seq1"],
+        )
 
 
 def test_egowholebody_tiny_learns_and_resumes_exactly(image_root: Path, tmp_path: Path) -> None:
     base = preset("tiny")
     data = dataclasses.replace(base.data, root=image_root, test_actors=("actor02",))
-    cfg = dataclasses.replace(base, data=data, out=tmp_path / "full", max_steps=5)
-    full = train(cfg)
+    optim = dataclasses.replace(base.optim, epochs=3)
+    cfg = dataclasses.replace(base, data=data, optim=optim, out=tmp_path / "full")
+    full = train(cfg)  # 3 epochs of 8 steps (2 actors x 2 actions x 8 frames, batch 4)
+    losses = [h["loss"] for h in full.history]
+    assert len(losses) == 24 and np.mean(losses[-8:]) < np.mean(losses[:8])
+    # max_steps does not change the schedule: steps 4-5 of a stopped-and-resumed run are the same
     train(dataclasses.replace(cfg, out=tmp_path / "part", max_steps=3))
     rest = train(dataclasses.replace(cfg, out=tmp_path / "part", max_steps=5, resume=True))
-    np.testing.assert_allclose(
-        [h["loss"] for h in rest.history], [h["loss"] for h in full.history[3:]], rtol=1e-6, atol=0
-    )
+    np.testing.assert_allclose([h["loss"] for h in rest.history], losses[3:5], rtol=1e-6, atol=0)
 
 
 def test_checkpoint_is_weights_only_with_config_versions_and_rng(
@@ -223,3 +230,50 @@ def test_validation_metrics_are_logged_per_epoch(root: Path, tmp_path: Path) -> 
     assert [r["epoch"] for r in val] == [1, 2] and all(r["MPJPE"] > 0 for r in val)
     assert res.eval is not None and (tmp_path / "r" / "eval.json").is_file()
     assert not ({"actor01_seq1", "actor02_seq1"} & res.module.seen)  # never trained on
+
+
+KILLED_RUN = """
+import sys
+sys.path.insert(0, sys.argv[1])
+from pathlib import Path
+from test_training_support import mlp_config
+from egogeom_models.training import train
+train(mlp_config(Path(sys.argv[2]), Path(sys.argv[3]), epochs=200, checkpoint_every=5))
+"""
+
+
+def test_killed_run_resumes_exactly(root: Path, tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "killed"
+    script = tmp_path / "run.py"
+    script.write_text(KILLED_RUN)
+    tests_dir = str(Path(__file__).parent)
+    proc = subprocess.Popen([sys.executable, str(script), tests_dir, str(root), str(out)])
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline:  # wait for a few checkpoints, then kill without warning
+            recs = read_jsonl(out / "log.jsonl")
+            if recs and recs[-1].get("global_step", 0) >= 23:
+                break
+            assert proc.poll() is None, "the run ended before it was killed"
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    at = load_checkpoint(out / "checkpoints" / "last.pt")["progress"]["global_step"]
+    assert at >= 20 and at % 5 == 0
+    n = at + 8
+    rest = train(mlp_config(root, out, epochs=200, checkpoint_every=5, resume=True, max_steps=n))
+    full = train(mlp_config(root, tmp_path / "full", epochs=200, max_steps=n))
+    assert [h["global_step"] for h in rest.history] == list(range(at + 1, n + 1))
+    np.testing.assert_allclose(
+        [h["loss"] for h in rest.history], [h["loss"] for h in full.history[at:]], rtol=1e-6, atol=0
+    )
+    steps = [r["global_step"] for r in read_jsonl(out / "log.jsonl") if r["kind"] == "train"]
+    assert steps == list(range(1, n + 1))

@@ -31,6 +31,7 @@ import torch
 from torch import nn
 
 from egogeom.io import split_by_actor
+from egogeom.io.writer import atomic_write_bytes
 from egogeom.metrics import EvaluationResult
 from egogeom_models.data import (
     ResumableSampler,
@@ -236,6 +237,10 @@ def train(
         if _identity(stored) != _identity(config):
             diff = [k for k in _RUN_IDENTITY if stored.get(k) != config.get(k)]
             raise ValueError(f"resume: {last} belongs to another run (differs in {diff})")
+        seen = blob.get("extra", {}).get("train_sequences")
+        if seen is not None and sorted(seen) != sorted(train_sequences):
+            # e.g. a cross-training fold re-run with another k: resuming would leak data
+            raise ValueError(f"resume: {last} was trained on other sequences ({sorted(seen)})")
         prog = restore(blob, module, opt, sched)
         epoch, batch_in_epoch, global_step = (
             int(prog["epoch"]),
@@ -248,7 +253,8 @@ def train(
         logger.path.unlink(missing_ok=True)  # a fresh run starts a fresh log
     if main:
         out.mkdir(parents=True, exist_ok=True)
-        (out / "config.json").write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
+        text = json.dumps(config, indent=2, sort_keys=True) + "\n"
+        atomic_write_bytes(out / "config.json", text.encode())
     barrier()
 
     model = wrap_ddp(module, info, find_unused_parameters=cfg.find_unused_parameters)
@@ -269,6 +275,7 @@ def train(
             scheduler=sched,
             config=config,
             progress={"epoch": e, "batch": b, "global_step": global_step},
+            extra={"train_sequences": sorted(train_sequences)},
         )
 
     from tqdm.auto import tqdm
@@ -282,7 +289,7 @@ def train(
     )
     history: list[dict[str, float]] = []
     window: list[dict[str, float]] = []
-    last_ckpt: Path | None = last if last.is_file() else None
+    last_ckpt: Path | None = last if cfg.resume and last.is_file() else None
     stop = global_step >= total_steps
     module.train()
     while epoch < cfg.optim.epochs and not stop:
