@@ -46,6 +46,7 @@ __all__ = [
     "urdf_path",
     "read_urdf",
     "quat_to_euler_xyz",
+    "two_bone_ik",
     "HeadPose",
     "HumanoidFK",
     "PoseSequence",
@@ -701,6 +702,135 @@ def _hinge_angle(q: Tensor) -> Tensor:
     return 2.0 * torch.atan2(q[..., 3], q[..., 0])
 
 
+def _matrix_to_quat(R: Tensor) -> Tensor:
+    """(..., 3, 3) rotation -> (..., 4) w, x, y, z with w >= 0 (Shepperd: largest pivot)."""
+    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    tr = m00 + m11 + m22
+    # four candidate (unnormalised) quaternions, each well conditioned where its pivot is large
+    cands = torch.stack(
+        [
+            torch.stack(
+                [
+                    1 + tr,
+                    R[..., 2, 1] - R[..., 1, 2],
+                    R[..., 0, 2] - R[..., 2, 0],
+                    R[..., 1, 0] - R[..., 0, 1],
+                ],
+                -1,
+            ),
+            torch.stack(
+                [
+                    R[..., 2, 1] - R[..., 1, 2],
+                    1 + m00 - m11 - m22,
+                    R[..., 0, 1] + R[..., 1, 0],
+                    R[..., 0, 2] + R[..., 2, 0],
+                ],
+                -1,
+            ),
+            torch.stack(
+                [
+                    R[..., 0, 2] - R[..., 2, 0],
+                    R[..., 0, 1] + R[..., 1, 0],
+                    1 - m00 + m11 - m22,
+                    R[..., 1, 2] + R[..., 2, 1],
+                ],
+                -1,
+            ),
+            torch.stack(
+                [
+                    R[..., 1, 0] - R[..., 0, 1],
+                    R[..., 0, 2] + R[..., 2, 0],
+                    R[..., 1, 2] + R[..., 2, 1],
+                    1 - m00 - m11 + m22,
+                ],
+                -1,
+            ),
+        ],
+        -2,
+    )  # (..., 4, 4)
+    pivot = torch.stack([tr, m00, m11, m22], -1).argmax(-1)
+    q = torch.gather(cands, -2, pivot[..., None, None].expand(*pivot.shape, 1, 4))[..., 0, :]
+    q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+    return torch.where(q[..., :1] < 0, -q, q)
+
+
+def _unit(v: Tensor, eps: float = 1e-12) -> Tensor:
+    n = v.norm(dim=-1, keepdim=True)
+    return v / torch.where(n > eps, n, torch.ones_like(n))
+
+
+def two_bone_ik(
+    root: Tensor,
+    axis: Tensor,
+    target: Tensor,
+    upper: float | Tensor,
+    lower: float | Tensor,
+    bend: float | Tensor = -1.0,
+    softness: float = 0.002,
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Analytic two-bone IK in the form :class:`HumanoidFK` uses for a leg (or an arm).
+
+    The upper link sits at ``root``; its bone runs ``upper`` metres along its own -y to a hinge
+    about its own +z (the knee), whose link's bone runs ``lower`` metres along -y to the end
+    (the ankle). Solves for the upper link's world rotation and the hinge angle that put the
+    end on ``target``, keeping the hinge axis (the swivel plane's normal) as close as possible
+    to ``axis``: the new axis is ``axis`` minus its component along root -> target.
+
+    root, axis, target: (..., 3) world (``axis`` need not be unit); upper, lower: bone lengths;
+    bend: sign of the hinge angle, (...) or a float (knees bend negative about +z);
+    softness: the last ``softness`` fraction of the full reach ``upper + lower`` is soft
+    ("soft IK"): a distance d past ``a = (1 - softness) reach`` is solved as
+    ``a + softness reach (1 - exp(-(d - a) / (softness reach)))``, so the knee never snaps
+    straight (where the swivel plane is undefined and the angle has infinite gain) and the end
+    falls short by at most ~0.4 ``softness reach`` while the target is within reach; 0 clamps
+    hard at full extension. Distances under ``|upper - lower|`` are clamped up to it.
+    Returns ``R_world_upper`` (..., 3, 3), the hinge angle (...) and ``reached`` (...) bool:
+    whether the end lands exactly on ``target`` (False in the soft zone or beyond).
+    """
+    dtype = root.dtype
+    L1 = torch.as_tensor(upper, dtype=dtype, device=root.device)
+    L2 = torch.as_tensor(lower, dtype=dtype, device=root.device)
+    bend = torch.as_tensor(bend, dtype=dtype, device=root.device)
+    d = target - root
+    dist = d.norm(dim=-1)
+    lo = (L1 - L2).abs() * 1.001 + 1e-6
+    full = L1 + L2
+    a = (1.0 - softness) * full
+    if softness > 0:
+        over = ((dist - a) / (softness * full)).clamp_min(0.0)
+        D = torch.where(dist > a, a + softness * full * (1.0 - torch.exp(-over)), dist)
+    else:
+        D = dist.clamp(max=full)
+    reached = (dist >= lo) & (dist <= a)
+    D = D.clamp(min=lo)
+    c = ((D * D - L1 * L1 - L2 * L2) / (2 * L1 * L2)).clamp(-1.0, 1.0)
+    theta = torch.where(bend > 0, 1.0, -1.0) * torch.acos(c)
+    # swivel plane: the given axis with its component along the leg removed
+    e1 = _unit(d)
+    n = axis - (axis * e1).sum(-1, keepdim=True) * e1
+    # degenerate (axis along the leg): any normal; cross with whichever world axis is less parallel
+    ex = torch.zeros_like(e1)
+    ex[..., 0] = 1.0
+    ey = torch.zeros_like(e1)
+    ey[..., 1] = 1.0
+    alt = torch.where(
+        (e1[..., :1].abs() < 0.9), torch.cross(e1, ex, dim=-1), torch.cross(e1, ey, dim=-1)
+    )
+    n = _unit(torch.where(n.norm(dim=-1, keepdim=True) > 1e-9, n, alt))
+    e2 = torch.cross(n, e1, dim=-1)
+    E = torch.stack([e1, e2, n], dim=-1)  # columns
+    # the same frame in the upper link: end at (L2 sin t, -L1 - L2 cos t, 0), hinge axis +z
+    f = torch.stack(
+        [L2 * torch.sin(theta), -L1 - L2 * torch.cos(theta), torch.zeros_like(theta)], -1
+    )
+    f1 = _unit(f)  # (its norm is D up to rounding; normalised so R stays a rotation)
+    f3 = torch.zeros_like(f1)
+    f3[..., 2] = 1.0
+    f2 = torch.cross(f3, f1, dim=-1)
+    F = torch.stack([f1, f2, f3], dim=-1)
+    return E @ F.transpose(-1, -2), theta, reached
+
+
 # ----------------------------------------------------------------------------------------------
 # Forward kinematics
 
@@ -848,6 +978,74 @@ class HumanoidFK:
         low = _primitive_lowest(T_world_link, self._prims, up)
         idx = [self._prims["names"].index(n) for n in ("right_ankle", "left_ankle")]
         return low[:, idx]
+
+    def legs_ik(
+        self,
+        motion: PoseSequence,
+        targets: Tensor,
+        foot_rotation: Tensor | None = None,
+        *,
+        T_world_link: Tensor | None = None,
+        softness: float = 0.002,
+        bend: float | Tensor | None = -1.0,
+    ) -> tuple[Tensor, Tensor]:
+        """Two-bone IK of both legs: joint rotations that put each ankle on its target.
+
+        targets: (T, 2, 3) world ankle positions, right then left leg; foot_rotation: optional
+        (T, 2, 3, 3) world rotations wanted for the ankle links (default: kept as they are).
+        Each hip (spherical) and knee (hinge about +z) comes from :func:`two_bone_ik` with the
+        knee's swivel plane kept closest to the current one and the knee angle's sign ``bend``
+        (default -1: knees bend forward; a (T, 2) tensor per frame and leg; None: the sign of
+        the current knee angle, which flips the knee where a clip hyperextends it);
+        each ankle then turns so that its foot gets ``foot_rotation``. Bone lengths are the
+        model's (FK consumes only rotations), root and all other joints are unchanged.
+        Returns ``joint_rot`` (T, 12, 4) and ``reached`` (T, 2) bool (False where the target
+        was in the soft last ``softness`` of the reach or beyond, see :func:`two_bone_ik`: the
+        leg then stretches toward it, short by millimetres within reach).
+        """
+        if T_world_link is None:
+            T_world_link = self.link_transforms(motion)
+        f64 = torch.float64
+        T = T_world_link.to(f64)
+        tg = torch.as_tensor(targets).to(device=T.device, dtype=f64)
+        if tg.shape != (T.shape[0], 2, 3):
+            raise ValueError(f"targets: expected shape ({T.shape[0]}, 2, 3), got {tuple(tg.shape)}")
+        jr = motion.joint_rot.to(device=T.device)
+        out = jr.clone()
+        R_root = T[:, LINK_NAMES.index("root"), :3, :3]
+        reached = []
+        for k, side in enumerate(("right", "left")):
+            hip_l, ank_l = LINK_NAMES.index(f"{side}_hip"), LINK_NAMES.index(f"{side}_ankle")
+            ji = [JOINT_NAMES.index(f"{side}_{j}") for j in ("hip", "knee", "ankle")]
+            L1 = float(np.linalg.norm(self.model.joint(f"{side}_knee").origin))
+            L2 = float(np.linalg.norm(self.model.joint(f"{side}_ankle").origin))
+            if bend is None:
+                sign = torch.where(_hinge_angle(jr[:, ji[1]].to(f64)) > 0, 1.0, -1.0).to(f64)
+            else:
+                sign = torch.as_tensor(bend, dtype=f64, device=T.device)
+                sign = sign[:, k] if sign.ndim == 2 else sign
+            R_hip, theta, ok = two_bone_ik(
+                T[:, hip_l, :3, 3], T[:, hip_l, :3, 2], tg[:, k], L1, L2, sign, softness
+            )
+            R_foot = T[:, ank_l, :3, :3] if foot_rotation is None else foot_rotation[:, k].to(f64)
+            half = 0.5 * theta
+            zero = torch.zeros_like(theta)
+            q_knee = torch.stack([torch.cos(half), zero, zero, torch.sin(half)], -1)
+            R_knee = R_hip @ _quat_to_matrix(q_knee)
+            new = torch.stack(
+                [
+                    _matrix_to_quat(R_root.transpose(-1, -2) @ R_hip),
+                    q_knee,
+                    _matrix_to_quat(R_knee.transpose(-1, -2) @ R_foot),
+                ],
+                dim=1,
+            ).to(jr.dtype)
+            old = jr[:, ji]
+            # stay in the hemisphere of the old quaternions (blending and slerp need it)
+            new = torch.where((new * old).sum(-1, keepdim=True) < 0, -new, new)
+            out[:, ji] = new
+            reached.append(ok)
+        return out, torch.stack(reached, dim=-1)
 
 
 def _primitive_tensors(
