@@ -24,13 +24,33 @@ import numpy as np
 import pytest
 import torch
 
-from egogeom.io import check_dataset, layout, list_actions, list_sequences, read_action, read_sequence_meta
+from egogeom.io import (
+    check_dataset,
+    layout,
+    list_actions,
+    list_sequences,
+    read_action,
+    read_sequence_meta,
+)
 from egogeom.skeleton import FRAME69
 from egogeom.synth import generate as G
 from egogeom.synth.motion import CLIP_NAMES
 
 CFG = {"n_actors": 2, "sessions": 1, "actions": 2, "frames": 16, "resolution": 48}
-CLI_CFG = ["--preset", "tiny", "--actors", "2", "--sessions", "1", "--actions", "2", "--frames", "16", "--resolution", "48"]
+CLI_CFG = [
+    "--preset",
+    "tiny",
+    "--actors",
+    "2",
+    "--sessions",
+    "1",
+    "--actions",
+    "2",
+    "--frames",
+    "16",
+    "--resolution",
+    "48",
+]
 SEED = 7
 REPO = Path(__file__).resolve().parents[1]
 
@@ -60,8 +80,22 @@ def _assert_same_tree(a: Path, b: Path) -> None:
 
 def _run_cli(out: Path, *extra: str, **popen) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    cmd = [sys.executable, "-m", "egogeom.cli", "synth", "--out", str(out), "--seed", str(SEED), "--no-progress", *CLI_CFG, *extra]
-    return subprocess.Popen(cmd, env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, **popen)
+    cmd = [
+        sys.executable,
+        "-m",
+        "egogeom.cli",
+        "synth",
+        "--out",
+        str(out),
+        "--seed",
+        str(SEED),
+        "--no-progress",
+        *CLI_CFG,
+        *extra,
+    ]
+    return subprocess.Popen(
+        cmd, env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, **popen
+    )
 
 
 # ----------------------------------------------------------------------------------------- plan
@@ -143,12 +177,18 @@ def test_layout_files_and_dtypes(dataset):
     assert meta.joint_names == FRAME69.names
     assert (meta.intrinsics["egocam_left"].width, meta.intrinsics["egocam_left"].height) == (48, 48)
     # fingers (not modelled) are never visible; the 15 Mo2Cap2 joints are
-    fingers = [i for i, n in enumerate(FRAME69.names) if any(f in n for f in ("Thumb", "Index", "Middle", "Ring", "Pinky"))]
+    fingers = [
+        i
+        for i, n in enumerate(FRAME69.names)
+        if any(f in n for f in ("Thumb", "Index", "Middle", "Ring", "Pinky"))
+    ]
     assert len(fingers) == 40
     for v in layout.VIEWS:
         assert not a.masks[v][:, fingers].any()
     # tracking differs from ground truth, by SLAM-like amounts (mm to cm), and is rigid
-    gap = np.linalg.norm(a.on_device_poses[layout.MIDDLE][:, :3, 3] - a.poses[layout.MIDDLE][:, :3, 3], axis=-1)
+    gap = np.linalg.norm(
+        a.on_device_poses[layout.MIDDLE][:, :3, 3] - a.poses[layout.MIDDLE][:, :3, 3], axis=-1
+    )
     assert 1e-5 < gap.max() < 0.1
 
 
@@ -162,11 +202,15 @@ def test_projection_matches_opencv(dataset):
             a = read_action(dataset, seq, action)
             for v in layout.VIEWS:
                 T = a.poses[v].astype(np.float64)
-                pc = np.einsum("nji,nkj->nki", T[:, :3, :3], a.joints_3d.astype(np.float64) - T[:, None, :3, 3])
+                pc = np.einsum(
+                    "nji,nkj->nki", T[:, :3, :3], a.joints_3d.astype(np.float64) - T[:, None, :3, 3]
+                )
                 vis = a.masks[v].astype(bool)
                 sel = vis & (pc[..., 2] > 0.05 * np.linalg.norm(pc, axis=-1))
                 intr = meta.intrinsics[v]
-                uv, _ = cv2.fisheye.projectPoints(pc[sel][None], np.zeros(3), np.zeros(3), intr.K, intr.d)
+                uv, _ = cv2.fisheye.projectPoints(
+                    pc[sel][None], np.zeros(3), np.zeros(3), intr.K, intr.d
+                )
                 err = np.linalg.norm(uv[0] - a.joints_2d[v][sel].astype(np.float64), axis=-1)
                 assert err.max(initial=0.0) < 1e-3
                 n_checked += int(sel.sum())
@@ -222,7 +266,9 @@ def test_visible_joints_are_not_occluded(dataset):
                 foreign = hit_body & ~kit.own_links[:, kit.body.face_link]
                 blocked = foreign.any(-1) | (_ray_triangle(c, d, room_tri) < limit[:, None]).any(-1)
                 vis = stored.masks[v][t].astype(bool)
-                assert not (vis & blocked).any(), [FRAME69.names[j] for j in np.flatnonzero(vis & blocked)]
+                assert not (vis & blocked).any(), [
+                    FRAME69.names[j] for j in np.flatnonzero(vis & blocked)
+                ]
                 n_vis += int(vis.sum())
                 n_hidden += int((blocked & kit.filled).sum())
     assert n_vis > 50 and n_hidden > 5  # both outcomes occur: the test can fail
@@ -245,20 +291,28 @@ def test_physically_plausible(dataset):
         # no joint below the floor by more than 1 cm
         assert j[:, filled, 1].min() > -0.01
         arrays = G.action_arrays(preset, SEED, spec, G.action_motion(preset, SEED, spec), kit)
-        np.testing.assert_array_equal(arrays["joints_3d"], a.joints_3d)  # the body below is the stored one
+        np.testing.assert_array_equal(
+            arrays["joints_3d"], a.joints_3d
+        )  # the body below is the stored one
         T_link = arrays["T_world_link"]
-        # stance: a foot whose joints (ankle, toe, toe tip) stand still is on the floor: the
-        # lowest point of its sole (the foot box, exactly) within 2 cm
+        # stance: a foot whose joints (ankle, toe, toe tip) stand still near the floor is on it:
+        # the lowest point of its sole (the foot box, exactly) within 2 cm
         soles = kit.fk.foot_heights(T_link).numpy()  # (T, 2): right, left
         assert soles.min() > -1e-6
         for k, side in enumerate(("Right", "Left")):
             pts = j[:, [FRAME69.index(f"{side}{n}") for n in ("Foot", "ToeBase", "ToeBase_end")]]
             speed = np.linalg.norm(np.diff(pts, axis=0), axis=-1).max(-1) * preset.fps  # (T-1,)
-            stance = np.maximum(speed[:-1], speed[1:]) < 0.15  # frames 1..T-2
+            # frames 1..T-2 where the foot is still and low (a foot held up in a kick or a
+            # flip is still too, at 10+ cm): no foot hovers still a few cm above the floor
+            stance = (np.maximum(speed[:-1], speed[1:]) < 0.15) & (soles[1:-1, k] < 0.06)
             assert (soles[1:-1, k][stance] < 0.02).all(), soles[1:-1, k][stance].max()
             n_stance += int(stance.sum())
         # camera centres never inside the body
-        centres = torch.from_numpy(np.stack([a.poses[c][:, :3, 3] for c in (*layout.VIEWS, layout.MIDDLE)], 1).astype(np.float64))
+        centres = torch.from_numpy(
+            np.stack([a.poses[c][:, :3, 3] for c in (*layout.VIEWS, layout.MIDDLE)], 1).astype(
+                np.float64
+            )
+        )
         assert float(kit.body.signed_distance(centres, T_link).min()) > 0.0
         # bone lengths, per actor
         for child in filled:
@@ -294,7 +348,9 @@ def test_images_show_the_body(dataset):
     # the stored JPEG is that frame (up to sensor noise and JPEG)
     from egogeom.io.reader import decode_jpeg
 
-    jpg = decode_jpeg(layout.frame_path(layout.action_dir(dataset, spec.sequence, spec.name), "egocam_left", 0)).astype(float)
+    jpg = decode_jpeg(
+        layout.frame_path(layout.action_dir(dataset, spec.sequence, spec.name), "egocam_left", 0)
+    ).astype(float)
     clean = res.image.astype(float)
     assert np.abs(jpg - clean)[res.mask].mean() < 8.0
 
@@ -333,14 +389,20 @@ def test_resume_after_sigkill_equals_uninterrupted_run(dataset, tmp_path):
     done: list[str] = []
     while time.monotonic() < deadline and proc.poll() is None:
         seq = out / "actor00_seq1" / "actions"
-        done = [p.name for p in seq.iterdir() if not layout.is_hidden(p.name)] if seq.is_dir() else []
+        done = (
+            [p.name for p in seq.iterdir() if not layout.is_hidden(p.name)] if seq.is_dir() else []
+        )
         if done:
             break
         time.sleep(0.01)
     assert proc.poll() is None, "the run ended before it could be killed"
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=60)
-    finished = sum(len(list_actions(out, s)) for s in list_sequences(out) if layout.actions_dir(out, s).is_dir())
+    finished = sum(
+        len(list_actions(out, s))
+        for s in list_sequences(out)
+        if layout.actions_dir(out, s).is_dir()
+    )
     assert 1 <= finished < 4  # killed mid-run: some actions done, some not
     report = G.generate_dataset(out, "tiny", SEED, progress=False, **CFG)
     assert report.n_skipped == finished and report.n_generated == 4 - finished
@@ -400,7 +462,21 @@ def test_refuses_another_configuration(dataset, tmp_path):
 def test_cli_reports_errors(tmp_path):
     from egogeom.cli import main
 
-    assert main(["synth", "--out", str(tmp_path / "x"), "--preset", "tiny", "--actors", "0", "--no-progress"]) == 2
+    assert (
+        main(
+            [
+                "synth",
+                "--out",
+                str(tmp_path / "x"),
+                "--preset",
+                "tiny",
+                "--actors",
+                "0",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
     with pytest.raises(SystemExit):
         main(["synth", "--out", str(tmp_path / "x"), "--shard", "3/2"])
 

@@ -21,7 +21,9 @@ from egogeom.viz import sample as S  # noqa: E402
 @pytest.fixture(scope="module")
 def toy(tmp_path_factory):
     root = tmp_path_factory.mktemp("viz") / "toy"
-    write_toy_dataset(root, sequences=("actor00_seq1",), actions=("walk",), n_frames=4, image_size=(64, 48))
+    write_toy_dataset(
+        root, sequences=("actor00_seq1",), actions=("walk",), n_frames=4, image_size=(64, 48)
+    )
     return root
 
 
@@ -64,7 +66,9 @@ def test_draw_view_marks_visible_and_occluded_differently():
     assert filled == int(visible.sum())
     assert hollow == 15 - int(visible.sum()) - 2
     # bones: solid between two visible joints, dashed otherwise
-    styles = [line.get_linestyle() for line in ax.get_lines() if line.get_marker() in ("None", "", None)]
+    styles = [
+        line.get_linestyle() for line in ax.get_lines() if line.get_marker() in ("None", "", None)
+    ]
     assert "-" in styles and "--" in styles
     plt.close(fig)
 
@@ -94,7 +98,12 @@ def test_draw_sample_writes_the_figure(toy, tmp_path):
     # views: every visible body joint inside the image gets a filled marker
     for k, v in enumerate(layout.VIEWS):
         uv, vis = a.joints_2d[v][2], a.masks[v][2].astype(bool)
-        body = np.array([not any(f in n for f in ("Thumb", "Index", "Middle", "Ring", "Pinky")) for n in FRAME69.names])
+        body = np.array(
+            [
+                not any(f in n for f in ("Thumb", "Index", "Middle", "Ring", "Pinky"))
+                for n in FRAME69.names
+            ]
+        )
         inside = (uv[:, 0] > -0.5) & (uv[:, 0] < 63.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < 47.5)
         assert _markers(axes[k])[0] == int((vis & body & inside).sum())
     # 3D: four triads (L, R, M, F) of three coloured axes, labelled
@@ -117,7 +126,25 @@ def test_show_cli(toy, tmp_path):
     from egogeom.cli import main
 
     out = tmp_path / "cli.png"
-    assert main(["show", str(toy), "--sequence", "actor00_seq1", "--action", "walk", "--frame", "1", "--out", str(out), "--dpi", "50"]) == 0
+    assert (
+        main(
+            [
+                "show",
+                str(toy),
+                "--sequence",
+                "actor00_seq1",
+                "--action",
+                "walk",
+                "--frame",
+                "1",
+                "--out",
+                str(out),
+                "--dpi",
+                "50",
+            ]
+        )
+        == 0
+    )
     assert out.stat().st_size > 1000
     assert main(["show", str(toy), "--frame", "99", "--out", str(tmp_path / "bad.png")]) == 2
     assert not (tmp_path / "bad.png").exists()

@@ -52,12 +52,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         for p in PRESETS.values()
     )
     parser.add_argument("--out", type=Path, required=True, help="dataset root to write (or resume)")
-    parser.add_argument("--preset", choices=sorted(PRESETS), default="tiny", help=f"dataset size ({sizes})")
-    parser.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
-    parser.add_argument("--resolution", type=int, help="image size in pixels (square), overrides the preset")
-    parser.add_argument("--workers", type=int, default=1, help="processes rendering actions in parallel (default 1)")
     parser.add_argument(
-        "--shard", type=_shard, default=(0, 1), metavar="K/N", help="generate only actions i with i %% N == K"
+        "--preset", choices=sorted(PRESETS), default="tiny", help=f"dataset size ({sizes})"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
+    parser.add_argument(
+        "--resolution", type=int, help="image size in pixels (square), overrides the preset"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=1, help="processes rendering actions in parallel (default 1)"
+    )
+    parser.add_argument(
+        "--shard",
+        type=_shard,
+        default=(0, 1),
+        metavar="K/N",
+        help="generate only actions i with i %% N == K",
     )
     group = parser.add_argument_group("preset overrides")
     group.add_argument("--actors", type=int, help="number of actors")

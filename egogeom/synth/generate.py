@@ -124,11 +124,15 @@ class Preset:
         for name in ("frames", "clips"):
             lo, hi = getattr(self, name)
             if not (isinstance(lo, int) and isinstance(hi, int) and 1 <= lo <= hi):
-                raise ValueError(f"Preset.{name}: expected (min, max) integers with 1 <= min <= max, got {(lo, hi)}")
+                raise ValueError(
+                    f"Preset.{name}: expected (min, max) integers, 1 <= min <= max, got {(lo, hi)}"
+                )
         if self.frames[0] < 2:
             raise ValueError(f"Preset.frames: actions need at least 2 frames, got {self.frames}")
         if self.n_actors > 100:
-            raise ValueError(f"Preset.n_actors: at most 100 (names actor00..actor99), got {self.n_actors}")
+            raise ValueError(
+                f"Preset.n_actors: at most 100 (names actor00..actor99), got {self.n_actors}"
+            )
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"Preset.jpeg_quality: expected 1..100, got {self.jpeg_quality}")
 
@@ -141,13 +145,17 @@ class Preset:
         return self.n_sequences * self.actions
 
     def to_dict(self) -> dict[str, Any]:
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+        return {
+            k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()
+        }
 
 
 #: ``tiny``: CI (360 frames, 64 px, seconds); ``small``: CPU experiments (14 actors x 2 sessions,
 #: ~10k frames, 128 px); ``paper``: FRAME-like (256 px, 20 actors x 3 sessions, ~90k frames).
 PRESETS: dict[str, Preset] = {
-    "tiny": Preset("tiny", n_actors=3, sessions=1, actions=2, frames=(60, 60), resolution=64, clips=(1, 2)),
+    "tiny": Preset(
+        "tiny", n_actors=3, sessions=1, actions=2, frames=(60, 60), resolution=64, clips=(1, 2)
+    ),
     "small": Preset("small", n_actors=14, sessions=2, actions=3, frames=(100, 140), resolution=128),
     "paper": Preset("paper", n_actors=20, sessions=3, actions=5, frames=(200, 400), resolution=256),
 }
@@ -171,7 +179,7 @@ def get_preset(name: str | Preset, **overrides: Any) -> Preset:
 
 
 def seed_sequence(seed: int, *key: int) -> np.random.SeedSequence:
-    """The random stream of ``key`` (tag, actor, session, action, ...) under the dataset ``seed``."""
+    """The random stream of ``key`` (tag, actor, session, action, ...) under dataset ``seed``."""
     if not (isinstance(seed, (int, np.integer)) and seed >= 0):
         raise ValueError(f"seed: expected an integer >= 0, got {seed!r}")
     return np.random.SeedSequence(int(seed), spawn_key=tuple(int(k) for k in key))
@@ -222,7 +230,9 @@ def plan_dataset(preset: Preset, seed: int) -> list[ActionSpec]:
                     order = [CLIP_NAMES[k] for k in rng.permutation(len(CLIP_NAMES))]
                 clips = [order.pop()]
                 n_clips = int(rng.integers(preset.clips[0], preset.clips[1] + 1))
-                clips += [CLIP_NAMES[int(k)] for k in rng.integers(len(CLIP_NAMES), size=n_clips - 1)]
+                clips += [
+                    CLIP_NAMES[int(k)] for k in rng.integers(len(CLIP_NAMES), size=n_clips - 1)
+                ]
                 n = int(rng.integers(preset.frames[0], preset.frames[1] + 1))
                 specs.append(
                     ActionSpec(
@@ -299,7 +309,9 @@ class ActorKit:
 
 
 # joints on the surface of their link (eyes, top of the head, toe tips): a small radius
-_SURFACE_JOINTS = frozenset({"Head_end", "LeftEye", "RightEye", "LeftToeBase_end", "RightToeBase_end"})
+_SURFACE_JOINTS = frozenset(
+    {"Head_end", "LeftEye", "RightEye", "LeftToeBase_end", "RightToeBase_end"}
+)
 
 
 def joint_links(model: Any) -> tuple[list[int], list[int], np.ndarray]:
@@ -314,14 +326,20 @@ def joint_links(model: Any) -> tuple[list[int], list[int], np.ndarray]:
 
     table = joint_table(model)
     parent = {j.child: j.parent for j in model.joints}
-    link_parent = [LINK_NAMES.index(parent[n]) if parent.get(n) in LINK_NAMES else -1 for n in LINK_NAMES]
+    link_parent = [
+        LINK_NAMES.index(parent[n]) if parent.get(n) in LINK_NAMES else -1 for n in LINK_NAMES
+    ]
     radius_of: dict[str, float] = {}
     for p in model.all_primitives:
         r = p.radius if p.kind != "box" else sorted(p.half_extents)[1]
         radius_of[p.link] = max(radius_of.get(p.link, 0.0), r)
     links, radii = [], []
     for name in FRAME69.names:
-        link = table[name][0] if name in table else ("left_wrist" if name.startswith("Left") else "right_wrist")
+        link = (
+            table[name][0]
+            if name in table
+            else ("left_wrist" if name.startswith("Left") else "right_wrist")
+        )
         links.append(LINK_NAMES.index(link))
         radii.append(0.01 if name in _SURFACE_JOINTS else min(radius_of.get(link, 0.03), 0.06))
     return links, link_parent, np.asarray(radii)
@@ -367,9 +385,13 @@ _MAX_ATTEMPTS = 16
 _HEAD_MOTION_ATTEMPTS = 12  # the last draws keep the clip's own neck motion (no added head motion)
 
 
-def camera_clearance(kit: ActorKit, T_world_link: torch.Tensor, poses: dict[str, torch.Tensor]) -> torch.Tensor:
+def camera_clearance(
+    kit: ActorKit, T_world_link: torch.Tensor, poses: dict[str, torch.Tensor]
+) -> torch.Tensor:
     """(T,) least signed distance (m) of the three camera centres (L, R, M) to the posed body."""
-    centres = torch.stack([poses[c][:, :3, 3] for c in ("left", "right", "middle")], dim=1)  # (T, 3, 3)
+    centres = torch.stack(
+        [poses[c][:, :3, 3] for c in ("left", "right", "middle")], dim=1
+    )  # (T, 3, 3)
     return kit.body.signed_distance(centres, T_world_link).min(dim=-1).values
 
 
@@ -398,7 +420,9 @@ def _motion(preset: Preset, seed: int, spec: ActionSpec, kit: ActorKit) -> tuple
             dtype=torch.float64,
         )
         if m.n_frames != spec.n_frames:  # pragma: no cover - make_motion cuts to the length asked
-            raise RuntimeError(f"{spec.sequence}/{spec.name}: motion has {m.n_frames} frames, expected {spec.n_frames}")
+            raise RuntimeError(
+                f"{spec.sequence}/{spec.name}: {m.n_frames} motion frames, expected {spec.n_frames}"
+            )
         T = kit.fk.link_transforms(m)
         poses = kit.rig.poses(kit.fk.head(m, T).T_world_head)
         clearance = float(camera_clearance(kit, T, poses).min())
@@ -410,7 +434,7 @@ def _motion(preset: Preset, seed: int, spec: ActionSpec, kit: ActorKit) -> tuple
     if best[2] > 0.0:
         return best
     raise RuntimeError(
-        f"{spec.sequence}/{spec.name}: in every one of {_MAX_ATTEMPTS} motion draws a camera enters "
+        f"{spec.sequence}/{spec.name}: in all {_MAX_ATTEMPTS} motion draws a camera enters "
         f"the body (best clearance {best[2]:.3f} m)"
     )
 
@@ -474,7 +498,9 @@ def _project(camera: Any, points_cam: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(uv), uv, -1.0)
 
 
-def action_arrays(preset: Preset, seed: int, spec: ActionSpec, motion: Any, kit: ActorKit) -> dict[str, Any]:
+def action_arrays(
+    preset: Preset, seed: int, spec: ActionSpec, motion: Any, kit: ActorKit
+) -> dict[str, Any]:
     """Everything of an action except visibility, as stored (float32) plus float64 work copies.
 
     Returns a dict with ``joints_3d`` (T, 69, 3), ``poses`` / ``on_device_poses`` (cam -> (T, 4,
@@ -487,10 +513,15 @@ def action_arrays(preset: Preset, seed: int, spec: ActionSpec, motion: Any, kit:
     T_link = fk.link_transforms(motion)
     joints, _ = fk.joints(motion, T_link)
     gt = rig.poses(fk.head(motion, T_link).T_world_head)
-    tracked_mid = track_poses(gt["middle"], preset.fps, _rng(seed, _TRACK, spec.actor, spec.session, spec.slot))
+    tracked_mid = track_poses(
+        gt["middle"], preset.fps, _rng(seed, _TRACK, spec.actor, spec.session, spec.slot)
+    )
     extr = {"left": rig.T_device_left, "right": rig.T_device_right}
     poses = {"egocam_middle": gt["middle"], **{f"egocam_{v}": gt["middle"] @ extr[v] for v in extr}}
-    on_device = {"egocam_middle": tracked_mid, **{f"egocam_{v}": tracked_mid @ extr[v] for v in extr}}
+    on_device = {
+        "egocam_middle": tracked_mid,
+        **{f"egocam_{v}": tracked_mid @ extr[v] for v in extr},
+    }
     f32 = lambda t: t.detach().to(torch.float32).cpu().numpy()  # noqa: E731
     out: dict[str, Any] = {
         "joints_3d": f32(joints),
@@ -522,19 +553,30 @@ def _sequence_specs(plan: Sequence[ActionSpec], spec: ActionSpec) -> tuple[Actio
 
 
 def generate_action(
-    root: Path | str, preset: Preset, seed: int, spec: ActionSpec, sequence_specs: Sequence[ActionSpec]
+    root: Path | str,
+    preset: Preset,
+    seed: int,
+    spec: ActionSpec,
+    sequence_specs: Sequence[ActionSpec],
 ) -> int:
     """Renders and writes one action (resuming its staged frames); returns the frames rendered.
 
     ``sequence_specs``: every action of ``spec``'s sequence (the room is built around them all).
     An action whose folder exists is left alone (0 frames).
     """
-    from egogeom.io.writer import ActionWriter
-    from egogeom.synth.visibility import joint_visibility
-
     root = Path(root)
     if layout.action_dir(root, spec.sequence, spec.name).is_dir():
         return 0
+    with _single_thread():  # reproducible torch reductions (FK, projections) in any process
+        return _generate_action(root, preset, seed, spec, sequence_specs)
+
+
+def _generate_action(
+    root: Path, preset: Preset, seed: int, spec: ActionSpec, sequence_specs: Sequence[ActionSpec]
+) -> int:
+    from egogeom.io.writer import ActionWriter
+    from egogeom.synth.visibility import joint_visibility
+
     kit = actor_kit(preset, seed, spec.actor)
     specs = tuple(sorted(sequence_specs, key=lambda s: s.index))
     renderer = _renderer(preset, seed, specs)
@@ -550,37 +592,36 @@ def generate_action(
     joints = torch.from_numpy(arrays["joints_3d"].astype(np.float64))
     poses64 = {v: torch.from_numpy(arrays["poses"][v].astype(np.float64)) for v in layout.VIEWS}
     rendered = 0
-    with _single_thread():
-        for t in range(n):
-            scene = renderer.prepare(kit.body.posed(arrays["T_world_link"][t]), kit.body.face_colour)
-            for v in layout.VIEWS:
-                vis = joint_visibility(
-                    joints[t],
-                    poses64[v][t],
-                    cams[v],
-                    scene.rays,
-                    kit.body.face_link,
-                    kit.own_links,
-                    kit.joint_radius,
-                    kit.rig.max_angle,
-                )
-                masks[v][t] = vis.visible.cpu().numpy() & kit.filled
-            if t < start:  # frame staged by an interrupted run (same seed: same pixels)
-                continue
-            noise = _rng(seed, _NOISE, spec.actor, spec.session, spec.slot, t)
-            images = [
-                renderer.render(
-                    scene,
-                    poses64[v][t],
-                    rays[v],
-                    vignetting=preset.vignetting,
-                    noise_std=preset.noise_std,
-                    rng=noise,
-                ).image
-                for v in layout.VIEWS
-            ]
-            writer.write_frames(t, [images])
-            rendered += 1
+    for t in range(n):
+        scene = renderer.prepare(kit.body.posed(arrays["T_world_link"][t]), kit.body.face_colour)
+        for v in layout.VIEWS:
+            vis = joint_visibility(
+                joints[t],
+                poses64[v][t],
+                cams[v],
+                scene.rays,
+                kit.body.face_link,
+                kit.own_links,
+                kit.joint_radius,
+                kit.rig.max_angle,
+            )
+            masks[v][t] = vis.visible.cpu().numpy() & kit.filled
+        if t < start:  # frame staged by an interrupted run (same seed: same pixels)
+            continue
+        noise = _rng(seed, _NOISE, spec.actor, spec.session, spec.slot, t)
+        images = [
+            renderer.render(
+                scene,
+                poses64[v][t],
+                rays[v],
+                vignetting=preset.vignetting,
+                noise_std=preset.noise_std,
+                rng=noise,
+            ).image
+            for v in layout.VIEWS
+        ]
+        writer.write_frames(t, [images])
+        rendered += 1
     writer.finish(
         joints_3d=arrays["joints_3d"],
         joints_2d=arrays["joints_2d"],
@@ -611,7 +652,9 @@ def _index_tree() -> list[list[Any]]:
     return FRAME69.to_index_tree()
 
 
-def ensure_sequence_meta(root: Path | str, preset: Preset, seed: int, actor: int, session: int) -> None:
+def ensure_sequence_meta(
+    root: Path | str, preset: Preset, seed: int, actor: int, session: int
+) -> None:
     """Writes the sequence's ``meta`` (intrinsics, rig transforms, skeleton) unless present.
 
     An existing ``meta`` (an earlier run, another shard, a concurrent worker) must hold exactly
@@ -639,13 +682,21 @@ def ensure_sequence_meta(root: Path | str, preset: Preset, seed: int, actor: int
         K = cams[v].K.detach().double().numpy()
         d = cams[v].d.detach().double().numpy().reshape(-1)
         size = (cams[v].width, cams[v].height)
-        if not (np.array_equal(intr.K, K) and np.array_equal(intr.d, d) and (intr.width, intr.height) == size):
+        if not (
+            np.array_equal(intr.K, K)
+            and np.array_equal(intr.d, d)
+            and (intr.width, intr.height) == size
+        ):
             raise ValueError(
                 f"{layout.intrinsics_path(root, seq, v)}: differs from this configuration's camera "
                 "(another seed, preset or resolution wrote this folder)"
             )
-        if not np.array_equal(meta.T_middle_cam[v].astype(np.float64), rig_T[v].detach().double().numpy()):
-            raise ValueError(f"{layout.transform_path(root, seq, v)}: differs from this configuration's rig")
+        if not np.array_equal(
+            meta.T_middle_cam[v].astype(np.float64), rig_T[v].detach().double().numpy()
+        ):
+            raise ValueError(
+                f"{layout.transform_path(root, seq, v)}: differs from this configuration's rig"
+            )
     if meta.index_tree != [list(r) for r in tree]:
         raise ValueError(f"{layout.index_tree_path(root, seq)}: differs from the FRAME-69 skeleton")
 
@@ -700,7 +751,9 @@ class GenerationReport:
         return self.frames / self.seconds if self.seconds > 0 else float("nan")
 
 
-def _task(args: tuple[str, Preset, int, ActionSpec, tuple[ActionSpec, ...]]) -> tuple[str, float, int]:
+def _task(
+    args: tuple[str, Preset, int, ActionSpec, tuple[ActionSpec, ...]],
+) -> tuple[str, float, int]:
     root, preset, seed, spec, seq_specs = args
     t0 = time.perf_counter()
     n = generate_action(root, preset, seed, spec, seq_specs)

@@ -82,7 +82,13 @@ def draw_view(
         ax.imshow(image, extent=(-0.5, W - 0.5, H - 0.5, -0.5), interpolation="nearest")
     else:
         W, H = size if size is not None else (int(uv[:, 0].max()) + 1, int(uv[:, 1].max()) + 1)
-    inside = np.isfinite(uv).all(-1) & (uv[:, 0] > -0.5) & (uv[:, 0] < W - 0.5) & (uv[:, 1] > -0.5) & (uv[:, 1] < H - 0.5)
+    inside = (
+        np.isfinite(uv).all(-1)
+        & (uv[:, 0] > -0.5)
+        & (uv[:, 0] < W - 0.5)
+        & (uv[:, 1] > -0.5)
+        & (uv[:, 1] < H - 0.5)
+    )
     inside &= seen | visible
     lw, ms = max(0.8, W / 160), max(2.5, W / 40)
     for j, p in body_bones(names, parents):
@@ -139,10 +145,14 @@ def draw_scene_3d(
     floor plane as a grid, and each ``frames[label] (4, 4)`` ``T_world_frame`` as an axis triad."""
     p = world_to_plot(joints_world)
     for j, q in body_bones(names, parents):
-        ax.plot(p[[j, q], 0], p[[j, q], 1], p[[j, q], 2], color=_SIDE_COLOUR[_side(names[j])], lw=2.0)
+        ax.plot(
+            p[[j, q], 0], p[[j, q], 1], p[[j, q], 2], color=_SIDE_COLOUR[_side(names[j])], lw=2.0
+        )
     body = [j for j in range(len(names)) if not any(f in names[j] for f in _FINGERS)]
     ax.scatter(p[body, 0], p[body, 1], p[body, 2], s=6, color="black", depthshade=False)
-    origins = np.stack([np.asarray(T)[:3, 3] for T in frames.values()]) if frames else np.zeros((0, 3))
+    origins = (
+        np.stack([np.asarray(T)[:3, 3] for T in frames.values()]) if frames else np.zeros((0, 3))
+    )
     pts = np.concatenate([np.asarray(joints_world, dtype=np.float64)[body], origins])
     lo, hi = pts.min(0), pts.max(0)
     centre = 0.5 * (lo + hi)
@@ -151,8 +161,12 @@ def draw_scene_3d(
     g = np.linspace(-half, half, 9)
     for a in g:
         for line in (
-            np.stack([centre[0] + np.full_like(g, a), np.full_like(g, floor_height), centre[2] + g], -1),
-            np.stack([centre[0] + g, np.full_like(g, floor_height), centre[2] + np.full_like(g, a)], -1),
+            np.stack(
+                [centre[0] + np.full_like(g, a), np.full_like(g, floor_height), centre[2] + g], -1
+            ),
+            np.stack(
+                [centre[0] + g, np.full_like(g, floor_height), centre[2] + np.full_like(g, a)], -1
+            ),
         ):
             q = world_to_plot(line)
             ax.plot(q[:, 0], q[:, 1], q[:, 2], color="0.75", lw=0.6)
@@ -229,7 +243,9 @@ def draw_sample(
     meta = reader.meta(sequence)
     arrays = reader.action(sequence, action)
     if not 0 <= frame < arrays.n_frames:
-        raise ValueError(f"frame: expected 0 <= frame < {arrays.n_frames} ({sequence}/{action}), got {frame}")
+        raise ValueError(
+            f"frame: expected 0 <= frame < {arrays.n_frames} ({sequence}/{action}), got {frame}"
+        )
     if meta.joint_names is not None:
         names = meta.joint_names
         parents = list(meta.joint_set().parents)
@@ -256,7 +272,9 @@ def draw_sample(
         )
     poses = arrays.poses
     T_mid = poses.get(layout.MIDDLE)
-    if T_mid is None:  # the GT middle pose is optional in the layout: derive it from the left camera
+    if (
+        T_mid is None
+    ):  # the GT middle pose is optional in the layout: derive it from the left camera
         T_mid = poses[layout.VIEWS[0]] @ np.linalg.inv(meta.T_middle_cam[layout.VIEWS[0]])
     T_mid_f = T_mid[frame].astype(np.float64)
     T_floor = floor_frame(torch.from_numpy(T_mid_f)).numpy()
