@@ -197,7 +197,7 @@ def cross_train_cache(
     """
     from egogeom_models.config import to_dict
     from egogeom_models.distributed import barrier
-    from egogeom_models.training.loop import train
+    from egogeom_models.training.loop import num_threads, train
 
     name = name or cfg.data.cache_name
     root = Path(cfg.data.root)
@@ -257,17 +257,18 @@ def cross_train_cache(
                 "epochs": result.epoch,
                 "global_step": result.global_step,
             }
-            report.written[run] = cache_predictions(
-                result.module,
-                cfg.data,
-                todo,
-                name,
-                meta,
-                cache_root=cache_root,
-                batch_size=cfg.optim.eval_batch_size,
-                device=result.device,
-                progress=cfg.progress,
-            )
+            with num_threads(getattr(cfg, "num_threads", None)):
+                report.written[run] = cache_predictions(
+                    result.module,
+                    cfg.data,
+                    todo,
+                    name,
+                    meta,
+                    cache_root=cache_root,
+                    batch_size=cfg.optim.eval_batch_size,
+                    device=result.device,
+                    progress=cfg.progress,
+                )
         barrier()
     return report
 

@@ -129,6 +129,9 @@ class TrainConfig:
         deterministic: deterministic cuDNN (exact resume on GPU; a little slower).
         folds: k of cross-training caching (``egogeom-models cache``).
         find_unused_parameters: passed to DistributedDataParallel.
+        num_threads: torch intra-op threads during the run (``None``: torch's default). The CPU
+            presets use 1: on a small shared machine (2 cores) one thread per process measured
+            13x faster per step than two (0.07 vs 0.92 s, cpu preset, busy machine).
     """
 
     model: ModelConfig = field(default_factory=EgoWholeBodyConfig)
@@ -146,6 +149,7 @@ class TrainConfig:
     deterministic: bool = True
     folds: int = 3
     find_unused_parameters: bool = False
+    num_threads: int | None = None
 
 
 @dataclass
@@ -186,6 +190,7 @@ def _cpu() -> Experiment:
         out=Path("runs/cpu/backbone"),
         device="cpu",
         folds=3,
+        num_threads=1,
     )
     refiner = TrainConfig(
         model=RefinerConfig(hidden=(512, 512)),
@@ -196,6 +201,7 @@ def _cpu() -> Experiment:
         out=Path("runs/cpu/refiner"),
         device="cpu",
         log_every=50,
+        num_threads=1,
     )
     return Experiment(backbone, refiner)
 
@@ -213,6 +219,7 @@ def _tiny() -> Experiment:
         folds=2,
         log_every=1,
         progress=False,
+        num_threads=1,
     )
     refiner = TrainConfig(
         model=RefinerConfig(hidden=(64, 64)),
@@ -222,6 +229,7 @@ def _tiny() -> Experiment:
         device="cpu",
         log_every=1,
         progress=False,
+        num_threads=1,
     )
     return Experiment(backbone, refiner)
 

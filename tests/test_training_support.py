@@ -83,6 +83,7 @@ def mlp_config(root: Path, out: Path, **kw: Any) -> TrainConfig:
         out=out,
         device="cpu",
         progress=False,
+        num_threads=1,
         log_every=1,
         **kw,
     )

@@ -16,12 +16,13 @@ Run folder: ``config.json``, ``log.jsonl``, ``checkpoints/{last,epoch_NNN}.pt``,
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
 import random
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -56,7 +57,14 @@ from egogeom_models.training.checkpoint import (
 from egogeom_models.training.evaluate import evaluate, to_device
 from egogeom_models.training.logging import JSONLLogger
 
-__all__ = ["TrainResult", "train", "split_sequences", "seed_everything", "build_optimizer"]
+__all__ = [
+    "TrainResult",
+    "train",
+    "split_sequences",
+    "seed_everything",
+    "build_optimizer",
+    "num_threads",
+]
 
 # Fields whose change makes a checkpoint another run's (the rest may change on resume).
 _RUN_IDENTITY = ("model", "data", "seed")
@@ -178,6 +186,29 @@ def train(
             they contain ``images``.
         dist_info: the process group (default: :func:`init_distributed` from the environment).
     """
+    with num_threads(getattr(cfg, "num_threads", None)):
+        return _train(cfg, train_sequences, eval_sequences, model_factory, dist_info)
+
+
+@contextlib.contextmanager
+def num_threads(n: int | None) -> Iterator[None]:
+    """Sets torch's intra-op thread count inside the block (``None``: unchanged)."""
+    before = torch.get_num_threads()
+    if n:
+        torch.set_num_threads(int(n))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def _train(
+    cfg: Any,
+    train_sequences: Sequence[str] | None,
+    eval_sequences: Sequence[str] | None,
+    model_factory: Callable[[], nn.Module] | None,
+    dist_info: DistInfo | None,
+) -> TrainResult:
     t_start = time.time()
     info = dist_info or init_distributed(cfg.device)
     device, main = info.device, info.is_main
