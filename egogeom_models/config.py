@@ -14,13 +14,15 @@ preset     first stage (backbone)                         refiner
 =========  =============================================  ====================================
 paper      ResNet-50 trunk, 256 x 256, AdamW lr 3e-5,     MLP 512-512, AdamW lr 3e-4,
            wd 1e-5, 6 epochs, batch 16                    wd 1e-4, 2 epochs, batch 16
-cpu        ResNet-18 trunk at width 16, 1 block per       the same MLP, lr 1e-3, 30 epochs,
+cpu        ResNet-18 trunk at width 16, 1 block per       the same MLP, lr 1e-3, 10 epochs,
            stage, 96 x 96, lr 1e-3, 4 epochs, batch 16    batch 64 (seconds on 2 cores)
 tiny       width-8 ResNet-18 trunk, 64 x 48, 2 epochs     MLP 64-64, 3 epochs (tests, CI)
 =========  =============================================  ====================================
 
 The ``cpu`` and ``tiny`` learning rates are larger than the paper's: their trunks start from
-random weights (no download), not ImageNet.
+random weights (no download), not ImageNet. The ``cpu`` refiner's 10 epochs were chosen on a
+validation actor (never a test actor) of a 6-actor synthetic set, where longer training
+overfitted the cache of 4 training actors.
 """
 
 from __future__ import annotations
@@ -196,7 +198,7 @@ def _cpu() -> Experiment:
         model=RefinerConfig(hidden=(512, 512)),
         data=dataclasses.replace(data, image_size=None),
         optim=OptimConfig(
-            lr=1e-3, weight_decay=1e-4, epochs=30, batch_size=64, eval_batch_size=512
+            lr=1e-3, weight_decay=1e-4, epochs=10, batch_size=64, eval_batch_size=512
         ),
         out=Path("runs/cpu/refiner"),
         device="cpu",
