@@ -109,3 +109,25 @@ def test_dtype_survives_dict_and_numpy():
     assert camera_from_dict(cam.to_dict()).dtype == torch.float64
     cam_np = Pinhole(fx=np.float64(100.0) * np.ones(2), fy=100.0, cx=1.0, cy=1.0, width=4, height=4)
     assert cam_np.dtype == torch.float64
+
+
+def test_batch_ops_carry_derived_caches_equal_to_recomputed():
+    """Indexing/stacking/unsqueeze/to skip re-validation: their caches must equal fresh ones."""
+    from egogeom.cameras import KannalaBrandt
+
+    k = torch.tensor([[0.01, -0.002, 0.0, 0.0], [0.05, -0.01, 0.001, 0.0]], dtype=torch.float64)
+    cams = KannalaBrandt(fx=80.0, fy=81.0, cx=63.5, cy=62.0, k=k, skew=0.0, width=128, height=128)
+    fresh = KannalaBrandt(fx=80.0, fy=81.0, cx=63.5, cy=62.0, k=k[1], skew=0.0, width=128, height=128)
+    variants = {
+        "index": cams[1],
+        "ellipsis": cams[..., 1],
+        "stack": KannalaBrandt.stack([cams[0], cams[1]], 0)[1],
+        "unsqueeze": cams.unsqueeze(0)[0, 1],
+    }
+    for name, cam in variants.items():
+        for attr in KannalaBrandt.derived:
+            torch.testing.assert_close(getattr(cam, attr), getattr(fresh, attr), msg=name)
+    cast = cams.to(torch.float32)
+    assert cast._table.dtype == torch.float32 and cast.theta_max.dtype == torch.float32
+    with pytest.raises(ValueError, match="dtype"):
+        KannalaBrandt.stack([cams[0], cast[1]])

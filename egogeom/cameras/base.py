@@ -24,7 +24,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, ClassVar, Literal, TypeVar
 
 import numpy as np
@@ -70,6 +70,9 @@ class CameraModel(ABC):
     vector_params: ClassVar[dict[str, int | None]] = {}
     #: Parameter fields that are plain Python metadata (image size), not tensors.
     meta_fields: ClassVar[tuple[str, ...]] = ("width", "height")
+    #: Cached tensors derived from the parameters in ``_validate_params``, mapped to their number
+    #: of trailing (non-batch) dims; batch operations carry them along instead of recomputing.
+    derived: ClassVar[dict[str, int]] = {}
 
     width: int
     height: int
@@ -153,25 +156,38 @@ class CameraModel(ABC):
         """A copy with some fields replaced (parameters are re-validated)."""
         return dataclasses.replace(self, **changes)  # type: ignore[type-var]
 
+    def _rebuilt(self: C, op: Callable[[Tensor, int], Tensor]) -> C:
+        """A copy whose parameter and derived tensors are ``op(tensor, n_trailing_dims)``.
+
+        For batch-only operations (move, cast, index, unsqueeze) of parameters that were already
+        validated: nothing is re-validated and derived caches (e.g. Kannala-Brandt's theta_max and
+        inverse table) follow the same operation instead of being recomputed.
+        """
+        new = object.__new__(type(self))
+        for n in self.meta_fields:
+            object.__setattr__(new, n, getattr(self, n))
+        for n, t in self.params().items():
+            object.__setattr__(new, n, op(t, 1 if n in self.vector_params else 0))
+        for n, k in self.derived.items():
+            object.__setattr__(new, n, op(getattr(self, n), k))
+        return new
+
     def to(self: C, *args: Any, **kwargs: Any) -> C:
         """Moves/casts every parameter, with the arguments of ``Tensor.to``."""
-        return self.replace(**{n: t.to(*args, **kwargs) for n, t in self.params().items()})
+        out = self._rebuilt(lambda t, _: t.to(*args, **kwargs))
+        if not out.dtype.is_floating_point:
+            raise TypeError(f"{type(self).__name__}.to: camera parameters must stay floating, got {out.dtype}")
+        return out
 
     def __getitem__(self: C, index: Any) -> C:
-        """Indexes the camera batch, e.g. ``cams[0]`` or ``cams[:, 1]``."""
+        """Indexes the camera batch, e.g. ``cams[0]``, ``cams[:, 1]`` or ``cams[..., 0]``."""
         if len(self.batch_shape) == 0:
             raise IndexError(f"{type(self).__name__}: cannot index a single (unbatched) camera")
-        # Index the batch dims only: vector parameters keep their trailing dim, so an index
-        # containing Ellipsis must not reach it (hence the explicit trailing slice).
         nb = len(self.batch_shape)
-        out = {}
-        for n, t in self.params().items():
-            if n in self.vector_params:
-                t = t.movedim(-1, 0)
-                out[n] = t[(slice(None),) + (index if isinstance(index, tuple) else (index,))].movedim(0, -1)
-            else:
-                out[n] = t[index]
-        cam = self.replace(**out)
+        lead = index if isinstance(index, tuple) else (index,)
+        # Trailing full slices keep vector parameters' own dims out of reach of the index, even
+        # when it contains an Ellipsis.
+        cam = self._rebuilt(lambda t, k: t[lead + (slice(None),) * k])
         if len(cam.batch_shape) > nb:
             raise IndexError(f"{type(self).__name__}: index {index!r} adds batch dims; use unsqueeze")
         return cam
@@ -182,7 +198,7 @@ class CameraModel(ABC):
         d = dim if dim >= 0 else dim + nb + 1
         if not 0 <= d <= nb:
             raise IndexError(f"unsqueeze: dim {dim} out of range for batch_shape {tuple(self.batch_shape)}")
-        return self.replace(**{n: t.unsqueeze(d) for n, t in self.params().items()})
+        return self._rebuilt(lambda t, _: t.unsqueeze(d))
 
     @classmethod
     def stack(cls: type[C], cameras: Sequence[C], dim: int = 0) -> C:
@@ -199,11 +215,19 @@ class CameraModel(ABC):
                 )
             if c.batch_shape != first.batch_shape:
                 raise ValueError(f"stack: batch shapes differ ({tuple(first.batch_shape)} vs {tuple(c.batch_shape)})")
+            if (c.dtype, c.device) != (first.dtype, first.device):
+                raise ValueError(f"stack: cameras differ in dtype/device ({first.dtype}, {first.device} vs {c.dtype}, {c.device})")
         nb = len(first.batch_shape)
         d = dim if dim >= 0 else dim + nb + 1
         if not 0 <= d <= nb:
             raise IndexError(f"stack: dim {dim} out of range for batch_shape {tuple(first.batch_shape)}")
-        return first.replace(**{n: torch.stack([getattr(c, n) for c in cameras], d) for n in first.param_names()})
+        # Every camera was validated on construction: stack parameters and derived caches as they are.
+        new = object.__new__(type(first))
+        for n in first.meta_fields:
+            object.__setattr__(new, n, getattr(first, n))
+        for n in (*first.param_names(), *first.derived):
+            object.__setattr__(new, n, torch.stack([getattr(c, n) for c in cameras], d))
+        return new
 
     def __repr__(self) -> str:
         shape = tuple(self.batch_shape)

@@ -312,6 +312,7 @@ class KannalaBrandt(CameraModel):
 
     model = "kannala_brandt"
     vector_params = {"k": 4}
+    derived = {"_theta_max": 0, "_d_max": 0, "_table": 1}
 
     def _validate_params(self) -> None:
         name = type(self).__name__
