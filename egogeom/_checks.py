@@ -34,7 +34,9 @@ def as_tensor(
         try:
             out = torch.as_tensor(value, dtype=dtype, device=device)
         except (TypeError, ValueError, RuntimeError) as err:
-            raise TypeError(f"{name}: expected a tensor or numbers, got {type(value).__name__}") from err
+            raise TypeError(
+                f"{name}: expected a tensor or numbers, got {type(value).__name__}"
+            ) from err
     if not out.is_floating_point():
         if out.is_complex():
             raise TypeError(f"{name}: expected a real floating tensor, got {out.dtype}")
@@ -52,7 +54,7 @@ def check_trailing(name: str, tensor: Tensor, trailing: Sequence[int | None]) ->
     pattern = "(..., " + ", ".join("*" if t is None else str(t) for t in trailing) + ")"
     if tensor.ndim < len(trailing):
         raise ValueError(f"{name}: expected shape {pattern}, got {tuple(tensor.shape)}")
-    for want, got in zip(trailing, tensor.shape[tensor.ndim - len(trailing) :]):
+    for want, got in zip(trailing, tensor.shape[tensor.ndim - len(trailing) :], strict=True):
         if want is not None and want != got:
             raise ValueError(f"{name}: expected shape {pattern}, got {tuple(tensor.shape)}")
 

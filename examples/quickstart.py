@@ -40,12 +40,26 @@ def main() -> None:
     err = torch.rad2deg(torch.atan2(cross, (rays * points).sum(-1)))
     print("2. incidence (deg) -> pixel u, round-trip error (deg):")
     for a, u, e, ok in zip(torch.rad2deg(angles), uv[:, 0], err, valid):
-        print(f"   {float(a):6.1f} -> u = {float(u):7.2f}   error {float(e):.1e}   valid={bool(ok)}")
+        print(
+            f"   {float(a):6.1f} -> u = {float(u):7.2f}   error {float(e):.1e}   valid={bool(ok)}"
+        )
 
     # 3. The rig: cameras 4 cm left/right of the middle frame M, pitched 40 degrees down.
-    T_device_left = se3.compose(se3.from_Rt(torch.eye(3, dtype=torch.float64), torch.tensor([-0.04, 0.0, 0.0], dtype=torch.float64)), rot_x(-math.radians(40)))
-    T_device_right = se3.compose(se3.from_Rt(torch.eye(3, dtype=torch.float64), torch.tensor([0.04, 0.0, 0.0], dtype=torch.float64)), rot_x(-math.radians(40)))
-    rig = frames.EgoRig(T_device_left=T_device_left, T_device_right=T_device_right, cameras=(cam, cam))
+    T_device_left = se3.compose(
+        se3.from_Rt(
+            torch.eye(3, dtype=torch.float64), torch.tensor([-0.04, 0.0, 0.0], dtype=torch.float64)
+        ),
+        rot_x(-math.radians(40)),
+    )
+    T_device_right = se3.compose(
+        se3.from_Rt(
+            torch.eye(3, dtype=torch.float64), torch.tensor([0.04, 0.0, 0.0], dtype=torch.float64)
+        ),
+        rot_x(-math.radians(40)),
+    )
+    rig = frames.EgoRig(
+        T_device_left=T_device_left, T_device_right=T_device_right, cameras=(cam, cam)
+    )
     # A level headset 1.6 m above the floor (world y up). M is camera-like: x to the wearer's
     # right, y down, z forward, so a level head has R_world_device = diag(1, -1, -1).
     R_level = torch.diag(torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64))
@@ -56,15 +70,21 @@ def main() -> None:
     # 4. A joint seen by the left camera, expressed in F: its height above the floor is F's y.
     T_world_left, _ = rig.camera_poses(T_world_device)
     joint_left = torch.tensor([[0.1, 0.3, 0.6]], dtype=torch.float64)
-    joint_floor = se3.transform_points(se3.compose(se3.inverse(T_world_floor), T_world_left), joint_left)
-    print(f"4. a joint in L {joint_left.tolist()} is {float(joint_floor[0, 1]):.3f} m above the floor")
+    joint_floor = se3.transform_points(
+        se3.compose(se3.inverse(T_world_floor), T_world_left), joint_left
+    )
+    print(
+        f"4. a joint in L {joint_left.tolist()} is {float(joint_floor[0, 1]):.3f} m above the floor"
+    )
 
     # 5. 2.5D -> 3D: a heatmap peaked where the joint projects, a depth map holding its range.
     uv_joint, _ = cam.project(joint_left)
     h = w = 16
     cells_u = (uv_joint[0, 0] + 0.5) / 16 - 0.5  # pixel -> feature-cell coordinates (stride 16)
     cells_v = (uv_joint[0, 1] + 0.5) / 16 - 0.5
-    yy, xx = torch.meshgrid(torch.arange(h, dtype=torch.float64), torch.arange(w, dtype=torch.float64), indexing="ij")
+    yy, xx = torch.meshgrid(
+        torch.arange(h, dtype=torch.float64), torch.arange(w, dtype=torch.float64), indexing="ij"
+    )
     heatmap = -((xx - cells_u) ** 2 + (yy - cells_v) ** 2) / (2 * 1.0**2)
     depth = torch.full((1, h, w), float(joint_left.norm()), dtype=torch.float64)
     out = unproject_25d(cam, heatmap[None], depth)

@@ -117,7 +117,9 @@ def test_batch_ops_carry_derived_caches_equal_to_recomputed():
 
     k = torch.tensor([[0.01, -0.002, 0.0, 0.0], [0.05, -0.01, 0.001, 0.0]], dtype=torch.float64)
     cams = KannalaBrandt(fx=80.0, fy=81.0, cx=63.5, cy=62.0, k=k, skew=0.0, width=128, height=128)
-    fresh = KannalaBrandt(fx=80.0, fy=81.0, cx=63.5, cy=62.0, k=k[1], skew=0.0, width=128, height=128)
+    fresh = KannalaBrandt(
+        fx=80.0, fy=81.0, cx=63.5, cy=62.0, k=k[1], skew=0.0, width=128, height=128
+    )
     variants = {
         "index": cams[1],
         "ellipsis": cams[..., 1],

@@ -33,7 +33,7 @@ from torch import Tensor
 
 from egogeom._checks import as_tensor, check_floating, check_trailing
 
-__all__ = ["CameraModel", "DepthKind", "register_model", "camera_from_dict"]
+__all__ = ["CameraModel", "FocalIntrinsics", "DepthKind", "register_model", "camera_from_dict"]
 
 DepthKind = Literal["range", "z"]
 C = TypeVar("C", bound="CameraModel")
@@ -83,12 +83,24 @@ class CameraModel(ABC):
         names = self.param_names()
         raw = {n: getattr(self, n) for n in names}
         # The first floating tensor (or float64 numpy array) decides dtype and device for all.
-        ref = next((v for v in raw.values() if isinstance(v, Tensor) and v.is_floating_point()), None)
+        ref = next(
+            (v for v in raw.values() if isinstance(v, Tensor) and v.is_floating_point()), None
+        )
         if ref is None:
-            ref = next((torch.as_tensor(v) for v in raw.values() if isinstance(v, np.ndarray) and v.dtype.kind == "f"), None)
+            ref = next(
+                (
+                    torch.as_tensor(v)
+                    for v in raw.values()
+                    if isinstance(v, np.ndarray) and v.dtype.kind == "f"
+                ),
+                None,
+            )
         dtype = ref.dtype if ref is not None else torch.get_default_dtype()
         device = ref.device if ref is not None else None
-        tensors = {n: as_tensor(f"{type(self).__name__}.{n}", v, dtype=dtype, device=device) for n, v in raw.items()}
+        tensors = {
+            n: as_tensor(f"{type(self).__name__}.{n}", v, dtype=dtype, device=device)
+            for n, v in raw.items()
+        }
         batch_shapes = []
         for n, t in tensors.items():
             if n in self.vector_params:
@@ -104,8 +116,10 @@ class CameraModel(ABC):
         try:
             batch = torch.broadcast_shapes(*batch_shapes)
         except RuntimeError as err:
-            shapes = {n: tuple(s) for n, s in zip(tensors, batch_shapes)}
-            raise ValueError(f"{type(self).__name__}: parameter batch shapes do not broadcast: {shapes}") from err
+            shapes = {n: tuple(s) for n, s in zip(tensors, batch_shapes, strict=True)}
+            raise ValueError(
+                f"{type(self).__name__}: parameter batch shapes do not broadcast: {shapes}"
+            ) from err
         for n, t in tensors.items():
             shape = batch + t.shape[-1:] if n in self.vector_params else batch
             object.__setattr__(self, n, t.expand(shape))
@@ -116,11 +130,13 @@ class CameraModel(ABC):
             if isinstance(value, float) and value.is_integer():
                 value = int(value)
             if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
-                raise ValueError(f"{type(self).__name__}.{n}: expected a positive integer, got {value!r}")
+                raise ValueError(
+                    f"{type(self).__name__}.{n}: expected a positive integer, got {value!r}"
+                )
             object.__setattr__(self, n, value)
         self._validate_params()
 
-    def _validate_params(self) -> None:
+    def _validate_params(self) -> None:  # noqa: B027 (optional hook)
         """Hook for model-specific parameter checks (e.g. positive focal lengths)."""
 
     @classmethod
@@ -176,7 +192,9 @@ class CameraModel(ABC):
         """Moves/casts every parameter, with the arguments of ``Tensor.to``."""
         out = self._rebuilt(lambda t, _: t.to(*args, **kwargs))
         if not out.dtype.is_floating_point:
-            raise TypeError(f"{type(self).__name__}.to: camera parameters must stay floating, got {out.dtype}")
+            raise TypeError(
+                f"{type(self).__name__}.to: camera parameters must stay floating, got {out.dtype}"
+            )
         return out
 
     def __getitem__(self: C, index: Any) -> C:
@@ -189,7 +207,9 @@ class CameraModel(ABC):
         # when it contains an Ellipsis.
         cam = self._rebuilt(lambda t, k: t[lead + (slice(None),) * k])
         if len(cam.batch_shape) > nb:
-            raise IndexError(f"{type(self).__name__}: index {index!r} adds batch dims; use unsqueeze")
+            raise IndexError(
+                f"{type(self).__name__}: index {index!r} adds batch dims; use unsqueeze"
+            )
         return cam
 
     def unsqueeze(self: C, dim: int) -> C:
@@ -197,7 +217,9 @@ class CameraModel(ABC):
         nb = len(self.batch_shape)
         d = dim if dim >= 0 else dim + nb + 1
         if not 0 <= d <= nb:
-            raise IndexError(f"unsqueeze: dim {dim} out of range for batch_shape {tuple(self.batch_shape)}")
+            raise IndexError(
+                f"unsqueeze: dim {dim} out of range for batch_shape {tuple(self.batch_shape)}"
+            )
         return self._rebuilt(lambda t, _: t.unsqueeze(d))
 
     @classmethod
@@ -214,13 +236,19 @@ class CameraModel(ABC):
                     f"stack: image sizes differ ({first.width}x{first.height} vs {c.width}x{c.height})"
                 )
             if c.batch_shape != first.batch_shape:
-                raise ValueError(f"stack: batch shapes differ ({tuple(first.batch_shape)} vs {tuple(c.batch_shape)})")
+                raise ValueError(
+                    f"stack: batch shapes differ ({tuple(first.batch_shape)} vs {tuple(c.batch_shape)})"
+                )
             if (c.dtype, c.device) != (first.dtype, first.device):
-                raise ValueError(f"stack: cameras differ in dtype/device ({first.dtype}, {first.device} vs {c.dtype}, {c.device})")
+                raise ValueError(
+                    f"stack: cameras differ in dtype/device ({first.dtype}, {first.device} vs {c.dtype}, {c.device})"
+                )
         nb = len(first.batch_shape)
         d = dim if dim >= 0 else dim + nb + 1
         if not 0 <= d <= nb:
-            raise IndexError(f"stack: dim {dim} out of range for batch_shape {tuple(first.batch_shape)}")
+            raise IndexError(
+                f"stack: dim {dim} out of range for batch_shape {tuple(first.batch_shape)}"
+            )
         # Every camera was validated on construction: stack parameters and derived caches as they are.
         new = object.__new__(type(first))
         for n in first.meta_fields:
@@ -263,7 +291,9 @@ class CameraModel(ABC):
         check_trailing("uv", uv, (None, 2))
         return self._unproject(uv.to(self.dtype))
 
-    def unproject_depth(self, uv: Tensor, depth: Tensor, kind: DepthKind = "range") -> tuple[Tensor, Tensor]:
+    def unproject_depth(
+        self, uv: Tensor, depth: Tensor, kind: DepthKind = "range"
+    ) -> tuple[Tensor, Tensor]:
         """Back-projects pixels with a depth to 3D points in the camera frame.
 
         Args:
@@ -285,7 +315,11 @@ class CameraModel(ABC):
         n = rays.shape[-2]
         try:
             torch.broadcast_shapes(depth.shape, rays.shape[:-1])
-            ok_shape = depth.ndim == 0 or depth.shape[-1] == n or (depth.shape[-1] == 1 and depth.ndim < rays.ndim)
+            ok_shape = (
+                depth.ndim == 0
+                or depth.shape[-1] == n
+                or (depth.shape[-1] == 1 and depth.ndim < rays.ndim)
+            )
         except RuntimeError:
             ok_shape = False
         if not ok_shape:
@@ -347,7 +381,9 @@ class CameraModel(ABC):
 
     # ------------------------------------------------------------------ intrinsics ops
     @abstractmethod
-    def _affine_pixels(self: C, sx: Tensor, sy: Tensor, ox: Tensor, oy: Tensor, width: int, height: int) -> C:
+    def _affine_pixels(
+        self: C, sx: Tensor, sy: Tensor, ox: Tensor, oy: Tensor, width: int, height: int
+    ) -> C:
         """The camera whose pixels are ``u' = sx u + ox``, ``v' = sy v + oy``, with a new image size."""
 
     def scaled(self: C, sx: float, sy: float | None = None) -> C:
@@ -359,7 +395,9 @@ class CameraModel(ABC):
         sy = sx if sy is None else sy
         _check_positive("scaled: sx", sx)
         _check_positive("scaled: sy", sy)
-        return self._affine(sx, sy, 0.0, 0.0, max(1, round(self.width * sx)), max(1, round(self.height * sy)))
+        return self._affine(
+            sx, sy, 0.0, 0.0, max(1, round(self.width * sx)), max(1, round(self.height * sy))
+        )
 
     def resized(self: C, width: int, height: int) -> C:
         """The camera of the image resized to ``width`` x ``height`` (pixel-area resampling).
@@ -404,7 +442,9 @@ class CameraModel(ABC):
     def from_dict(cls: type[C], data: dict[str, Any], dtype: torch.dtype | None = None) -> C:
         """Inverse of :meth:`to_dict` (dtype: argument, else the dict's ``dtype``, else default)."""
         if data.get("model") != cls.model:
-            raise ValueError(f"{cls.__name__}.from_dict: expected model {cls.model!r}, got {data.get('model')!r}")
+            raise ValueError(
+                f"{cls.__name__}.from_dict: expected model {cls.model!r}, got {data.get('model')!r}"
+            )
         missing = [n for n in (*cls.param_names(), "width", "height") if n not in data]
         if missing:
             raise ValueError(f"{cls.__name__}.from_dict: missing keys {missing}")
@@ -414,7 +454,31 @@ class CameraModel(ABC):
         return cls(width=int(data["width"]), height=int(data["height"]), **kwargs)  # type: ignore[call-arg]
 
 
-_DTYPES = {"float16": torch.float16, "bfloat16": torch.bfloat16, "float32": torch.float32, "float64": torch.float64}
+_DTYPES = {
+    "float16": torch.float16,
+    "bfloat16": torch.bfloat16,
+    "float32": torch.float32,
+    "float64": torch.float64,
+}
+
+
+class FocalIntrinsics:
+    """Mixin for models whose pixels are ``u = fx mx (+ skew my) + cx``, ``v = fy my + cy``.
+
+    An affine pixel map ``u' = sx u + ox`` then acts on the intrinsics alone: fx, cx (and skew)
+    scale by sx, cx shifts by ox; the same for fy, cy along v.
+    """
+
+    def _affine_pixels(self, sx, sy, ox, oy, width, height):  # type: ignore[no-untyped-def]
+        changes = {
+            "fx": self.fx * sx,
+            "fy": self.fy * sy,
+            "cx": self.cx * sx + ox,
+            "cy": self.cy * sy + oy,
+        }  # type: ignore[attr-defined]
+        if "skew" in self.param_names():  # type: ignore[attr-defined]
+            changes["skew"] = self.skew * sx  # type: ignore[attr-defined]
+        return self.replace(width=width, height=height, **changes)  # type: ignore[attr-defined]
 
 
 def _check_positive(name: str, value: float) -> None:

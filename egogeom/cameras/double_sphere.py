@@ -38,13 +38,14 @@ import dataclasses
 import torch
 from torch import Tensor
 
-from egogeom.cameras.base import CameraModel, register_model
+from egogeom.cameras.base import CameraModel, FocalIntrinsics, register_model
 from egogeom.cameras.ucm import (
     _angle_of_cos,
     _check_focal_alpha,
     _safe_norm,
     _safe_sqrt,
     _ucm_w,
+    _unified_mz,
     _unit,
 )
 
@@ -62,7 +63,7 @@ def _ds_w2(xi: Tensor, alpha: Tensor) -> Tensor:
 
 @register_model
 @dataclasses.dataclass(frozen=True, eq=False, repr=False)
-class DoubleSphere(CameraModel):
+class DoubleSphere(FocalIntrinsics, CameraModel):
     """Double Sphere model; ``xi`` in [-1, 1], ``alpha`` in [0, 1]. See the module docstring."""
 
     fx: Tensor
@@ -111,11 +112,7 @@ class DoubleSphere(CameraModel):
         mx = (uv[..., 0] - cx) / fx
         my = (uv[..., 1] - cy) / fy
         r2 = mx * mx + my * my
-        arg = 1 - (2 * alpha - 1) * r2
-        valid = arg > 0
-        s = _safe_sqrt(arg, valid)
-        den = alpha * s + 1 - alpha
-        mz = (1 - alpha * alpha * r2) / torch.where(valid, den, torch.ones_like(den))
+        mz, valid = _unified_mz(alpha, r2)
         q = mz * mz + (1 - xi * xi) * r2
         qok = q > 0
         valid = valid & qok
@@ -125,12 +122,3 @@ class DoubleSphere(CameraModel):
         valid = valid & torch.isfinite(rays).all(-1) & (rays[..., 2] > -_ds_w2(xi, alpha) * rays_n)
         return _unit(rays, valid), valid
 
-    def _affine_pixels(self, sx, sy, ox, oy, width, height):  # type: ignore[no-untyped-def]
-        return self.replace(
-            fx=self.fx * sx,
-            fy=self.fy * sy,
-            cx=self.cx * sx + ox,
-            cy=self.cy * sy + oy,
-            width=width,
-            height=height,
-        )

@@ -27,15 +27,15 @@ import dataclasses
 import torch
 from torch import Tensor
 
-from egogeom.cameras.base import CameraModel, register_model
-from egogeom.cameras.ucm import _check_focal_alpha, _safe_sqrt, _ucm_w, _unit
+from egogeom.cameras.base import CameraModel, FocalIntrinsics, register_model
+from egogeom.cameras.ucm import _check_focal_alpha, _safe_sqrt, _ucm_w, _unified_mz, _unit
 
 __all__ = ["EUCM"]
 
 
 @register_model
 @dataclasses.dataclass(frozen=True, eq=False, repr=False)
-class EUCM(CameraModel):
+class EUCM(FocalIntrinsics, CameraModel):
     """Enhanced unified camera model; ``alpha`` in [0, 1], ``beta`` > 0."""
 
     fx: Tensor
@@ -81,22 +81,8 @@ class EUCM(CameraModel):
         )
         mx = (uv[..., 0] - cx) / fx
         my = (uv[..., 1] - cy) / fy
-        br2 = beta * (mx * mx + my * my)
-        arg = 1 - (2 * alpha - 1) * br2
-        valid = arg > 0
-        s = _safe_sqrt(arg, valid)
-        den = alpha * s + 1 - alpha
-        mz = (1 - alpha * alpha * br2) / torch.where(valid, den, torch.ones_like(den))
+        mz, valid = _unified_mz(alpha, beta * (mx * mx + my * my))
         rays = torch.stack([mx, my, mz], -1)
         valid = valid & torch.isfinite(rays).all(-1)
         return _unit(rays, valid), valid
 
-    def _affine_pixels(self, sx, sy, ox, oy, width, height):  # type: ignore[no-untyped-def]
-        return self.replace(
-            fx=self.fx * sx,
-            fy=self.fy * sy,
-            cx=self.cx * sx + ox,
-            cy=self.cy * sy + oy,
-            width=width,
-            height=height,
-        )

@@ -32,7 +32,7 @@ import torch
 from torch import Tensor
 
 from egogeom._checks import as_tensor, check_finite, check_trailing
-from egogeom.cameras.base import CameraModel, register_model
+from egogeom.cameras.base import CameraModel, FocalIntrinsics, register_model
 
 __all__ = [
     "KannalaBrandt",
@@ -291,7 +291,7 @@ def kb_unproject(
 # ---------------------------------------------------------------------------------- wrapper
 @register_model
 @dataclasses.dataclass(frozen=True, eq=False, repr=False)
-class KannalaBrandt(CameraModel):
+class KannalaBrandt(FocalIntrinsics, CameraModel):
     """Kannala-Brandt / OpenCV fisheye camera, exact past 180 degrees.
 
     Parameters have the camera's batch shape; ``k`` is ``(*batch, 4)`` = (k1, k2, k3, k4) and
@@ -401,16 +401,6 @@ class KannalaBrandt(CameraModel):
             self._table,  # type: ignore[attr-defined]
         )
 
-    def _affine_pixels(self, sx, sy, ox, oy, width, height):  # type: ignore[no-untyped-def]
-        return self.replace(
-            fx=self.fx * sx,
-            fy=self.fy * sy,
-            skew=self.skew * sx,
-            cx=self.cx * sx + ox,
-            cy=self.cy * sy + oy,
-            width=width,
-            height=height,
-        )
 
     # ------------------------------------------------------------------ conversions
     def to_kornia(self) -> Any:

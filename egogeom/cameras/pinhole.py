@@ -8,7 +8,7 @@ import math
 import torch
 from torch import Tensor
 
-from egogeom.cameras.base import CameraModel, register_model
+from egogeom.cameras.base import CameraModel, FocalIntrinsics, register_model
 
 __all__ = ["Pinhole"]
 
@@ -18,7 +18,7 @@ _MIN_Z = 1e-9
 
 @register_model
 @dataclasses.dataclass(frozen=True, eq=False, repr=False)
-class Pinhole(CameraModel):
+class Pinhole(FocalIntrinsics, CameraModel):
     """Ideal perspective camera; valid for points strictly in front (z > 0)."""
 
     fx: Tensor
@@ -38,7 +38,11 @@ class Pinhole(CameraModel):
     def K(self) -> Tensor:
         """``(*batch, 3, 3)`` intrinsic matrix."""
         z, o = torch.zeros_like(self.fx), torch.ones_like(self.fx)
-        rows = [torch.stack([self.fx, z, self.cx], -1), torch.stack([z, self.fy, self.cy], -1), torch.stack([z, z, o], -1)]
+        rows = [
+            torch.stack([self.fx, z, self.cx], -1),
+            torch.stack([z, self.fy, self.cy], -1),
+            torch.stack([z, z, o], -1),
+        ]
         return torch.stack(rows, -2)
 
     @property
@@ -60,6 +64,3 @@ class Pinhole(CameraModel):
         rays = torch.stack([mx, my, torch.ones_like(mx)], -1)
         rays = rays / rays.norm(dim=-1, keepdim=True)
         return rays, torch.isfinite(rays).all(-1)
-
-    def _affine_pixels(self, sx, sy, ox, oy, width, height):  # type: ignore[no-untyped-def]
-        return self.replace(fx=self.fx * sx, fy=self.fy * sy, cx=self.cx * sx + ox, cy=self.cy * sy + oy, width=width, height=height)

@@ -29,7 +29,7 @@ import dataclasses
 import torch
 from torch import Tensor
 
-from egogeom.cameras.base import CameraModel, register_model
+from egogeom.cameras.base import CameraModel, FocalIntrinsics, register_model
 
 __all__ = ["UCM"]
 
@@ -55,6 +55,18 @@ def _unit(v: Tensor, ok: Tensor) -> Tensor:
     return torch.where(good[..., None], out, axis)
 
 
+def _unified_mz(alpha: Tensor, r2: Tensor) -> tuple[Tensor, Tensor]:
+    """The z of the unnormalised ray of the unified family at squared normalized radius ``r2``.
+
+    ``mz = (1 - alpha^2 r2) / (alpha sqrt(1 - (2 alpha - 1) r2) + 1 - alpha)``, valid while the
+    root's argument is positive (UCM; EUCM with ``r2 = beta r^2``; Double Sphere's inner sphere).
+    """
+    arg = 1 - (2 * alpha - 1) * r2
+    valid = arg > 0
+    den = alpha * _safe_sqrt(arg, valid) + 1 - alpha  # >= 1 - alpha > 0, or = s > 0 at alpha = 1
+    return (1 - alpha * alpha * r2) / torch.where(valid, den, torch.ones_like(den)), valid
+
+
 def _ucm_w(alpha: Tensor) -> Tensor:
     """w = alpha/(1-alpha) for alpha <= 1/2, (1-alpha)/alpha above; the denominator is >= 1/2."""
     return torch.minimum(alpha, 1 - alpha) / torch.maximum(alpha, 1 - alpha)
@@ -77,7 +89,7 @@ def _check_focal_alpha(name: str, fx: Tensor, fy: Tensor, alpha: Tensor) -> None
 
 @register_model
 @dataclasses.dataclass(frozen=True, eq=False, repr=False)
-class UCM(CameraModel):
+class UCM(FocalIntrinsics, CameraModel):
     """Unified camera model (alpha form); ``alpha`` in [0, 1]. See the module docstring."""
 
     fx: Tensor
@@ -116,22 +128,8 @@ class UCM(CameraModel):
         )
         mx = (uv[..., 0] - cx) / fx
         my = (uv[..., 1] - cy) / fy
-        r2 = mx * mx + my * my
-        arg = 1 - (2 * alpha - 1) * r2
-        valid = arg > 0
-        s = _safe_sqrt(arg, valid)
-        den = alpha * s + 1 - alpha  # >= 1 - alpha > 0, or = s > 0 at alpha = 1
-        mz = (1 - alpha * alpha * r2) / torch.where(valid, den, torch.ones_like(den))
+        mz, valid = _unified_mz(alpha, mx * mx + my * my)
         rays = torch.stack([mx, my, mz], -1)
         valid = valid & torch.isfinite(rays).all(-1)
         return _unit(rays, valid), valid
 
-    def _affine_pixels(self, sx, sy, ox, oy, width, height):  # type: ignore[no-untyped-def]
-        return self.replace(
-            fx=self.fx * sx,
-            fy=self.fy * sy,
-            cx=self.cx * sx + ox,
-            cy=self.cy * sy + oy,
-            width=width,
-            height=height,
-        )
