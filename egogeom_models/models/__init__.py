@@ -1,6 +1,25 @@
 """Models of ``egogeom_models``; importing this package registers them (see ``registry``)."""
 
 from egogeom_models.models.egowholebody import EgoWholeBody, EgoWholeBodyConfig
+from egogeom_models.models.frame_backbone import FrameBackbone, FrameBackboneConfig
+from egogeom_models.models.fusion import Fusion, FusionConfig
 from egogeom_models.models.refiner import Refiner, RefinerConfig, frame_from_left
+from egogeom_models.models.stf import STF, STFConfig
+from egogeom_models.models.streaming import FRAME, FrameConfig, StreamingFRAME
 
-__all__ = ["EgoWholeBody", "EgoWholeBodyConfig", "Refiner", "RefinerConfig", "frame_from_left"]
+__all__ = [
+    "EgoWholeBody",
+    "EgoWholeBodyConfig",
+    "Refiner",
+    "RefinerConfig",
+    "frame_from_left",
+    "FrameBackbone",
+    "FrameBackboneConfig",
+    "Fusion",
+    "FusionConfig",
+    "STF",
+    "STFConfig",
+    "FRAME",
+    "FrameConfig",
+    "StreamingFRAME",
+]
