@@ -1,4 +1,4 @@
-"""FRAME stereo backbone: shapes (SH / independent heads, LSA on/off), per-view cameras, training."""
+"""FRAME stereo backbone: shapes (SH or per-view heads, LSA on/off), per-view cameras, training."""
 
 from __future__ import annotations
 
