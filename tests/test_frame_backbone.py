@@ -43,6 +43,7 @@ def test_shapes_and_unprojection(batch, shared_head, lsa):
     assert out["depth"].shape == out["valid"].shape == (B, 2, 15)
     assert torch.isfinite(out["joints_cam"]).all()
     torch.testing.assert_close(m.predict_camera(batch, out), out["joints_cam"][:, 0])
+    assert m.predict_views(batch, out) is out["joints_cam"]
     # each view goes through its own camera (an independent per-view unprojection)
     for v in range(2):
         ref = unproject_25d(

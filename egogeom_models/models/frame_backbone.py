@@ -179,3 +179,8 @@ class FrameBackbone(PoseModel):
 
     def predict_camera(self, batch: Mapping[str, Any], out: Mapping[str, Tensor]) -> Tensor:
         return out["joints_cam"][:, LEFT]
+
+    def predict_views(self, batch: Mapping[str, Any], out: Mapping[str, Tensor]) -> Tensor:
+        """``(B, V, J, 3)`` both views' joints, each in its camera frame (what a stereo cache
+        stores for ``fusion``/``stf``)."""
+        return out["joints_cam"]
