@@ -39,7 +39,7 @@ def main() -> None:
     cross = torch.linalg.cross(rays, points, dim=-1).norm(dim=-1)
     err = torch.rad2deg(torch.atan2(cross, (rays * points).sum(-1)))
     print("2. incidence (deg) -> pixel u, round-trip error (deg):")
-    for a, u, e, ok in zip(torch.rad2deg(angles), uv[:, 0], err, valid):
+    for a, u, e, ok in zip(torch.rad2deg(angles), uv[:, 0], err, valid, strict=True):
         print(
             f"   {float(a):6.1f} -> u = {float(u):7.2f}   error {float(e):.1e}   valid={bool(ok)}"
         )
