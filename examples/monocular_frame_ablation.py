@@ -70,7 +70,7 @@ COLUMNS = (
     ("MPJPE", "mm"),
     ("PA-MPJPE", "mm"),
     ("3D-PCK", "%"),
-    ("Jitter", "m/s³"),
+    ("Jitter", "mm"),
     ("NPP", "%"),
     ("MPE", "mm"),
     ("FS", "cm/s"),
