@@ -12,6 +12,11 @@ Layout (the reference one, or the same tree under a separate cache root)::
                                                                        float32, frames (n,) int64
     <root>/<sequence>/actions/<action>/cache/<name>/meta.json          fold, trained_on, hash, ...
 
+``V`` is 2 for a stereo backbone (``predict_views``: each view in its own camera frame) and 1
+otherwise (the left camera). A sidecar with ``"in_sample": true`` marks a cache written on
+purpose from the producing model's own training sequences (the no-cross-training rows of the
+ablations); :class:`~egogeom_models.data.CachedPredictions` refuses any other such leak.
+
 Both files are written atomically; an action whose ``meta.json`` matches the run's config hash
 is not recomputed, and fold trainings resume from their checkpoints, so a killed caching run
 continues where it stopped.
@@ -121,11 +126,13 @@ def cache_predictions(
 ) -> list[tuple[str, str]]:
     """Predicts every window of ``sequences`` with ``model`` and writes one cache per action.
 
-    Rows are the windows' last frames (all frames when ``data.window == 1``, stride 1).
-    Returns the ``(sequence, action)`` pairs written.
+    Rows are the windows' last frames (all frames when ``data.window == 1``, stride 1). A model
+    with ``predict_views(batch, out) -> (B, V, J, 3)`` (the stereo backbone) caches every view in
+    its own camera frame, ``(n, V, J, 3)``; any other model its ``predict_camera``, ``(n, 1, J,
+    3)``. Returns the ``(sequence, action)`` pairs written.
     """
     from egogeom_models.data import ResumableSampler, build_dataset, make_loader, model_needs
-    from egogeom_models.training.evaluate import predict_batches
+    from egogeom_models.training.evaluate import to_device
 
     if not sequences:
         return []
@@ -135,21 +142,33 @@ def cache_predictions(
     ds = build_dataset(data, sequences, **needs)
     sampler = ResumableSampler(len(ds), shuffle=False)
     loader = make_loader(ds, sampler, batch_size, num_workers=data.num_workers)
+    from tqdm.auto import tqdm
+
+    views = getattr(model, "predict_views", None)
     rows: dict[tuple[str, str], tuple[list[np.ndarray], list[np.ndarray]]] = {}
-    for batch, pred in predict_batches(
-        model, loader, device, progress=progress, desc=f"cache {name}"
-    ):
-        p = pred.detach().to("cpu", torch.float32).numpy()
-        last = batch["frames"][:, -1].numpy()
-        for b, (s, a) in enumerate(zip(batch["sequence"], batch["action"], strict=True)):
-            js, fs = rows.setdefault((s, a), ([], []))
-            js.append(p[b][None])
-            fs.append(last[b : b + 1])
+    was = model.training
+    model.eval()
+    try:
+        for batch in tqdm(loader, desc=f"cache {name}", disable=not progress, leave=False):
+            batch = to_device(batch, device)
+            out = model(batch)
+            # (B, V, J, 3) every view in its camera frame, or (B, 1, J, 3) the left one
+            pred = views(batch, out) if views is not None else model.predict_camera(batch, out)
+            p = pred.detach().to("cpu", torch.float32).numpy()
+            if views is None:
+                p = p[:, None]
+            last = batch["frames"][:, -1].numpy()
+            for b, (s, a) in enumerate(zip(batch["sequence"], batch["action"], strict=True)):
+                js, fs = rows.setdefault((s, a), ([], []))
+                js.append(p[b])
+                fs.append(last[b : b + 1])
+    finally:
+        model.train(was)
     root = Path(cache_root) if cache_root is not None else Path(data.root)
     for (s, a), (js, fs) in rows.items():
         write_cache(
             cache_dir(root, s, a, name),
-            np.stack(js, 0),  # (n, 1, J, 3): the left view
+            np.stack(js, 0),  # (n, V, J, 3), view 0 left
             np.concatenate(fs),
             {**meta, "sequence": s, "action": a, "written": time.strftime("%Y-%m-%dT%H:%M:%S")},
         )

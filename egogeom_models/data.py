@@ -3,10 +3,12 @@ predictions for refiners, resumable (distributed) samplers and worker seeding.
 
 * :func:`build_dataset` — a :class:`egogeom.io.FrameDataset` configured by a
   :class:`~egogeom_models.config.DataConfig`, wrapped in :class:`CachedPredictions` when the model
-  reads ``initial_cam``.
+  reads ``initial_cam`` or ``initial_views``.
 * :class:`CachedPredictions` — adds ``initial_cam`` (T, J, 3), the cached left-camera prediction
-  of a first-stage model (see :mod:`egogeom_models.caching`), to every item, and refuses an item
-  whose sequence the producing model was trained on (no leak from training into the cache).
+  of a first-stage model (see :mod:`egogeom_models.caching`), and ``initial_views`` (T, V, J, 3),
+  every cached view in its own camera frame (V = 2 for a stereo backbone, 1 for a monocular one),
+  to every item, and refuses an item whose sequence the producing model was trained on (no leak
+  from training into the cache) unless the cache declares itself in-sample.
 * :class:`ResumableSampler` — the shuffled (and, under DDP, sharded) order of an epoch is a pure
   function of ``(seed, epoch)``, and an epoch can start at any batch: exact resume mid-epoch.
 """
@@ -42,8 +44,14 @@ def jointset_name(joints: str) -> str:
 
 
 class CachedPredictions(Dataset):
-    """A :class:`FrameDataset` whose items also carry ``initial_cam`` (T, J, 3), the cached
-    left-camera predictions of a first-stage model for the item's frames.
+    """A :class:`FrameDataset` whose items also carry the cached predictions of a first-stage
+    model for the item's frames: ``initial_views`` (T, V, J, 3), every cached view in its own
+    camera frame (view 0: left), and ``initial_cam`` (T, J, 3), the left view alone.
+
+    The leak guard refuses an item whose sequence is in the cache sidecar's ``trained_on``. A
+    cache written deliberately from a model's own training sequences (the ablation's rows
+    "without cross-training") says so with ``"in_sample": true`` in its sidecar; only such a
+    cache passes the guard for those sequences, so an accidental leak still fails loudly.
 
     Args:
         frames: the underlying dataset (any window; its joint selection must match the cache's).
@@ -51,7 +59,7 @@ class CachedPredictions(Dataset):
         cache_root: a separate cache root mirroring the dataset layout; ``None``: the dataset
             folder itself (the reference layout).
         check_leak: refuse items whose sequence is among the producing model's training
-            sequences (the sidecar's ``trained_on``).
+            sequences (the sidecar's ``trained_on``), unless the sidecar says ``in_sample``.
     """
 
     def __init__(
@@ -98,7 +106,8 @@ class CachedPredictions(Dataset):
             lookup = np.full(n, -1, dtype=np.int64)
             ok = (frames >= 0) & (frames < n)
             lookup[frames[ok]] = np.nonzero(ok)[0]
-            hit = (torch.from_numpy(joints[:, 0]).to(self.frames.dtype), lookup, meta)
+            # (n, V, J, 3): every cached view (a monocular cache has V = 1)
+            hit = (torch.from_numpy(joints).to(self.frames.dtype), lookup, meta)
             self._loaded[key] = hit
         return hit
 
@@ -106,7 +115,8 @@ class CachedPredictions(Dataset):
         item = self.frames[index]
         seq, act = item["sequence"], item["action"]
         joints, lookup, meta = self._load(seq, act)
-        if self.check_leak and seq in meta.get("trained_on", ()):
+        in_sample = meta.get("in_sample") is True
+        if self.check_leak and not in_sample and seq in meta.get("trained_on", ()):
             raise DatasetError(
                 self._dirs[(seq, act)],
                 f"cached predictions {self.name!r} for {seq} come from a model trained on {seq}",
@@ -118,14 +128,15 @@ class CachedPredictions(Dataset):
                 f"frames {item['frames'][torch.from_numpy(rows < 0)].tolist()} of {seq}/{act} "
                 "have no cached prediction",
             )
-        init = joints.index_select(0, torch.from_numpy(rows))
+        init = joints.index_select(0, torch.from_numpy(rows))  # (T, V, J, 3)
         J = item["joints_world"].shape[-2]
-        if init.shape[-2] != J:
+        if init.ndim != 4 or init.shape[-2] != J:
             raise DatasetError(
                 self._dirs[(seq, act)],
                 f"cached predictions have {init.shape[-2]} joints, the dataset selects {J}",
             )
-        item["initial_cam"] = init
+        item["initial_views"] = init
+        item["initial_cam"] = init[:, 0]
         return item
 
 
@@ -134,7 +145,7 @@ def model_needs(model: Any) -> dict[str, bool]:
     inputs = getattr(model, "inputs", frozenset())
     return {
         "images": "images" in inputs,
-        "cached": "initial_cam" in inputs,
+        "cached": "initial_cam" in inputs or "initial_views" in inputs,
         "cameras": "cameras" in inputs,
     }
 
@@ -153,7 +164,7 @@ def build_dataset(
         data: the data config (root, window, views, image size, cache name/root, ...).
         sequences: sequences to use (``None``: all).
         images: decode images (first-stage models); refiners do not need them.
-        cached: add ``initial_cam`` from the cross-training cache ``data.cache_name``.
+        cached: add ``initial_cam``/``initial_views`` from the cache ``data.cache_name``.
         cameras: add the camera batch (models that do not read ``cameras`` skip its cost).
     """
     views = tuple(data.views)
