@@ -1,0 +1,408 @@
+"""The stereo ablation of the FRAME paper (Tab. "ablations"), end to end.
+
+Every row of :data:`egogeom_models.models.fusion.ABLATION_ROWS` ("w/o stereo" ... "Ours (STF)")
+on the same data and protocol as ``examples/monocular_frame_ablation.py``:
+
+::
+
+    python examples/ablation_table.py --preset cpu --out outputs/ablation-stereo-cpu
+
+Stages (each timed):
+
+1. data: the monocular example's synthetic dataset (same generator preset and overrides, same
+   default folder ``data/ablation-<preset>``: generated once, reused by both examples);
+2. split: the last two actors are the test actors, fixed by name; nothing is tuned on them;
+3. first stages, one per backbone the rows need, each trained once (seed 0) on every training
+   actor: the monocular EgoWholeBody-style model ("w/o stereo"), the stereo backbone with
+   independent heads and a fixed soft-argmax temperature, with the shared head (SH), and with SH
+   and the learnable temperature (LSA). The rows with cross-training (CT) read the k-fold cache
+   of their backbone (every training prediction from a model that never saw its sequence); the
+   rows without CT read the final backbone's predictions of its own training sequences (an
+   ``in_sample`` cache, declared in its sidecar so that the leak guard lets it through). The
+   test actors always get the final backbone's predictions;
+4. second stages on the cached predictions, over ``--seeds`` seeds: the fusion variants (the
+   parameter-free ``avg`` rows are evaluated once) and the STF. All rows use the STF's windows
+   (T steps at 15 Hz), so every row trains and is scored on exactly the same frames (the last
+   frame of each window);
+5. evaluation on the test actors with :class:`egogeom.metrics.Evaluator`.
+
+Outputs in ``--out``: ``results.md`` (the table beside the paper's MPJPE), ``results.json``
+(keyed by row name: per-seed values, mean, std, config, timings), the run folders under
+``runs/`` and the caches under ``cache/``. Rerunning the same command resumes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib.util
+import json
+import os
+import platform
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from egogeom.io import actor_of, list_actions, list_sequences, split_by_actor
+from egogeom.metrics import EvaluationResult
+from egogeom_models.caching import cache_dir, cache_predictions, config_hash, cross_train_cache
+from egogeom_models.config import TrainConfig, experiment, stereo_experiment, to_dict
+from egogeom_models.data import (
+    ResumableSampler,
+    build_dataset,
+    jointset_name,
+    make_loader,
+    model_needs,
+)
+from egogeom_models.models import Fusion
+from egogeom_models.models.fusion import ABLATION_ROWS, AblationRow
+from egogeom_models.training import evaluate, train
+from egogeom_models.training.evaluate import load_model
+from egogeom_models.training.loop import num_threads
+
+
+def _load_monocular() -> Any:
+    """The monocular example as a module: its data presets, generator call and table helpers
+    are reused so that both ablations run on the same data with the same statistics."""
+    path = Path(__file__).resolve().with_name("monocular_frame_ablation.py")
+    spec = importlib.util.spec_from_file_location("monocular_frame_ablation", path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault(spec.name, mod)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+MONO = _load_monocular()
+PRESETS = MONO.PRESETS
+COLUMNS = MONO.COLUMNS
+
+
+def row_name(row: AblationRow) -> str:
+    """Unique key of a row (the paper repeats a label in two frames): ``"<label> [<frame>]"``."""
+    return f"{row.label} [{row.frame}]"
+
+
+def backbone_key(row: AblationRow) -> str:
+    """Run/cache name of the first stage a row reads."""
+    if row.backbone is None:
+        return "egowholebody"
+    sh, lsa = row.backbone.get("shared_head", True), row.backbone.get("lsa", True)
+    return "stereo" + ("_sh" if sh else "_indep") + ("_lsa" if lsa else "")
+
+
+def _log(msg: str) -> None:
+    print(msg, flush=True)
+
+
+# ------------------------------------------------------------------------------------ stages
+def backbone_configs(name: str, data_root: Path, out: Path, test: tuple[str, ...]) -> dict:
+    """The first-stage :class:`TrainConfig` of every backbone key the rows use."""
+    mono, stereo = experiment(name).backbone, stereo_experiment(name).backbone
+    progress = name != "tiny"
+    cfgs: dict[str, TrainConfig] = {}
+    for row in ABLATION_ROWS:
+        key = backbone_key(row)
+        base = mono if row.backbone is None else stereo
+        model = base.model
+        if row.backbone is not None:
+            model = dataclasses.replace(model, **row.backbone)
+        data = dataclasses.replace(
+            base.data, root=data_root, test_actors=test, cache_root=out / "cache", cache_name=key
+        )
+        cfgs[key] = dataclasses.replace(
+            base, model=model, data=data, out=out / "runs" / "backbones" / key, progress=progress
+        )
+    return cfgs
+
+
+def _hash(cfg: TrainConfig, **extra: Any) -> str:
+    body = to_dict(cfg)
+    hashed = {k: body[k] for k in ("model", "data", "optim", "seed")}
+    hashed["data"] = {
+        k: v for k, v in hashed["data"].items() if k not in ("cache_root", "num_workers")
+    }
+    return config_hash({**hashed, **extra})
+
+
+def _cached(cfg: TrainConfig, seqs: Sequence[str], name: str, h: str) -> bool:
+    root = Path(cfg.data.cache_root)
+    for s in seqs:
+        for a in list_actions(cfg.data.root, s):
+            try:
+                meta = json.loads((cache_dir(root, s, a, name) / "meta.json").read_text())
+            except (OSError, ValueError):
+                return False
+            if meta.get("config_hash") != h:
+                return False
+    return True
+
+
+def in_sample_cache(
+    cfg: TrainConfig, train_seqs: Sequence[str], test_seqs: Sequence[str]
+) -> tuple[str, float]:
+    """The no-CT cache ``<key>-insample``: the final backbone (trained on every training actor)
+    predicts its own training sequences (declared ``in_sample``) and the test actors. Trains the
+    final model when the CT stage did not (same config, same run folder). Returns the cache name
+    and the seconds spent."""
+    t0 = time.perf_counter()
+    name = f"{cfg.data.cache_name}-insample"
+    final_cfg = dataclasses.replace(
+        cfg,
+        out=Path(cfg.out) / "final",
+        resume=True,
+        data=dataclasses.replace(cfg.data, val_actors=()),
+    )
+    res = train(final_cfg, train_sequences=list(train_seqs))
+    h = _hash(cfg, in_sample=True, global_step=res.global_step)
+    if not _cached(cfg, [*train_seqs, *test_seqs], name, h):
+        model, _ = load_model(res.checkpoint) if res.checkpoint else (res.module, None)
+        base = {
+            "name": name,
+            "run": "final",
+            "fold": "final",
+            "trained_on": sorted(train_seqs),
+            "config_hash": h,
+            "checkpoint": str(res.checkpoint),
+            "global_step": res.global_step,
+        }
+        with num_threads(cfg.num_threads):
+            for seqs, in_sample in ((train_seqs, True), (test_seqs, False)):
+                cache_predictions(
+                    model,
+                    cfg.data,
+                    list(seqs),
+                    name,
+                    {**base, "in_sample": in_sample},
+                    cache_root=cfg.data.cache_root,
+                    batch_size=cfg.optim.eval_batch_size,
+                    progress=cfg.progress,
+                )
+    return name, time.perf_counter() - t0
+
+
+def second_stage_config(
+    name: str, row: AblationRow, data_root: Path, out: Path, test: tuple[str, ...], cache: str
+) -> TrainConfig:
+    """The fusion or STF run of a row, on the STF's windows and the row's cache."""
+    exp = stereo_experiment(name)
+    base = exp.stf if row.fusion is None else exp.fusion
+    model = base.model if row.fusion is None else dataclasses.replace(base.model, **row.fusion)
+    data = dataclasses.replace(
+        base.data,
+        root=data_root,
+        test_actors=test,
+        cache_root=out / "cache",
+        cache_name=cache,
+        window=exp.stf.data.window,
+        undersample=exp.stf.data.undersample,
+    )
+    slug = row_name(row).replace("/", "").replace("+", "_").replace(" ", "_").replace("[", "")
+    slug = slug.replace("]", "").replace("(", "").replace(")", "").lower()
+    return dataclasses.replace(
+        base, model=model, data=data, out=out / "runs" / "rows" / slug, progress=name != "tiny"
+    )
+
+
+def evaluate_fixed(cfg: TrainConfig, test_seqs: Sequence[str]) -> EvaluationResult:
+    """A parameter-free fusion (``avg``) under the same evaluation protocol."""
+    model = Fusion(cfg.model).eval()
+    ds = build_dataset(cfg.data, list(test_seqs), **model_needs(model))
+    loader = make_loader(ds, ResumableSampler(len(ds), shuffle=False), cfg.optim.eval_batch_size)
+    with num_threads(cfg.num_threads):
+        res = evaluate(model, loader, jointset=jointset_name(cfg.data.joints), fps=cfg.data.fps)
+    assert res is not None
+    return res
+
+
+def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, Any]) -> str:
+    """``results.md``: the paper-style table with the paper's MPJPE beside ours."""
+    head = (
+        "| Method | Frame | CT | "
+        + " | ".join(f"{k} ({u})" for k, u in COLUMNS)
+        + " | Paper MPJPE (mm) |"
+    )
+    lines = [
+        f"# Stereo ablation (preset `{meta['preset']}`)",
+        "",
+        f"Mean ± sample std over {meta['seeds']} second-stage seeds "
+        f"({', '.join(map(str, meta['seed_list']))}; rows without parameters: one evaluation); "
+        f"test actors {', '.join(meta['test_actors'])} ({meta['test_frames']} frames, the last "
+        f"frames of the STF's windows: T = {meta['window']} steps, undersample "
+        f"{meta['undersample']}); first stages trained once (seed 0), "
+        f"k = {meta['folds']} cross-training folds.",
+        "",
+        head,
+        "|---|---|---|" + "---:|" * (len(COLUMNS) + 1),
+    ]
+    for r in rows.values():
+        cells = [MONO._pm(r["metrics"][k]) for k, _ in COLUMNS]
+        lines.append(
+            f"| {r['label']} | {r['frame']} | {'yes' if r['cross_training'] else 'no'} | "
+            + " | ".join(cells)
+            + f" | {r['paper_MPJPE']:.2f} |"
+        )
+    lines += ["", "Backbone per row (first stage, cache):", "", "| Method | backbone | cache |"]
+    lines.append("|---|---|---|")
+    for key, r in rows.items():
+        lines.append(f"| {key} | {r['backbone']} | `{r['cache']}` |")
+    lines += ["", "Stage timings (s):", "", "| stage | seconds |", "|---|---:|"]
+    lines += [f"| {k} | {v:.1f} |" for k, v in meta["timings_s"].items()]
+    lines += ["", f"Command: `{meta['command']}`", f"Machine: {meta['machine']}", ""]
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------- driver
+def run(
+    preset_name: str, out: Path, seeds: int | None = None, data: Path | None = None
+) -> dict[str, Any]:
+    """Runs the whole ablation; returns the ``results.json`` content."""
+    if preset_name not in PRESETS:
+        raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {preset_name!r}")
+    p = PRESETS[preset_name]
+    n_seeds = p.seeds if seeds is None else int(seeds)
+    if n_seeds < 1:
+        raise ValueError(f"seeds: expected >= 1, got {n_seeds}")
+    seed_list = list(range(n_seeds))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    data_root = Path(data) if data is not None else Path("data") / f"ablation-{preset_name}"
+    timings: dict[str, float] = {}
+    t_all = time.perf_counter()
+
+    # 1. data (the monocular example's generator call: the same dataset)
+    t0 = time.perf_counter()
+    _log(f"[1/5] data: {data_root} (synthetic preset {p.synth!r} {dict(p.synth_overrides)})")
+    gen = MONO.make_data(p, data_root, preset_name != "tiny")
+    timings["data generation"] = time.perf_counter() - t0
+
+    # 2. split
+    actors = sorted({actor_of(s) for s in list_sequences(data_root)})
+    test_actors = tuple(actors[-p.n_test_actors :])
+    train_seqs, test_seqs = split_by_actor(data_root, test_actors)
+    _log(f"[2/5] split: test actors {list(test_actors)}, {len(train_seqs)} training sequences")
+
+    # 3. first stages and their caches
+    bb_cfgs = backbone_configs(preset_name, data_root, out, test_actors)
+    caches: dict[tuple[str, bool], str] = {}
+    cache_runs: dict[str, dict[str, list[str]]] = {}
+    for key, cfg in bb_cfgs.items():
+        t0 = time.perf_counter()
+        needs = {r.cross_training for r in ABLATION_ROWS if backbone_key(r) == key}
+        if True in needs:
+            _log(f"[3/5] {key}: cross-training caching, k = {p.folds} folds + final model")
+            report = cross_train_cache(cfg, k=p.folds)
+            if set(report.test) != set(test_seqs) or any(
+                set(seen) & set(test_seqs) for seen in report.trained_on.values()
+            ):
+                raise RuntimeError(f"caching {key}: a first-stage run saw a test sequence")
+            caches[(key, True)] = cfg.data.cache_name
+            cache_runs[key] = {k: sorted(v) for k, v in report.trained_on.items()}
+        if False in needs:
+            _log(f"[3/5] {key}: final model + in-sample cache (rows without CT)")
+            caches[(key, False)], _ = in_sample_cache(cfg, train_seqs, test_seqs)
+            cache_runs.setdefault(key, {})["final"] = sorted(train_seqs)
+        timings[f"first stage {key}"] = time.perf_counter() - t0
+
+    # 4. second stages
+    _log(f"[4/5] rows x seeds {seed_list}")
+    results: dict[str, list[EvaluationResult]] = {}
+    rows: dict[str, dict[str, Any]] = {}
+    t_rows = time.perf_counter()
+    for row in ABLATION_ROWS:
+        key = row_name(row)
+        cache = caches[(backbone_key(row), row.cross_training)]
+        cfg = second_stage_config(preset_name, row, data_root, out, test_actors, cache)
+        t0 = time.perf_counter()
+        fixed = row.fusion is not None and row.fusion.get("merge") == "avg"
+        if fixed:
+            results[key], seconds, used = [evaluate_fixed(cfg, test_seqs)], [], [0]
+        else:
+            results[key], seconds, used = [], [], seed_list
+            for seed in seed_list:
+                run_cfg = dataclasses.replace(
+                    cfg, seed=seed, out=Path(cfg.out) / f"seed{seed}", resume=True
+                )
+                res = train(run_cfg, eval_sequences=list(test_seqs))
+                assert res.eval is not None
+                results[key].append(res.eval)
+                seconds.append(res.seconds)
+        mp = [r["MPJPE"] for r in results[key]]
+        _log(
+            f"      {key:<28} MPJPE {', '.join(f'{v:.2f}' for v in mp)} mm "
+            f"({time.perf_counter() - t0:.1f} s)"
+        )
+        rows[key] = {
+            "label": row.label,
+            "frame": row.frame,
+            "cross_training": row.cross_training,
+            "backbone": backbone_key(row),
+            "cache": cache,
+            "seeds": used,
+            "metrics": {
+                k: MONO._stats([r.metrics.get(k) for r in results[key]]) for k, _ in COLUMNS
+            },
+            "paper_MPJPE": row.paper_mpjpe_mm,
+            "seconds": seconds,
+            "config": to_dict(cfg),
+            "backbone_config": to_dict(bb_cfgs[backbone_key(row)]),
+        }
+    timings["second stages (train + test evaluation)"] = time.perf_counter() - t_rows
+    timings["total"] = time.perf_counter() - t_all
+
+    first = next(iter(results.values()))[0]
+    if any(r.num_frames != first.num_frames for rs in results.values() for r in rs):
+        raise RuntimeError("rows were scored on different test frames")
+    stf_data = stereo_experiment(preset_name).stf.data
+    meta = {
+        "preset": preset_name,
+        "seeds": n_seeds,
+        "seed_list": seed_list,
+        "test_actors": list(test_actors),
+        "test_sequences": list(test_seqs),
+        "train_sequences": list(train_seqs),
+        "test_frames": first.num_frames,
+        "window": stf_data.window,
+        "undersample": stf_data.undersample,
+        "folds": p.folds,
+        "cache_runs": cache_runs,
+        "data": {"root": str(data_root), **gen},
+        "command": " ".join(["python", *sys.argv]) if sys.argv and sys.argv[0] else "run()",
+        "machine": f"{platform.platform()}, {os.cpu_count()} CPUs, torch {torch.__version__}",
+        "timings_s": timings,
+    }
+    doc = {**rows, "meta": meta}
+    MONO._atomic_write(
+        out / "results.json", (json.dumps(doc, indent=2, allow_nan=False) + "\n").encode()
+    )
+    md = render_markdown(rows, meta)
+    MONO._atomic_write(out / "results.md", md.encode())
+    _log("[5/5] results (test actors):\n")
+    _log(md)
+    _log(f"wrote {out / 'results.md'}, {out / 'results.json'}")
+    _log(f"total wall time {timings['total']:.1f} s ({timings['total'] / 60:.1f} min)")
+    return doc
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument(
+        "--seeds", type=int, default=None, help="second-stage seeds (default 3; tiny: 2)"
+    )
+    parser.add_argument(
+        "--data", type=Path, default=None, help="dataset folder (default data/ablation-<preset>)"
+    )
+    args = parser.parse_args(argv)
+    return run(args.preset, args.out, args.seeds, args.data)
+
+
+if __name__ == "__main__":
+    main()
