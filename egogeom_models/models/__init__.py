@@ -1,13 +1,24 @@
 """Models of ``egogeom_models``; importing this package registers them (see ``registry``)."""
 
+from egogeom_models.models.egoglass import EgoGlass, EgoGlassConfig, egoglass_config
+from egogeom_models.models.egoposeformer import EgoPoseFormer, EgoPoseFormerConfig
 from egogeom_models.models.egowholebody import EgoWholeBody, EgoWholeBodyConfig
 from egogeom_models.models.frame_backbone import FrameBackbone, FrameBackboneConfig
 from egogeom_models.models.fusion import Fusion, FusionConfig
 from egogeom_models.models.refiner import Refiner, RefinerConfig, frame_from_left
 from egogeom_models.models.stf import STF, STFConfig
 from egogeom_models.models.streaming import FRAME, FrameConfig, StreamingFRAME
+from egogeom_models.models.unrealego import UnrealEgo, UnrealEgoConfig, unrealego_config
 
 __all__ = [
+    "EgoPoseFormer",
+    "EgoPoseFormerConfig",
+    "EgoGlass",
+    "EgoGlassConfig",
+    "egoglass_config",
+    "UnrealEgo",
+    "UnrealEgoConfig",
+    "unrealego_config",
     "EgoWholeBody",
     "EgoWholeBodyConfig",
     "Refiner",
