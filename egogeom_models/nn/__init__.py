@@ -8,10 +8,13 @@ from egogeom_models.nn.fisheye_vit import (
     sample_patches,
     tangent_patch_grid,
 )
+from egogeom_models.nn.fpn import FPNConfig, LightFPN
 from egogeom_models.nn.heads import HeatmapDepthHead, HeatmapsDepths
 from egogeom_models.nn.trunk import ResNetTrunk, TrunkConfig, load_state_dict_file
 
 __all__ = [
+    "FPNConfig",
+    "LightFPN",
     "FisheyeViT",
     "FisheyeViTConfig",
     "FisheyeViTOutput",
