@@ -45,7 +45,7 @@ _DECODER = {"tiny": (32, 32), "cpu": (64, 64), "paper": (256, 256)}
 
 
 def egoglass_config(preset: str = "paper", **overrides: Any) -> EgoGlassConfig:
-    """:class:`EgoGlassConfig` of preset ``tiny`` (64 px images), ``cpu`` (128) or ``paper`` (256)."""
+    """:class:`EgoGlassConfig` for ``tiny`` (64 px images), ``cpu`` (128), ``paper`` (256)."""
     fields = preset_fields(preset)
     fields["decoder_channels"] = _DECODER[preset]
     return EgoGlassConfig(**{**fields, **overrides})
@@ -73,7 +73,7 @@ class PerViewHeatmapNet(nn.Module):
     def forward(self, images: Tensor) -> Tensor:
         if images.ndim != 5 or images.shape[1] != len(self.nets):
             raise ValueError(
-                f"images: expected shape (B, V={len(self.nets)}, 3, H, W), got {tuple(images.shape)}"
+                f"images: expected (B, V={len(self.nets)}, 3, H, W), got {tuple(images.shape)}"
             )
         return torch.stack([net(images[:, v]) for v, net in enumerate(self.nets)], 1)
 

@@ -414,7 +414,7 @@ PRESET_SIZES: dict[str, dict[str, Any]] = {
 
 
 def preset_fields(name: str) -> dict[str, Any]:
-    """The :class:`HeatmapLiftingConfig` fields of preset ``name`` (``tiny``, ``cpu``, ``paper``)."""
+    """The :class:`HeatmapLiftingConfig` fields of preset ``tiny``, ``cpu`` or ``paper``."""
     if name not in PRESET_SIZES:
         raise ValueError(f"preset: expected one of {sorted(PRESET_SIZES)}, got {name!r}")
     return dict(PRESET_SIZES[name])
