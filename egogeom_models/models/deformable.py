@@ -82,7 +82,7 @@ def sample_views(features: Tensor, uv: Tensor, width: int, height: int) -> Tenso
 
 
 class DeformableStereoAttention(nn.Module):
-    """Cross-attention of joint queries to multi-view feature maps around their anchors' projections.
+    """Cross-attention of joint queries to multi-view features around their anchors' projections.
 
     Args:
         dim: query and feature width D (divisible by ``heads``).

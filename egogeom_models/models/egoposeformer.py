@@ -12,8 +12,8 @@ Pipeline on the window's last stereo frame (``images (B, T, V, 3, H, W)``, ``cam
    embedding per joint). Each layer: query + positional MLP of the anchor (coordinates in X) ->
    :class:`~egogeom_models.models.deformable.DeformableStereoAttention` (each view's features
    sampled around the anchor's projection through that view's egogeom camera) -> self-attention
-   over the joints -> FFN (post-norm residuals) -> a linear offset head, ``anchors += offset`` (in X;
-   the head starts at zero, so an untrained refiner returns its proposal). As in iterative
+   over the joints -> FFN (post-norm residuals) -> a linear offset head, ``anchors += offset``
+   (in X; the head starts at zero, so an untrained refiner returns its proposal). As in iterative
    box refinement, the next layer samples at the detached new anchors (``detach_anchors``).
 
 Frames (``frame``, beyond the original, which works in the camera frame L): the space X where the
@@ -261,7 +261,7 @@ class EgoPoseFormer(PoseModel):
     def refine(
         self, anchors: Tensor, features: Tensor, cameras: Any, T_cam_X: Tensor
     ) -> tuple[list[Tensor], Tensor, Tensor]:
-        """Stage 2 on anchors ``(B, J, 3)`` in X: each layer's joints, last sampling pixels/valid."""
+        """Stage 2 on anchors ``(B, J, 3)`` in X: each layer's joints, last samples, validity."""
         B = anchors.shape[0]
         q = self.joint_embed.to(features.dtype).expand(B, -1, -1)
         outs = []

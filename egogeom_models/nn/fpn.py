@@ -3,7 +3,8 @@
 EgoPoseFormer's stage-2 sampling wants fine features: :class:`LightFPN` runs a ResNet
 (stem + layer1..layer4, strides 4, 8, 16, 32), maps every stage to ``channels`` with a 1x1
 lateral conv, merges top-down (nearest 2x upsampling + sum, as in FPN) and smooths the stride-4
-sum with one 3x3 conv. Only the stride-4 map is returned: ``(B, 3, H, W) -> (B, channels, H/4, W/4)``.
+sum with one 3x3 conv. Only the stride-4 map is returned:
+``(B, 3, H, W) -> (B, channels, H/4, W/4)``.
 
 Stem and layer1..layer3 are :class:`~egogeom_models.nn.trunk.ResNetTrunk` (same widths, same
 local-weights loader); ``layer4`` is built here from torchvision's block of the same architecture
