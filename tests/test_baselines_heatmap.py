@@ -42,7 +42,7 @@ BONES = MO2CAP2.bones
 def batch(tmp_path_factory):
     root = tmp_path_factory.mktemp("toy")
     write_toy_dataset(root, n_frames=4, image_size=(64, 48))
-    ds = FrameDataset(root, images=True, image_size=(64, 64))
+    ds = FrameDataset(root, images=True, image_size=(64, 48))  # the tiny preset size
     return collate([ds[i] for i in (0, 5, 10, 15)])
 
 
@@ -225,7 +225,7 @@ def test_tiny_shapes_registry_and_views(name, batch):
     with torch.no_grad():
         out = m(batch)
         pred = m.predict_camera(batch, out)
-    assert out["heatmaps"].shape == (B, 2, 15, 16, 16)
+    assert out["heatmaps"].shape == (B, 2, 15, 12, 16)
     assert pred.shape == (B, 15, 3) and torch.isfinite(pred).all()
     # EgoGlass: one network per view (the right image never reaches the left heatmaps);
     # UnrealEgo: stereo concatenation (it does)
@@ -299,7 +299,7 @@ def test_errors(batch):
         EgoGlass(EgoGlassConfig(stage="both"))  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="jointset"):
         UnrealEgo(UnrealEgoConfig(num_joints=14))
-    m = build_model(egoglass_config("cpu"))  # 128 px model, 64 px images
+    m = build_model(egoglass_config("cpu"))  # 96 px model, 64 x 48 images
     with pytest.raises(ValueError, match="heatmap_size"):
         m(batch)
     with pytest.raises(ValueError, match="images"):

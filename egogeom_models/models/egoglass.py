@@ -45,7 +45,7 @@ _DECODER = {"tiny": (32, 32), "cpu": (64, 64), "paper": (256, 256)}
 
 
 def egoglass_config(preset: str = "paper", **overrides: Any) -> EgoGlassConfig:
-    """:class:`EgoGlassConfig` for ``tiny`` (64 px images), ``cpu`` (128), ``paper`` (256)."""
+    """:class:`EgoGlassConfig` for ``tiny`` (64x48 images), ``cpu`` (96), ``paper`` (256)."""
     fields = preset_fields(preset)
     fields["decoder_channels"] = _DECODER[preset]
     return EgoGlassConfig(**{**fields, **overrides})

@@ -390,17 +390,18 @@ class TwoStageLifter(PoseModel):
 
 
 # ---------------------------------------------------------------------------------- presets
-#: Shared sizes of the ``tiny`` / ``cpu`` / ``paper`` presets (image side = 4 x heatmap side).
+#: Sizes of the ``tiny`` / ``cpu`` / ``paper`` presets; images are 4x the heatmaps, the same
+#: input sizes as FRAME's presets of :mod:`egogeom_models.config`.
 PRESET_SIZES: dict[str, dict[str, Any]] = {
     "tiny": dict(
         trunk=TrunkConfig("resnet18", width=16, blocks=(1, 1, 1)),
-        heatmap_size=(16, 16),
+        heatmap_size=(16, 12),  # 64 x 48 images, the FRAME tiny preset's
         sigma=1.0,
         lifter=LiftingConfig(enc_channels=(16, 32), fc_hidden=64),
     ),
     "cpu": dict(
         trunk=TrunkConfig("resnet18", width=32, blocks=(1, 1, 1)),
-        heatmap_size=(32, 32),
+        heatmap_size=(24, 24),  # 96 x 96 images, the FRAME cpu preset's
         sigma=1.5,
         lifter=LiftingConfig(enc_channels=(32, 64, 128), fc_hidden=128),
     ),

@@ -46,7 +46,7 @@ _DECODER = {"tiny": (32, 16, 16), "cpu": (64, 32, 32), "paper": (256, 128, 64)}
 
 
 def unrealego_config(preset: str = "paper", **overrides: Any) -> UnrealEgoConfig:
-    """:class:`UnrealEgoConfig` for ``tiny`` (64 px images), ``cpu`` (128), ``paper`` (256)."""
+    """:class:`UnrealEgoConfig` for ``tiny`` (64x48 images), ``cpu`` (96), ``paper`` (256)."""
     fields = preset_fields(preset)
     fields["decoder_channels"] = _DECODER[preset]
     return UnrealEgoConfig(**{**fields, **overrides})
