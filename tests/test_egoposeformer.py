@@ -366,7 +366,7 @@ def test_loss_decreases_on_a_tiny_batch(batch):
         opt.zero_grad()
         loss.backward()
         opt.step()
-        losses.append(float(loss))
+        losses.append(float(loss.detach()))
     assert all(math.isfinite(x) for x in losses)
     assert losses[-1] < 0.3 * losses[0]
 
