@@ -267,7 +267,8 @@ def test_killed_run_resumes_exactly(root: Path, tmp_path: Path) -> None:
         if proc.poll() is None:
             proc.kill()
     at = load_checkpoint(out / "checkpoints" / "last.pt")["progress"]["global_step"]
-    assert at >= 20 and at % 5 == 0
+    # the last checkpoint is a step checkpoint (every 5) or an epoch-end one, whichever came last
+    assert at >= 20
     n = at + 8
     rest = train(mlp_config(root, out, epochs=200, checkpoint_every=5, resume=True, max_steps=n))
     full = train(mlp_config(root, tmp_path / "full", epochs=200, max_steps=n))
