@@ -36,7 +36,6 @@ import math
 import os
 import platform
 import sys
-import tempfile
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -46,6 +45,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from egogeom.atomic import atomic_path, atomic_write_bytes
 from egogeom.io import actor_of, list_sequences, split_by_actor
 from egogeom.metrics import EvaluationResult
 from egogeom.synth.generate import generate_dataset, get_preset
@@ -130,15 +130,7 @@ class CachedInitial(nn.Module):
 
 # ------------------------------------------------------------------------------------ helpers
 def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    atomic_write_bytes(path, data)
 
 
 def _stats(values: Sequence[float | None]) -> dict[str, Any]:
@@ -258,13 +250,10 @@ def plot_errors(results: Mapping[str, EvaluationResult], path: Path) -> None:
     hi = max(a.get_ylim()[1] for a in axes[1])
     for a in axes[1]:
         a.set_ylim(lo, hi)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=110)
     finally:
-        Path(tmp).unlink(missing_ok=True)
         plt.close(fig)
 
 

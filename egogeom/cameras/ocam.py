@@ -40,6 +40,7 @@ import torch
 from torch import Tensor
 
 from egogeom._checks import as_tensor, check_finite
+from egogeom.atomic import atomic_write_text
 from egogeom.cameras.base import CameraModel, register_model
 
 __all__ = ["OCam", "ocam_project", "ocam_unproject", "polyval"]
@@ -350,8 +351,5 @@ class OCam(CameraModel):
             "affine": [float(self.c), float(self.d), float(self.e)],
         }
         if path is not None:
-            tmp = f"{os.fspath(path)}.tmp"
-            with open(tmp, "w", encoding="utf-8") as f:
-                json.dump(data, f, indent=2)
-            os.replace(tmp, path)
+            atomic_write_text(path, json.dumps(data, indent=2))
         return data

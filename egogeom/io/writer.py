@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from egogeom.atomic import atomic_write_bytes as _atomic_write_bytes
 from egogeom.io import layout
 from egogeom.io.reader import pil_or_error
 
@@ -54,19 +55,8 @@ def _np(name: str, value: Any) -> np.ndarray:
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Writes ``data`` to ``path`` through a temp file in the same folder and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            f.write(
-                data
-            )  # no fsync: rename keeps a killed process atomic, power loss is out of scope
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    """Writes ``data`` to ``path`` atomically (:func:`egogeom.atomic.atomic_write_bytes`)."""
+    _atomic_write_bytes(path, data)
 
 
 def _npz_bytes(**arrays: np.ndarray) -> bytes:

@@ -15,7 +15,6 @@ import io
 import json
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +25,7 @@ import torch
 from torch import Tensor
 
 from egogeom._checks import as_tensor, check_finite, check_floating
+from egogeom.atomic import atomic_write_text
 from egogeom.metrics._common import (
     M_TO_CM,
     M_TO_MM,
@@ -157,8 +157,8 @@ class EvaluationResult:
         return [{c: r.get(c) for c in ("scope", "key", *cols)} for r in rows]
 
     def to_json(self, path: str | os.PathLike) -> Path:
-        """Writes :meth:`to_dict` as JSON atomically (temp file + ``os.replace``)."""
-        return _atomic_write(path, json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n")
+        """Writes :meth:`to_dict` as JSON atomically (:mod:`egogeom.atomic`)."""
+        return atomic_write_text(path, json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n")
 
     def to_csv(self, path: str | os.PathLike) -> Path:
         """One CSV row per scope/key (global, ground_truth, sequence, action, part, joint)."""
@@ -167,24 +167,7 @@ class EvaluationResult:
         writer.writeheader()
         for row in self.csv_rows():
             writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
-        return _atomic_write(path, buf.getvalue())
-
-
-def _atomic_write(path: str | os.PathLike, text: str) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+        return atomic_write_text(path, buf.getvalue())
 
 
 def _fmt(v: float | None, digits: int) -> str:

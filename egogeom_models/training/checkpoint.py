@@ -10,10 +10,8 @@ and moved into place with ``os.replace``: a killed run leaves the previous check
 from __future__ import annotations
 
 import json
-import os
 import platform
 import random
-import uuid
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -21,6 +19,8 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
+
+from egogeom.atomic import atomic_path
 
 __all__ = [
     "FORMAT",
@@ -122,13 +122,8 @@ def save_checkpoint(
         "rng": rng_state(),
         "extra": extra or {},
     }
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
+    with atomic_path(path) as tmp:
         torch.save(blob, tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 

@@ -11,6 +11,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from egogeom.atomic import atomic_write_text
+
 __all__ = ["JSONLLogger", "read_jsonl"]
 
 
@@ -69,6 +71,4 @@ class JSONLLogger:
         if not self.enabled or not self.path.is_file():
             return
         keep = [r for r in read_jsonl(self.path) if int(r.get("global_step", 0)) <= global_step]
-        tmp = self.path.with_name(f".{self.path.name}.tmp")
-        tmp.write_text("".join(json.dumps(r) + "\n" for r in keep), encoding="utf-8")
-        os.replace(tmp, self.path)
+        atomic_write_text(self.path, "".join(json.dumps(r) + "\n" for r in keep))
