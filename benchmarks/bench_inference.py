@@ -15,8 +15,11 @@ setting, measured in the same run. Configurations:
 The models are untrained (latency does not depend on the weights). ``frame`` is
 :class:`~egogeom_models.models.StreamingFRAME` (backbone on both views + STF over the ring
 buffer); ``egowholebody`` is the monocular first stage of the same preset on the left image
-(its ResNet front end; the EgoWholeBody paper's model is heavier). A compile that fails or exceeds
-``--compile-timeout`` is reported in its row instead of a time.
+(its ResNet front end; the EgoWholeBody paper's model is heavier). ``egoglass``, ``unrealego``
+(heatmap networks + lifting autoencoder) and ``egoposeformer`` (frame L) are the baselines of
+Tab. "methods" with the models of :func:`egogeom_models.config.baseline_experiment` at the same
+input size (one stereo frame per step; the baselines keep no history). A compile that fails or
+exceeds ``--compile-timeout`` is reported in its row instead of a time.
 
 Later models add rows with :func:`register_entry` (name, builder); a builder returns a module and
 a per-step input list, and the benchmark does the rest.
@@ -42,8 +45,11 @@ from egogeom.cameras.kannala_brandt import KannalaBrandt
 from egogeom.io import layout
 from egogeom.io.toy import toy_rig
 from egogeom_models.base import normalize_images
-from egogeom_models.config import experiment, stereo_experiment
+from egogeom_models.config import baseline_experiment, experiment, stereo_experiment
 from egogeom_models.models import FRAME, EgoWholeBody, FrameConfig, StreamingFRAME
+from egogeom_models.models.egoglass import EgoGlass
+from egogeom_models.models.egoposeformer import EgoPoseFormer
+from egogeom_models.models.unrealego import UnrealEgo
 
 #: configuration name -> (preset, image size (W, H)).
 CONFIGS: dict[str, tuple[str, tuple[int, int]]] = {
@@ -145,9 +151,53 @@ def build_egowholebody(config: str, device: torch.device) -> Built:
     return Built(step, stream(32, size, device), _params(model))
 
 
+class BaselineStep(nn.Module):
+    """A baseline :class:`~egogeom_models.base.PoseModel` on one stream step: ``images (1, 2, 3,
+    H, W)`` uint8 and ``T_world_device (1, 4, 4)`` (the rig middle) -> ``(1, J, 3)`` in L. The
+    cameras and extrinsics are fixed buffers of the step, as for ``frame``."""
+
+    def __init__(self, model: nn.Module, cameras: KannalaBrandt, T_middle_cam: Tensor) -> None:
+        super().__init__()
+        self.model, self.cameras = model, cameras
+        self.register_buffer("T_middle_cam", T_middle_cam[None])
+
+    def forward(self, images: Tensor, T_world_device: Tensor) -> Tensor:
+        batch = {
+            "images": images[:, None],  # (1, T=1, 2, 3, H, W)
+            "cameras": self.cameras,
+            "T_world_middle_tracked": T_world_device[:, None],
+            "T_middle_cam": self.T_middle_cam,
+        }
+        return self.model.predict_camera(batch, self.model(batch))
+
+
+def _baseline(stage: str, cls: type[nn.Module]) -> Callable[[str, torch.device], Built]:
+    def build(config: str, device: torch.device) -> Built:
+        preset, size = CONFIGS[config]
+        cfg = baseline_experiment(preset)[stage].model
+        if hasattr(cfg, "heatmap_weights"):  # untrained: no stage-1 checkpoint to load
+            cfg = dataclasses.replace(cfg, heatmap_weights=None)
+        model = cls(cfg).to(device).eval()
+        cams, T = rig(size, device)
+        step = BaselineStep(model, cams.unsqueeze(0), T).to(device).eval()
+        return Built(step, stream(32, size, device), _params(model))
+
+    build.__name__ = f"build_{stage.split('-')[0]}"
+    return build
+
+
+build_egoglass = _baseline("egoglass-lifting", EgoGlass)
+build_unrealego = _baseline("unrealego-lifting", UnrealEgo)
+build_egoposeformer = _baseline("egoposeformer", EgoPoseFormer)
+
 register_entry(BenchEntry("frame", build_frame, "StreamingFRAME: stereo backbone + STF"))
 register_entry(
     BenchEntry("egowholebody", build_egowholebody, "monocular first stage (ResNet front end)")
+)
+register_entry(BenchEntry("egoglass", build_egoglass, "per-view ResNet heatmaps + lifting AE"))
+register_entry(BenchEntry("unrealego", build_unrealego, "shared ResNet + stereo U-Net + lifter"))
+register_entry(
+    BenchEntry("egoposeformer", build_egoposeformer, "FPN + proposal + deformable refiner, L")
 )
 
 

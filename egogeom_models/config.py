@@ -48,6 +48,13 @@ tiny       the monocular tiny trunk, 64 x 48   64-64, 3 epochs         1 layer, 
 The stereo backbone's trunk, head width, optimizer and epochs equal the monocular first stage's
 of the same preset, so the "w/o stereo" row and the stereo rows differ only in the views. The
 ``cpu`` STF settings are a CPU-sized guess (not tuned on any split).
+
+The baselines of Tab. "methods" (:func:`baseline_experiment`) train on the stereo backbone's data
+(views left + right, images, the same image size) with its optimizer and epoch budget:
+EgoGlass and UnrealEgo in two runs (``stage="heatmap"``, then ``stage="lifting"`` loading the
+first run's ``checkpoints/last.pt`` as ``heatmap_weights``), EgoPoseFormer-style in one run
+(``frame="L"``, as the paper adapted it). Their model sizes are the models' own presets
+(:func:`~egogeom_models.models.egoglass.egoglass_config`, ...).
 """
 
 from __future__ import annotations
@@ -57,12 +64,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from egogeom_models.models.egoglass import EgoGlassConfig, egoglass_config
+from egogeom_models.models.egoposeformer import EgoPoseFormerConfig, egoposeformer_config
 from egogeom_models.models.egowholebody import EgoWholeBodyConfig
 from egogeom_models.models.frame_backbone import FrameBackboneConfig
 from egogeom_models.models.fusion import FusionConfig
 from egogeom_models.models.refiner import RefinerConfig
 from egogeom_models.models.stf import STFConfig
 from egogeom_models.models.streaming import FrameConfig
+from egogeom_models.models.unrealego import UnrealEgoConfig, unrealego_config
 from egogeom_models.nn.trunk import TrunkConfig
 
 __all__ = [
@@ -78,6 +88,8 @@ __all__ = [
     "experiment",
     "stereo_experiment",
     "stereo_preset",
+    "BASELINE_STAGES",
+    "baseline_experiment",
     "train_presets",
     "to_dict",
     "from_dict",
@@ -90,6 +102,9 @@ ModelConfig = (
     | FusionConfig
     | STFConfig
     | FrameConfig
+    | EgoGlassConfig
+    | UnrealEgoConfig
+    | EgoPoseFormerConfig
 )
 
 #: The paper's STF history: T = 20 steps at 15 Hz, i.e. every second frame at 30 fps.
@@ -377,11 +392,57 @@ def stereo_preset(
     return getattr(stereo_experiment(name), stage)
 
 
+#: The training runs of the baselines, in order (a ``-lifting`` run needs its ``-heatmap`` run).
+BASELINE_STAGES = (
+    "egoglass-heatmap",
+    "egoglass-lifting",
+    "unrealego-heatmap",
+    "unrealego-lifting",
+    "egoposeformer",
+)
+
+
+def baseline_experiment(name: str, out: Path | None = None) -> dict[str, TrainConfig]:
+    """The baselines' runs of preset ``name``, keyed by :data:`BASELINE_STAGES`.
+
+    Every run takes the stereo backbone's data and optimizer (same views, image size, epochs,
+    batch) so the methods differ only in the model. Run folders are ``out/<stage>`` (default
+    ``runs/<name>``); each ``-lifting`` run loads ``<its -heatmap run>/checkpoints/last.pt``.
+    """
+    if name not in STEREO_PRESETS:
+        raise ValueError(f"preset: expected one of {sorted(STEREO_PRESETS)}, got {name!r}")
+    base = stereo_preset(name)
+    root = Path("runs") / name if out is None else Path(out)
+    W, H = base.data.image_size or (256, 256)
+    # The heatmap models predict at stride 4: heatmap_size follows the images.
+    size = {"heatmap_size": (W // 4, H // 4)}
+    data = dataclasses.replace(base.data, views=STEREO_VIEWS, cache_name="baselines")
+    cfgs: dict[str, TrainConfig] = {}
+    for model, make in (("egoglass", egoglass_config), ("unrealego", unrealego_config)):
+        hm_out = root / f"{model}-heatmap"
+        cfgs[f"{model}-heatmap"] = dataclasses.replace(
+            base, model=make(name, stage="heatmap", **size), data=data, out=hm_out
+        )
+        weights = str(hm_out / "checkpoints" / "last.pt")
+        cfgs[f"{model}-lifting"] = dataclasses.replace(
+            base,
+            model=make(name, stage="lifting", heatmap_weights=weights, **size),
+            data=data,
+            out=root / f"{model}-lifting",
+        )
+    cfgs["egoposeformer"] = dataclasses.replace(
+        base, model=egoposeformer_config(name, frame="L"), data=data, out=root / "egoposeformer"
+    )
+    return cfgs
+
+
 def train_presets() -> dict[str, tuple[str, TrainConfig]]:
     """CLI presets: ``tiny``/``cpu``/``paper`` (first stage), ``<name>-refiner``, and FRAME's
     ``<name>-stereo`` (stereo backbone), ``<name>-fusion-refiner``, ``<name>-stf-refiner``
     (second stages on the ``frame_backbone`` cache; the ``-refiner`` suffix keeps them out of
-    ``egogeom-models cache``)."""
+    ``egogeom-models cache``), and the baselines' ``<name>-egoglass-heatmap``,
+    ``<name>-egoglass-lifting``, ``<name>-unrealego-heatmap``, ``<name>-unrealego-lifting``,
+    ``<name>-egoposeformer`` (see :func:`baseline_experiment`)."""
     out: dict[str, tuple[str, TrainConfig]] = {}
     for name in PRESETS:
         out[name] = (f"{name}: monocular first stage (EgoWholeBody-style)", preset(name))
@@ -398,6 +459,10 @@ def train_presets() -> dict[str, tuple[str, TrainConfig]]:
             f"{name}: FRAME STF (T steps at 15 Hz) on cached predictions",
             stereo_preset(name, "stf"),
         )
+    for name in STEREO_PRESETS:
+        for stage, cfg in baseline_experiment(name).items():
+            what = stage.replace("-", " (stage ") + ")" if "-" in stage else f"{stage} (frame L)"
+            out[f"{name}-{stage}"] = (f"{name}: baseline {what}", cfg)
     return out
 
 
