@@ -167,7 +167,13 @@ def render_markdown(
         )
         + " |"
     )
-    lines += ["", "MPJPE by body part (mm):", "", "| Anchor frame | upper | lower |", "|---|---:|---:|"]
+    lines += [
+        "",
+        "MPJPE by body part (mm):",
+        "",
+        "| Anchor frame | upper | lower |",
+        "|---|---:|---:|",
+    ]
     for f in FRAMES:
         p = rows[f]["per_part"]
         lines.append(f"| {f} | {MONO._pm(p['upper'])} | {MONO._pm(p['lower'])} |")

@@ -42,8 +42,11 @@ def test_rows_finite_and_only_the_frame_differs(frames_run) -> None:
         assert r["config"]["model"]["model"] == "egoposeformer"
         assert r["config"]["model"]["frame"] == f
     strip = [
-        {**on_disk[f]["config"], "model": {**on_disk[f]["config"]["model"], "frame": None},
-         "out": None}
+        {
+            **on_disk[f]["config"],
+            "model": {**on_disk[f]["config"]["model"], "frame": None},
+            "out": None,
+        }
         for f in ("L", "M", "F")
     ]
     assert strip[0] == strip[1] == strip[2]

@@ -1,0 +1,276 @@
+"""Predictions vs ground truth, drawn: both fisheye views and a 3D view, per test frame, plus an
+animated GIF of a sequence, for one or more trained models.
+
+::
+
+    python examples/visualize.py --run outputs/refiner-frames-cpu/runs --data data/ablation-cpu \
+        --out outputs/visualize --frames 12
+
+``--run DIR`` (repeatable) takes ``DIR/checkpoints/last.pt`` or, when ``DIR`` holds several run
+folders, every ``**/checkpoints/last.pt`` below it (one method/checkpoint each);
+``--checkpoint PATH`` (repeatable) names checkpoints directly. ``--sequence``/``--action`` pick
+what is drawn (default: the first test sequence of the first model's config, its first action);
+``--frames K`` frames evenly spaced over the action are drawn.
+
+Each picture: the left and right fisheye images with the ground truth (side colours, filled =
+visible, rings = occluded; :func:`egogeom.viz.sample.draw_view`) and the prediction (black
+dashes, crosses), both projected through the batch's own egogeom cameras; and the 3D scene with
+the floor and the frames L, R, M (ground-truth poses) and F (the floor frame of M)
+(:func:`egogeom.viz.sample.draw_scene_3d`) with the prediction overlaid. Predictions are mapped to
+the world with the ground-truth left camera pose, as the evaluation protocol does.
+
+Outputs: ``OUT/<label>/frame_<NNNNN>.png`` per frame and ``OUT/<label>/<sequence>_<action>.gif``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import re
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from egogeom import se3
+from egogeom.atomic import atomic_path, atomic_write_bytes
+from egogeom.frames import floor_frame
+from egogeom.io import actor_of, list_actions, list_sequences
+from egogeom.io.dataset import collate
+from egogeom.skeleton import get_joint_set
+from egogeom.viz.sample import _pyplot, draw_scene_3d, draw_view, world_to_plot
+from egogeom_models.data import build_dataset, jointset_name, model_needs
+from egogeom_models.training.evaluate import camera_to_world, load_model, to_device
+
+PRED_COLOUR = "black"
+
+
+def find_checkpoints(runs: Sequence[Path], checkpoints: Sequence[Path]) -> dict[str, Path]:
+    """``label -> checkpoint`` for ``--run`` folders and ``--checkpoint`` files."""
+    found: dict[str, Path] = {}
+    for r in runs:
+        r = Path(r)
+        direct = r / "checkpoints" / "last.pt"
+        paths = [direct] if direct.is_file() else sorted(r.glob("**/checkpoints/last.pt"))
+        if not paths:
+            raise FileNotFoundError(f"run: no checkpoints/last.pt under {r}")
+        for p in paths:
+            run_dir = p.parent.parent
+            rel = (
+                Path(r.parent.name, r.name) if p == direct else Path(r.name, run_dir.relative_to(r))
+            )
+            label = re.sub(r"[^A-Za-z0-9_.-]+", "_", rel.as_posix().strip("/"))
+            found[label if label not in found else f"{label}_{len(found)}"] = p
+    for c in checkpoints:
+        c = Path(c)
+        if not c.is_file():
+            raise FileNotFoundError(f"checkpoint: {c} is not a file")
+        found[re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{c.parent.parent.name}_{c.stem}")] = c
+    return found
+
+
+def pick_frames(ds: Any, action: str, k: int) -> list[int]:
+    """Indices of ``k`` dataset items evenly spaced over ``action`` (fewer if it is short)."""
+    idx = [i for i in range(len(ds)) if ds.locate(i)[1] == action]
+    if not idx:
+        raise ValueError(f"action: {action!r} has no windows in this dataset")
+    sel = np.unique(np.linspace(0, len(idx) - 1, max(1, k)).round().astype(int))
+    return [idx[i] for i in sel]
+
+
+def _bones(parents: Sequence[int]) -> list[tuple[int, int]]:
+    return [(j, int(p)) for j, p in enumerate(parents) if p >= 0]
+
+
+def _draw_pred_2d(ax: Any, uv: np.ndarray, ok: np.ndarray, parents: Sequence[int]) -> None:
+    """Prediction in a view: ``uv (J, 2)``, ``ok (J,)`` (validly projected, inside the image)."""
+    for j, p in _bones(parents):
+        if ok[j] and ok[p]:
+            ax.plot(uv[[j, p], 0], uv[[j, p], 1], color=PRED_COLOUR, lw=1.0, ls=(0, (3, 2)))
+    ax.plot(uv[ok, 0], uv[ok, 1], "x", color=PRED_COLOUR, ms=4, mew=1.0)
+
+
+def draw_frame(
+    batch: Mapping[str, Any],
+    pred_world: np.ndarray,
+    b: int,
+    names: Sequence[str],
+    parents: Sequence[int],
+    title: str,
+) -> Any:
+    """One figure for item ``b`` of a collated ``batch``; ``pred_world (B, J, 3)``."""
+    plt = _pyplot()
+    imgs = batch["images"][b, -1].permute(0, 2, 3, 1).cpu().numpy()  # (V, H, W, 3)
+    cams = batch["cameras"]
+    T_wc = batch["T_world_cam"][b, -1].to(torch.float64)  # (V, 4, 4)
+    gt_w = batch["joints_world"][b, -1].to(torch.float64)
+    pr_w = torch.as_tensor(pred_world[b], dtype=torch.float64)
+    fig = plt.figure(figsize=(11.0, 3.9), dpi=110)
+    grid = fig.add_gridspec(1, 3, width_ratios=(1.0, 1.0, 1.25), wspace=0.04)
+    H, W = imgs.shape[1:3]
+    for v, label in enumerate(("left", "right")):
+        cam = cams[b, v].to(torch.float64)
+        T_cw = se3.inverse(T_wc[v])
+        uv_gt, ok_gt = cam.project(se3.transform_points(T_cw, gt_w))
+        uv_pr, ok_pr = cam.project(se3.transform_points(T_cw, pr_w))
+        ax = fig.add_subplot(grid[0, v])
+        draw_view(
+            ax,
+            imgs[v],
+            uv_gt.numpy(),
+            batch["masks"][b, -1, v].cpu().numpy(),
+            names,
+            parents,
+            title=f"{label} view",
+            in_view=ok_gt.numpy(),
+        )
+        uvp = uv_pr.numpy()
+        inside = (
+            ok_pr.numpy()
+            & np.isfinite(uvp).all(-1)
+            & (uvp[:, 0] > -0.5)
+            & (uvp[:, 0] < W - 0.5)
+            & (uvp[:, 1] > -0.5)
+            & (uvp[:, 1] < H - 0.5)
+        )
+        _draw_pred_2d(ax, uvp, inside, parents)
+    ax3 = fig.add_subplot(grid[0, 2], projection="3d")
+    T_wm = batch["T_world_middle"][b, -1].to(torch.float64)
+    frames = {
+        "L": T_wc[0].numpy(),
+        "R": T_wc[1].numpy(),
+        "M": T_wm.numpy(),
+        "F": floor_frame(T_wm).numpy(),
+    }
+    draw_scene_3d(ax3, gt_w.numpy(), names, parents, frames)
+    fig.suptitle(f"{title}: ground truth (colour) vs prediction (black, dashed)", fontsize=9)
+    p = world_to_plot(pr_w.numpy())
+    for j, q in _bones(parents):
+        ax3.plot(p[[j, q], 0], p[[j, q], 1], p[[j, q], 2], color=PRED_COLOUR, lw=1.2, ls="--")
+    return fig
+
+
+def _fig_png(fig: Any) -> bytes:
+    plt = _pyplot()
+    buf = io.BytesIO()
+    try:
+        fig.savefig(buf, format="png")
+    finally:
+        plt.close(fig)
+    return buf.getvalue()
+
+
+@torch.no_grad()
+def visualize_model(
+    model: nn.Module,
+    cfg: Any,
+    data_root: Path,
+    out: Path,
+    *,
+    sequence: str | None = None,
+    action: str | None = None,
+    frames: int = 8,
+    label: str = "model",
+    gif_ms: int = 200,
+) -> dict[str, Any]:
+    """Draws ``frames`` frames of ``sequence``/``action`` for one model (eval mode, CPU) whose
+    run config is ``cfg`` (its ``data`` settings: window, views, image size, joints); returns
+    ``{"pngs": [...], "gif": path, "sequence", "action", "frames"}``."""
+    import dataclasses
+
+    from PIL import Image
+
+    data = dataclasses.replace(cfg.data, root=Path(data_root))
+    if tuple(data.views) != ("left", "right"):
+        data = dataclasses.replace(data, views=("left", "right"))  # draw both views
+    if sequence is None:
+        seqs = list_sequences(data_root)
+        test = [s for s in seqs if actor_of(s) in set(data.test_actors)]
+        if not (test or seqs):
+            raise ValueError(f"data: no sequences under {data_root}")
+        sequence = (test or seqs)[0]
+    if action is None:
+        action = list_actions(data_root, sequence)[0]
+    needs = model_needs(model)
+    ds = build_dataset(data, [sequence], images=True, cached=needs.get("cached", False))
+    picks = pick_frames(ds, action, frames)
+    js = get_joint_set(jointset_name(data.joints))
+    names, parents = list(js.names), list(js.parents)
+    model = model.eval()
+    dest = Path(out) / label
+    dest.mkdir(parents=True, exist_ok=True)
+    pngs: list[Path] = []
+    for i in picks:
+        batch = to_device(collate([ds[i]]), "cpu")
+        if "images" not in getattr(model, "inputs", {"images"}):
+            feed = {k: v for k, v in batch.items() if k != "images"}
+        else:
+            feed = batch
+        if tuple(cfg.data.views) == ("left",):  # a monocular model sees the left view only
+            feed = {**feed, "images": feed["images"][:, :, :1]} if "images" in feed else feed
+        pred = camera_to_world(batch, model.predict_camera(feed, model(feed)))
+        frame = int(batch["frames"][0, -1])
+        fig = draw_frame(
+            batch,
+            pred.to(torch.float64).numpy(),
+            0,
+            names,
+            parents,
+            title=f"{label}: {sequence}/{action} frame {frame}",
+        )
+        path = dest / f"frame_{frame:05d}.png"
+        atomic_write_bytes(path, _fig_png(fig))
+        pngs.append(path)
+    gif = dest / f"{sequence}_{action}.gif"
+    ims = [Image.open(p).convert("P", palette=Image.Palette.ADAPTIVE) for p in pngs]
+    with atomic_path(gif, suffix=".gif") as tmp:
+        ims[0].save(tmp, save_all=True, append_images=ims[1:], duration=gif_ms, loop=0)
+    return {"pngs": pngs, "gif": gif, "sequence": sequence, "action": action, "frames": picks}
+
+
+def run(
+    checkpoints: Mapping[str, Path],
+    data: Path,
+    out: Path,
+    sequence: str | None = None,
+    action: str | None = None,
+    frames: int = 8,
+) -> dict[str, dict[str, Any]]:
+    """Every checkpoint drawn on the same sequence/action (the first model's default)."""
+    done: dict[str, dict[str, Any]] = {}
+    for label, ckpt in checkpoints.items():
+        model, cfg = load_model(ckpt, "cpu")
+        r = visualize_model(
+            model, cfg, data, out, sequence=sequence, action=action, frames=frames, label=label
+        )
+        sequence, action = r["sequence"], r["action"]
+        done[label] = r
+        print(f"{label}: {len(r['pngs'])} PNGs and {r['gif']}", flush=True)
+    return done
+
+
+def main(argv: Sequence[str] | None = None) -> dict[str, dict[str, Any]]:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--run", type=Path, action="append", default=[], help="run folder")
+    parser.add_argument("--checkpoint", type=Path, action="append", default=[])
+    parser.add_argument("--data", type=Path, required=True, help="dataset folder")
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--sequence", default=None)
+    parser.add_argument("--action", default=None)
+    parser.add_argument("--frames", type=int, default=8, help="frames drawn (evenly spaced)")
+    args = parser.parse_args(argv)
+    if not args.run and not args.checkpoint:
+        parser.error("give at least one --run or --checkpoint")
+    if args.frames < 1:
+        parser.error("--frames: expected >= 1")
+    ckpts = find_checkpoints(args.run, args.checkpoint)
+    return run(ckpts, args.data, args.out, args.sequence, args.action, args.frames)
+
+
+if __name__ == "__main__":
+    main()
