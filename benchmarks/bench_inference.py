@@ -10,7 +10,8 @@ and the ratio of each row's median to the ``frame`` row of the same configuratio
 setting, measured in the same run. Configurations:
 
 * ``paper``: the paper's models (ResNet-50 trunk, 256 x 256 stereo; STF 8 layers x 512, T = 20);
-* ``cpu``: the ``cpu`` presets (ResNet-18 width 16 at 96 x 96; STF 4 layers x 128, T = 20).
+* ``cpu``: the ``cpu`` presets (ResNet-18 width 16 at 96 x 96; STF 4 layers x 128, T = 20);
+* ``tiny``: the ``tiny`` presets at 64 x 48 (CI; not in the default ``--configs``).
 
 The models are untrained (latency does not depend on the weights). ``frame`` is
 :class:`~egogeom_models.models.StreamingFRAME` (backbone on both views + STF over the ring
@@ -55,6 +56,7 @@ from egogeom_models.models.unrealego import UnrealEgo
 CONFIGS: dict[str, tuple[str, tuple[int, int]]] = {
     "paper": ("paper", (256, 256)),
     "cpu": ("cpu", (96, 96)),
+    "tiny": ("tiny", (64, 48)),  # CI-sized (examples/compare_methods.py --preset tiny)
 }
 
 
@@ -173,8 +175,12 @@ class BaselineStep(nn.Module):
 
 def _baseline(stage: str, cls: type[nn.Module]) -> Callable[[str, torch.device], Built]:
     def build(config: str, device: torch.device) -> Built:
-        preset, size = CONFIGS[config]
-        cfg = baseline_experiment(preset)[stage].model
+        preset, _ = CONFIGS[config]
+        run = baseline_experiment(preset)[stage]
+        # The run's own input size: FRAME's, except egoposeformer on tiny (multiples of 32).
+        size = run.data.image_size
+        assert size is not None
+        cfg = run.model
         if hasattr(cfg, "heatmap_weights"):  # untrained: no stage-1 checkpoint to load
             cfg = dataclasses.replace(cfg, heatmap_weights=None)
         model = cls(cfg).to(device).eval()
