@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING, Annotated, Literal
 import tyro
 
 from egogeom_models.config import TrainConfig, train_presets
+from egogeom_models.models import EgoWholeBodyConfig, FrameBackboneConfig
 
 __all__ = ["main"]
 
@@ -36,9 +37,13 @@ else:
     PresetConfig = tyro.extras.subcommand_type_from_defaults(
         {k: v[1] for k, v in _PRESETS.items()}, {k: v[0] for k, v in _PRESETS.items()}
     )
+    # Cross-training caching is for first stages whose predictions feed a second stage: the
+    # monocular model and the stereo backbone (not refiners, not end-to-end baselines).
+    _CACHEABLE = {
+        k: v for k, v in _PRESETS.items() if isinstance(v[1].model, (EgoWholeBodyConfig, FrameBackboneConfig))
+    }
     BackbonePreset = tyro.extras.subcommand_type_from_defaults(
-        {k: v[1] for k, v in _PRESETS.items() if not k.endswith("-refiner")},
-        {k: v[0] for k, v in _PRESETS.items() if not k.endswith("-refiner")},
+        {k: v[1] for k, v in _CACHEABLE.items()}, {k: v[0] for k, v in _CACHEABLE.items()}
     )
 
 

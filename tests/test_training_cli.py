@@ -97,3 +97,19 @@ def test_train_evaluate_cache_refine_resume(
     assert "MPJPE" in capsys.readouterr().out
     cfg = json.loads((tmp_path / "r" / "config.json").read_text())
     assert cfg["model"]["frame"] == "L" and cfg["data"]["cache_name"] == "ewb"
+
+
+def test_cache_offers_only_first_stages() -> None:
+    """`egogeom-models cache` lists the monocular model and the stereo backbone, never refiners
+    or end-to-end baselines (their predictions do not feed a second stage)."""
+    import contextlib
+    import io
+
+    from egogeom_models.cli import main
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.suppress(SystemExit):
+        main(["cache", "--help"])
+    text = out.getvalue()
+    assert "cpu-stereo" in text and "tiny" in text
+    assert "egoglass" not in text and "egoposeformer" not in text and "refiner" not in text
