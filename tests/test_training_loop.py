@@ -101,6 +101,20 @@ def test_resume_refuses_another_run(root: Path, tmp_path: Path) -> None:
         )
 
 
+def test_resume_ignores_where_files_live(root: Path, tmp_path: Path) -> None:
+    """A run folder resumes under another cache folder or worker count (a copied run), but
+    not when what it reads changes."""
+    train(mlp_config(root, tmp_path / "r", max_steps=2))
+    cfg = mlp_config(root, tmp_path / "r", max_steps=4, resume=True)
+    moved = dataclasses.replace(
+        cfg, data=dataclasses.replace(cfg.data, cache_root=tmp_path / "elsewhere", num_workers=1)
+    )
+    assert train(moved).global_step == 4
+    other = dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, undersample=2))
+    with pytest.raises(ValueError, match="differs in \\['data'\\]"):
+        train(dataclasses.replace(other, max_steps=6))
+
+
 def test_egowholebody_tiny_learns_and_resumes_exactly(image_root: Path, tmp_path: Path) -> None:
     base = preset("tiny")
     data = dataclasses.replace(base.data, root=image_root, test_actors=("actor02",))

@@ -68,6 +68,9 @@ __all__ = [
 
 # Fields whose change makes a checkpoint another run's (the rest may change on resume).
 _RUN_IDENTITY = ("model", "data", "seed")
+#: Data fields that say where files live or how fast they are read, not what a run learns from:
+#: a run folder copied next to another cache folder still resumes.
+_LOCATION_FIELDS = ("cache_root", "num_workers", "image_cache_mb")
 
 
 @dataclass
@@ -146,7 +149,10 @@ def build_optimizer(
 
 
 def _identity(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: d.get(k) for k in _RUN_IDENTITY}
+    ident = {k: d.get(k) for k in _RUN_IDENTITY}
+    if isinstance(ident["data"], dict):
+        ident["data"] = {k: v for k, v in ident["data"].items() if k not in _LOCATION_FIELDS}
+    return ident
 
 
 def _default_factory(cfg: Any) -> Callable[[], nn.Module]:
@@ -266,7 +272,8 @@ def _train(
         blob = load_checkpoint(last, map_location=device)
         stored = checkpoint_config(blob)
         if _identity(stored) != _identity(config):
-            diff = [k for k in _RUN_IDENTITY if stored.get(k) != config.get(k)]
+            a, b = _identity(stored), _identity(config)
+            diff = [k for k in _RUN_IDENTITY if a[k] != b[k]]
             raise ValueError(f"resume: {last} belongs to another run (differs in {diff})")
         seen = blob.get("extra", {}).get("train_sequences")
         if seen is not None and sorted(seen) != sorted(train_sequences):
