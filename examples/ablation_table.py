@@ -33,21 +33,15 @@ Outputs in ``--out``: ``results.md`` (the table beside the paper's MPJPE), ``res
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import importlib.util
 import json
-import os
-import platform
 import sys
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import torch
-
-from egogeom.io import actor_of, list_actions, list_sequences, split_by_actor
+from egogeom.io import list_actions
 from egogeom.metrics import EvaluationResult
 from egogeom_models.caching import cache_dir, cache_predictions, config_hash, cross_train_cache
 from egogeom_models.config import TrainConfig, experiment, stereo_experiment, to_dict
@@ -64,22 +58,12 @@ from egogeom_models.training import evaluate, train
 from egogeom_models.training.evaluate import load_model
 from egogeom_models.training.loop import num_threads
 
+if (_HERE := str(Path(__file__).resolve().parent)) not in sys.path:
+    sys.path.insert(0, _HERE)  # the examples' shared helpers, also when run with runpy
+import _common as common  # noqa: E402
 
-def _load_monocular() -> Any:
-    """The monocular example as a module: its data presets, generator call and table helpers
-    are reused so that both ablations run on the same data with the same statistics."""
-    path = Path(__file__).resolve().with_name("monocular_frame_ablation.py")
-    spec = importlib.util.spec_from_file_location("monocular_frame_ablation", path)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault(spec.name, mod)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-MONO = _load_monocular()
-PRESETS = MONO.PRESETS
-COLUMNS = MONO.COLUMNS
+PRESETS = common.PRESETS
+COLUMNS = common.COLUMNS
 
 
 def row_name(row: AblationRow) -> str:
@@ -93,10 +77,6 @@ def backbone_key(row: AblationRow) -> str:
         return "egowholebody"
     sh, lsa = row.backbone.get("shared_head", True), row.backbone.get("lsa", True)
     return "stereo" + ("_sh" if sh else "_indep") + ("_lsa" if lsa else "")
-
-
-def _log(msg: str) -> None:
-    print(msg, flush=True)
 
 
 # ------------------------------------------------------------------------------------ stages
@@ -240,7 +220,7 @@ def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, An
         "|---|---|---|" + "---:|" * (len(COLUMNS) + 1),
     ]
     for r in rows.values():
-        cells = [MONO._pm(r["metrics"][k]) for k, _ in COLUMNS]
+        cells = [common.pm(r["metrics"][k]) for k, _ in COLUMNS]
         lines.append(
             f"| {r['label']} | {r['frame']} | {'yes' if r['cross_training'] else 'no'} | "
             + " | ".join(cells)
@@ -250,10 +230,7 @@ def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, An
     lines.append("|---|---|---|")
     for key, r in rows.items():
         lines.append(f"| {key} | {r['backbone']} | `{r['cache']}` |")
-    lines += ["", "Stage timings (s):", "", "| stage | seconds |", "|---|---:|"]
-    lines += [f"| {k} | {v:.1f} |" for k, v in meta["timings_s"].items()]
-    lines += ["", f"Command: `{meta['command']}`", f"Machine: {meta['machine']}", ""]
-    return "\n".join(lines)
+    return "\n".join([*lines, "", *common.footer(meta)])
 
 
 # ------------------------------------------------------------------------------------- driver
@@ -261,30 +238,10 @@ def run(
     preset_name: str, out: Path, seeds: int | None = None, data: Path | None = None
 ) -> dict[str, Any]:
     """Runs the whole ablation; returns the ``results.json`` content."""
-    if preset_name not in PRESETS:
-        raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {preset_name!r}")
-    p = PRESETS[preset_name]
-    n_seeds = p.seeds if seeds is None else int(seeds)
-    if n_seeds < 1:
-        raise ValueError(f"seeds: expected >= 1, got {n_seeds}")
-    seed_list = list(range(n_seeds))
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    data_root = Path(data) if data is not None else Path("data") / f"ablation-{preset_name}"
-    timings: dict[str, float] = {}
-    t_all = time.perf_counter()
-
-    # 1. data (the monocular example's generator call: the same dataset)
-    t0 = time.perf_counter()
-    _log(f"[1/5] data: {data_root} (synthetic preset {p.synth!r} {dict(p.synth_overrides)})")
-    gen = MONO.make_data(p, data_root, preset_name != "tiny")
-    timings["data generation"] = time.perf_counter() - t0
-
-    # 2. split
-    actors = sorted({actor_of(s) for s in list_sequences(data_root)})
-    test_actors = tuple(actors[-p.n_test_actors :])
-    train_seqs, test_seqs = split_by_actor(data_root, test_actors)
-    _log(f"[2/5] split: test actors {list(test_actors)}, {len(train_seqs)} training sequences")
+    setup = common.prepare(preset_name, out, seeds, data, stages=5)
+    p, out, seed_list, timings = setup.preset, setup.out, setup.seed_list, setup.timings
+    data_root, test_actors = setup.data_root, setup.test_actors
+    train_seqs, test_seqs = setup.train_sequences, setup.test_sequences
 
     # 3. first stages and their caches
     bb_cfgs = backbone_configs(preset_name, data_root, out, test_actors)
@@ -294,7 +251,7 @@ def run(
         t0 = time.perf_counter()
         needs = {r.cross_training for r in ABLATION_ROWS if backbone_key(r) == key}
         if True in needs:
-            _log(f"[3/5] {key}: cross-training caching, k = {p.folds} folds + final model")
+            common.log(f"[3/5] {key}: cross-training caching, k = {p.folds} folds + final model")
             report = cross_train_cache(cfg, k=p.folds)
             if set(report.test) != set(test_seqs) or any(
                 set(seen) & set(test_seqs) for seen in report.trained_on.values()
@@ -303,13 +260,13 @@ def run(
             caches[(key, True)] = cfg.data.cache_name
             cache_runs[key] = {k: sorted(v) for k, v in report.trained_on.items()}
         if False in needs:
-            _log(f"[3/5] {key}: final model + in-sample cache (rows without CT)")
+            common.log(f"[3/5] {key}: final model + in-sample cache (rows without CT)")
             caches[(key, False)], _ = in_sample_cache(cfg, train_seqs, test_seqs)
             cache_runs.setdefault(key, {})["final"] = sorted(train_seqs)
         timings[f"first stage {key}"] = time.perf_counter() - t0
 
     # 4. second stages
-    _log(f"[4/5] rows x seeds {seed_list}")
+    common.log(f"[4/5] rows x seeds {seed_list}")
     results: dict[str, list[EvaluationResult]] = {}
     rows: dict[str, dict[str, Any]] = {}
     t_rows = time.perf_counter()
@@ -332,7 +289,7 @@ def run(
                 results[key].append(res.eval)
                 seconds.append(res.seconds)
         mp = [r["MPJPE"] for r in results[key]]
-        _log(
+        common.log(
             f"      {key:<28} MPJPE {', '.join(f'{v:.2f}' for v in mp)} mm "
             f"({time.perf_counter() - t0:.1f} s)"
         )
@@ -343,65 +300,37 @@ def run(
             "backbone": backbone_key(row),
             "cache": cache,
             "seeds": used,
-            "metrics": {
-                k: MONO._stats([r.metrics.get(k) for r in results[key]]) for k, _ in COLUMNS
-            },
+            "metrics": common.metric_stats(results[key]),
             "paper_MPJPE": row.paper_mpjpe_mm,
             "seconds": seconds,
             "config": to_dict(cfg),
             "backbone_config": to_dict(bb_cfgs[backbone_key(row)]),
         }
     timings["second stages (train + test evaluation)"] = time.perf_counter() - t_rows
-    timings["total"] = time.perf_counter() - t_all
 
     first = next(iter(results.values()))[0]
     if any(r.num_frames != first.num_frames for rs in results.values() for r in rs):
         raise RuntimeError("rows were scored on different test frames")
     stf_data = stereo_experiment(preset_name).stf.data
-    meta = {
-        "preset": preset_name,
-        "seeds": n_seeds,
-        "seed_list": seed_list,
-        "test_actors": list(test_actors),
-        "test_sequences": list(test_seqs),
-        "train_sequences": list(train_seqs),
-        "test_frames": first.num_frames,
-        "window": stf_data.window,
-        "undersample": stf_data.undersample,
-        "folds": p.folds,
-        "cache_runs": cache_runs,
-        "data": {"root": str(data_root), **gen},
-        "command": " ".join(["python", *sys.argv]) if sys.argv and sys.argv[0] else "run()",
-        "machine": f"{platform.platform()}, {os.cpu_count()} CPUs, torch {torch.__version__}",
-        "timings_s": timings,
-    }
-    doc = {**rows, "meta": meta}
-    MONO._atomic_write(
-        out / "results.json", (json.dumps(doc, indent=2, allow_nan=False) + "\n").encode()
+    meta = setup.meta(
+        test_frames=first.num_frames,
+        window=stf_data.window,
+        undersample=stf_data.undersample,
+        folds=p.folds,
+        cache_runs=cache_runs,
     )
+    doc = {**rows, "meta": meta}
     md = render_markdown(rows, meta)
-    MONO._atomic_write(out / "results.md", md.encode())
-    _log("[5/5] results (test actors):\n")
-    _log(md)
-    _log(f"wrote {out / 'results.md'}, {out / 'results.json'}")
-    _log(f"total wall time {timings['total']:.1f} s ({timings['total'] / 60:.1f} min)")
+    common.write_results(out, doc, md)
+    common.log("[5/5] results (test actors):\n")
+    common.log(md)
+    common.log(f"wrote {out / 'results.md'}, {out / 'results.json'}")
+    common.log(f"total wall time {timings['total']:.1f} s ({timings['total'] / 60:.1f} min)")
     return doc
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
-    parser.add_argument("--out", type=Path, required=True, help="output folder")
-    parser.add_argument(
-        "--seeds", type=int, default=None, help="second-stage seeds (default 3; tiny: 2)"
-    )
-    parser.add_argument(
-        "--data", type=Path, default=None, help="dataset folder (default data/ablation-<preset>)"
-    )
-    args = parser.parse_args(argv)
-    return run(args.preset, args.out, args.seeds, args.data)
+    return common.main(__doc__, run, argv, seeds_help="second-stage seeds (default 3; tiny: 2)")
 
 
 if __name__ == "__main__":

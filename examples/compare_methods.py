@@ -29,12 +29,7 @@ Outputs in ``--out``: ``results.md`` and ``results.json`` (written atomically), 
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import importlib.util
-import json
-import os
-import platform
 import runpy
 import sys
 import time
@@ -44,7 +39,6 @@ from typing import Any
 
 import torch
 
-from egogeom.io import actor_of, list_sequences, split_by_actor
 from egogeom.metrics import EvaluationResult
 from egogeom_models.caching import cross_train_cache
 from egogeom_models.config import TrainConfig, baseline_experiment, stereo_experiment, to_dict
@@ -60,23 +54,15 @@ from egogeom_models.training import evaluate, train
 from egogeom_models.training.evaluate import load_model
 from egogeom_models.training.loop import num_threads
 
-_HERE = Path(__file__).resolve().parent
+if (_HERE := str(Path(__file__).resolve().parent)) not in sys.path:
+    sys.path.insert(0, _HERE)  # the examples' shared helpers, also when run with runpy
+import _common as common  # noqa: E402
+import ablation_table as ABL  # noqa: E402
 
+PRESETS = common.PRESETS
+COLUMNS = common.COLUMNS
+BENCH = runpy.run_path(str(Path(_HERE).parent / "benchmarks" / "bench_inference.py"))
 
-def _load(name: str) -> Any:
-    spec = importlib.util.spec_from_file_location(name, _HERE / f"{name}.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault(name, mod)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-ABL = _load("ablation_table")
-MONO = ABL.MONO
-PRESETS = MONO.PRESETS
-COLUMNS = MONO.COLUMNS
-BENCH = runpy.run_path(str(_HERE.parent / "benchmarks" / "bench_inference.py"))
 
 #: The rows: key -> (label, the paper's MPJPE in mm, benchmark row).
 METHODS: dict[str, tuple[str, float, str]] = {
@@ -86,10 +72,6 @@ METHODS: dict[str, tuple[str, float, str]] = {
     "frame": ("FRAME (STF)", 47.53, "frame"),
 }
 STF_ROW = next(r for r in ABLATION_ROWS if r.label == "Ours (STF)")
-
-
-def _log(msg: str) -> None:
-    print(msg, flush=True)
 
 
 def scored_data(cfg: TrainConfig, window: int, undersample: int) -> TrainConfig:
@@ -149,7 +131,7 @@ def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, An
     ref = rows["frame"]["latency"].get("median_ms")
     for r in rows.values():
         lat = r["latency"].get("median_ms")
-        cells = [r["label"], *(MONO._pm(r["metrics"][k]) for k, _ in COLUMNS)]
+        cells = [r["label"], *(common.pm(r["metrics"][k]) for k, _ in COLUMNS)]
         cells += [f"{lat:.2f}" if lat else "—", f"{lat / ref:.2f}" if lat and ref else "—"]
         cells.append(f"{r['paper_MPJPE']:.2f}")
         lines.append("| " + " | ".join(cells) + " |")
@@ -167,28 +149,10 @@ def run(
     preset_name: str, out: Path, seeds: int | None = None, data: Path | None = None
 ) -> dict[str, Any]:
     """Runs the comparison; returns the ``results.json`` content."""
-    if preset_name not in PRESETS:
-        raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {preset_name!r}")
-    p = PRESETS[preset_name]
-    n_seeds = p.seeds if seeds is None else int(seeds)
-    if n_seeds < 1:
-        raise ValueError(f"seeds: expected >= 1, got {n_seeds}")
-    seed_list = list(range(n_seeds))
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    data_root = Path(data) if data is not None else Path("data") / f"ablation-{preset_name}"
-    timings: dict[str, float] = {}
-    t_all = time.perf_counter()
-
-    t0 = time.perf_counter()
-    _log(f"[1/6] data: {data_root}")
-    gen = MONO.make_data(p, data_root, preset_name != "tiny")
-    timings["data generation"] = time.perf_counter() - t0
-
-    actors = sorted({actor_of(s) for s in list_sequences(data_root)})
-    test = tuple(actors[-p.n_test_actors :])
-    train_seqs, test_seqs = split_by_actor(data_root, test)
-    _log(f"[2/6] split: test actors {list(test)}, {len(train_seqs)} training sequences")
+    setup = common.prepare(preset_name, out, seeds, data, stages=6)
+    p, out, seed_list, timings = setup.preset, setup.out, setup.seed_list, setup.timings
+    data_root, test = setup.data_root, setup.test_actors
+    train_seqs, test_seqs = setup.train_sequences, setup.test_sequences
     stf_data = stereo_experiment(preset_name).stf.data
     win, und = stf_data.window, stf_data.undersample
 
@@ -196,7 +160,7 @@ def run(
     t0 = time.perf_counter()
     key = ABL.backbone_key(STF_ROW)
     bb = ABL.backbone_configs(preset_name, data_root, out, test)[key]
-    _log(f"[3/6] FRAME: {key} cross-training caching (k = {p.folds}), then the STF per seed")
+    common.log(f"[3/6] FRAME: {key} cross-training caching (k = {p.folds}), then the STF per seed")
     report = cross_train_cache(bb, k=p.folds)
     trained_on = {k: sorted(v) for k, v in report.trained_on.items()}
     stf_cfg = ABL.second_stage_config(preset_name, STF_ROW, data_root, out, test, key)
@@ -216,7 +180,7 @@ def run(
         runs = baseline_runs(preset_name, data_root, out, test, seed)
         for stage, cfg in runs.items():
             t0 = time.perf_counter()
-            _log(f"[4/6] {stage} seed {seed}")
+            common.log(f"[4/6] {stage} seed {seed}")
             res = train(cfg, train_sequences=list(train_seqs))
             trained_on[f"{stage}-seed{seed}"] = sorted(train_seqs)
             timings[f"{stage} seed {seed}"] = time.perf_counter() - t0
@@ -231,10 +195,9 @@ def run(
         raise RuntimeError(f"runs {sorted(leaked)} trained on a test sequence")
 
     # 6. latency in this run
-    _log("[6/6] latency (batch 1, CPU)")
+    common.log("[6/6] latency (batch 1, CPU)")
     steps, warmup = (5, 2) if preset_name == "tiny" else (30, 5)
     lat = latency(preset_name, steps, warmup)
-    timings["total"] = time.perf_counter() - t_all
 
     first = results["frame"][0]
     if any(r.num_frames != first.num_frames for rs in results.values() for r in rs):
@@ -243,52 +206,30 @@ def run(
         k: {
             "label": label,
             "seeds": seed_list,
-            "metrics": {c: MONO._stats([r.metrics.get(c) for r in results[k]]) for c, _ in COLUMNS},
+            "metrics": common.metric_stats(results[k]),
             "latency": lat[k],
             "paper_MPJPE": paper,
             "config": configs[k],
         }
         for k, (label, paper, _) in METHODS.items()
     }
-    meta = {
-        "preset": preset_name,
-        "seeds": n_seeds,
-        "test_actors": list(test),
-        "test_sequences": list(test_seqs),
-        "train_sequences": list(train_seqs),
-        "trained_on": trained_on,
-        "test_frames": first.num_frames,
-        "window": win,
-        "undersample": und,
-        "latency_steps": steps,
-        "data": {"root": str(data_root), **gen},
-        "command": " ".join(["python", *sys.argv]) if sys.argv and sys.argv[0] else "run()",
-        "machine": f"{platform.platform()}, {os.cpu_count()} CPUs, torch {torch.__version__}",
-        "timings_s": timings,
-    }
-    doc = {**rows, "meta": meta}
-    MONO._atomic_write(
-        out / "results.json", (json.dumps(doc, indent=2, allow_nan=False) + "\n").encode()
+    meta = setup.meta(
+        trained_on=trained_on,
+        test_frames=first.num_frames,
+        window=win,
+        undersample=und,
+        latency_steps=steps,
     )
+    doc = {**rows, "meta": meta}
     md = render_markdown(rows, meta)
-    MONO._atomic_write(out / "results.md", md.encode())
-    _log(md)
-    _log(f"wrote {out / 'results.md'}, {out / 'results.json'} ({timings['total']:.1f} s)")
+    common.write_results(out, doc, md)
+    common.log(md)
+    common.log(f"wrote {out / 'results.md'}, {out / 'results.json'} ({timings['total']:.1f} s)")
     return doc
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
-    parser.add_argument("--out", type=Path, required=True, help="output folder")
-    parser.add_argument("--seeds", type=int, default=None, help="seeds (default 3; tiny: 2)")
-    parser.add_argument(
-        "--data", type=Path, default=None, help="dataset folder (default data/ablation-<preset>)"
-    )
-    args = parser.parse_args(argv)
-    return run(args.preset, args.out, args.seeds, args.data)
+    return common.main(__doc__, run, argv)
 
 
 if __name__ == "__main__":

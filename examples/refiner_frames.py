@@ -26,42 +26,24 @@ logs). Rerunning the same command resumes: finished runs are reused.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import importlib.util
-import json
-import os
-import platform
 import sys
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import torch
-
-from egogeom.io import actor_of, list_sequences, split_by_actor
 from egogeom.metrics import EvaluationResult
 from egogeom_models.config import DataConfig, OptimConfig, TrainConfig, to_dict
 from egogeom_models.models.egoposeformer import egoposeformer_config
 from egogeom_models.training import train
 
+if (_HERE := str(Path(__file__).resolve().parent)) not in sys.path:
+    sys.path.insert(0, _HERE)  # the examples' shared helpers, also when run with runpy
+import _common as common  # noqa: E402
 
-def _load_monocular() -> Any:
-    """The monocular example as a module: its data presets, generator call and table helpers
-    are reused so that every example runs on the same data with the same statistics."""
-    path = Path(__file__).resolve().with_name("monocular_frame_ablation.py")
-    spec = importlib.util.spec_from_file_location("monocular_frame_ablation", path)
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault(spec.name, mod)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-MONO = _load_monocular()
 FRAMES = ("L", "M", "F")
-COLUMNS = MONO.COLUMNS
+COLUMNS = common.COLUMNS
 #: The paper has no refiner-frame table; its EgoPoseFormer row (camera frame) is 69.18 mm.
 PAPER_MPJPE = {"L": 69.18}
 
@@ -94,10 +76,6 @@ PRESETS: dict[str, RunPreset] = {
         OptimConfig(lr=1e-4, weight_decay=1e-4, epochs=6, batch_size=16, eval_batch_size=64),
     ),
 }
-
-
-def _log(msg: str) -> None:
-    print(msg, flush=True)
 
 
 def base_config(
@@ -140,9 +118,7 @@ def train_frame(
     return res.eval, res.seconds, cfg
 
 
-def render_markdown(
-    rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, Any], timings: Mapping[str, float]
-) -> str:
+def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, Any]) -> str:
     """``results.md``: one row per anchor frame, all seven metrics, mean ± std over seeds."""
     head = "| Anchor frame | " + " | ".join(f"{k} ({u})" for k, u in COLUMNS) + " |"
     lines = [
@@ -157,65 +133,28 @@ def render_markdown(
         "|---|" + "---:|" * len(COLUMNS),
     ]
     for f in FRAMES:
-        cells = [MONO._pm(rows[f]["metrics"][k]) for k, _ in COLUMNS]
+        cells = [common.pm(rows[f]["metrics"][k]) for k, _ in COLUMNS]
         lines.append(f"| {f} | " + " | ".join(cells) + " |")
-    gt = meta["gt_reference"]
-    lines.append(
-        "| ground truth | — | — | — | "
-        + " | ".join(
-            "—" if gt.get(k) is None else f"{gt[k]:.2f}" for k in ("Jitter", "NPP", "MPE", "FS")
-        )
-        + " |"
-    )
-    lines += [
-        "",
-        "MPJPE by body part (mm):",
-        "",
-        "| Anchor frame | upper | lower |",
-        "|---|---:|---:|",
-    ]
-    for f in FRAMES:
-        p = rows[f]["per_part"]
-        lines.append(f"| {f} | {MONO._pm(p['upper'])} | {MONO._pm(p['lower'])} |")
-    lines += ["", "Stage timings (s):", "", "| stage | seconds |", "|---|---:|"]
-    lines += [f"| {k} | {v:.1f} |" for k, v in timings.items()]
-    lines += ["", f"Command: `{meta['command']}`", f"Machine: {meta['machine']}", ""]
-    return "\n".join(lines)
+    lines += [common.gt_row(meta["gt_reference"]), ""]
+    lines += common.part_table("Anchor frame", rows, FRAMES)
+    return "\n".join([*lines, "", *common.footer(meta)])
 
 
 def run(
     preset_name: str, out: Path, seeds: int | None = None, data: Path | None = None
 ) -> dict[str, Any]:
     """Runs the three frames over the seeds; returns the ``results.json`` content."""
-    if preset_name not in PRESETS:
-        raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {preset_name!r}")
-    dp = MONO.PRESETS[preset_name]
-    n_seeds = dp.seeds if seeds is None else int(seeds)
-    if n_seeds < 1:
-        raise ValueError(f"seeds: expected >= 1, got {n_seeds}")
-    seed_list = list(range(n_seeds))
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    data_root = Path(data) if data is not None else Path("data") / f"ablation-{preset_name}"
-    progress = preset_name != "tiny"
-    timings: dict[str, float] = {}
-    t_all = time.perf_counter()
-
-    # 1. data (the monocular example's generator call: the same dataset)
-    t0 = time.perf_counter()
-    _log(f"[1/3] data: {data_root} (synthetic preset {dp.synth!r} {dict(dp.synth_overrides)})")
-    gen = MONO.make_data(dp, data_root, progress)
-    timings["data generation"] = time.perf_counter() - t0
-
-    # 2. split: the last actors by name; no tuning on them
-    actors = sorted({actor_of(s) for s in list_sequences(data_root)})
-    test_actors = tuple(actors[-dp.n_test_actors :])
-    train_seqs, test_seqs = split_by_actor(data_root, test_actors)
-    _log(f"[2/3] split: test actors {list(test_actors)}, {len(train_seqs)} training sequences")
-    base = base_config(preset_name, data_root, out, test_actors)
+    setup = common.prepare(preset_name, out, seeds, data, stages=3, presets=PRESETS)
+    out, seed_list, timings, test_seqs = (
+        setup.out,
+        setup.seed_list,
+        setup.timings,
+        setup.test_sequences,
+    )
+    base = base_config(preset_name, setup.data_root, out, setup.test_actors)
 
     # 3. the frames x seeds
-    _log(f"[3/3] EgoPoseFormer-style in {list(FRAMES)} x seeds {seed_list}")
+    common.log(f"[3/3] EgoPoseFormer-style in {list(FRAMES)} x seeds {seed_list}")
     results: dict[str, list[EvaluationResult]] = {}
     seconds: dict[str, list[float]] = {}
     configs: dict[str, Any] = {}
@@ -227,61 +166,32 @@ def run(
             results[f].append(res)
             seconds[f].append(sec)
             configs[f] = {**to_dict(cfg), "seed": None, "out": str(Path(cfg.out).parent)}
-            _log(f"      {f} seed {seed}: MPJPE {res['MPJPE']:.2f} mm ({sec:.1f} s)")
+            common.log(f"      {f} seed {seed}: MPJPE {res['MPJPE']:.2f} mm ({sec:.1f} s)")
         timings[f"frame {f} (train + test evaluation)"] = time.perf_counter() - t0
-    timings["total"] = time.perf_counter() - t_all
 
     rows: dict[str, dict[str, Any]] = {}
     for f, rs in results.items():
         rows[f] = {
             "seeds": seed_list,
-            "metrics": {k: MONO._stats([r.metrics.get(k) for r in rs]) for k, _ in COLUMNS},
-            "per_part": {
-                part: MONO._stats([r.per_part[part]["MPJPE"] for r in rs])
-                for part in ("upper", "lower")
-            },
+            "metrics": common.metric_stats(rs),
+            "per_part": common.part_stats(rs),
             "seconds": seconds[f],
             "config": configs[f],
         }
     first = results["L"][0]
-    meta = {
-        "preset": preset_name,
-        "seeds": n_seeds,
-        "seed_list": seed_list,
-        "test_actors": list(test_actors),
-        "test_sequences": list(test_seqs),
-        "train_sequences": list(train_seqs),
-        "test_frames": first.num_frames,
-        "paper_MPJPE": PAPER_MPJPE,
-        "data": {"root": str(data_root), **gen},
-        "gt_reference": first.gt_reference,
-        "command": " ".join(["python", *sys.argv]) if sys.argv and sys.argv[0] else "run()",
-        "machine": f"{platform.platform()}, {os.cpu_count()} CPUs, torch {torch.__version__}",
-        "timings_s": timings,
-    }
-    doc = {**rows, "meta": meta}
-    MONO._atomic_write(
-        out / "results.json", (json.dumps(doc, indent=2, allow_nan=False) + "\n").encode()
+    meta = setup.meta(
+        test_frames=first.num_frames, paper_MPJPE=PAPER_MPJPE, gt_reference=first.gt_reference
     )
-    md = render_markdown(rows, meta, timings)
-    MONO._atomic_write(out / "results.md", md.encode())
-    _log(md)
-    _log(f"wrote {out / 'results.md'}, {out / 'results.json'}")
+    doc = {**rows, "meta": meta}
+    md = render_markdown(rows, meta)
+    common.write_results(out, doc, md)
+    common.log(md)
+    common.log(f"wrote {out / 'results.md'}, {out / 'results.json'}")
     return doc
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--preset", choices=sorted(PRESETS), default="cpu")
-    parser.add_argument("--out", type=Path, required=True, help="output folder")
-    parser.add_argument("--seeds", type=int, default=None, help="seeds (default 3; tiny: 2)")
-    parser.add_argument(
-        "--data", type=Path, default=None, help="dataset folder (default data/ablation-<preset>)"
-    )
-    args = parser.parse_args(argv)
-    return run(args.preset, args.out, args.seeds, args.data)
+    return common.main(__doc__, run, argv, presets=PRESETS)
 
 
 if __name__ == "__main__":

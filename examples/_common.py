@@ -1,0 +1,285 @@
+"""What the table examples share: the synthetic dataset presets, the actor split, statistics over
+seeds, the Markdown pieces, the result files and the command line.
+
+``monocular_frame_ablation.py``, ``ablation_table.py``, ``compare_methods.py`` and
+``refiner_frames.py`` all run on the same generated dataset (``data/ablation-<preset>``) with the
+same test actors, so that their tables can be read side by side. Each imports this file as
+``_common`` (the examples folder is put on ``sys.path`` by the example itself).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import platform
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from egogeom.atomic import atomic_write_bytes
+from egogeom.io import actor_of, list_sequences, split_by_actor
+from egogeom.synth.generate import generate_dataset, get_preset
+
+#: The seven metrics of the paper's tables, in its order, with their units.
+COLUMNS = (
+    ("MPJPE", "mm"),
+    ("PA-MPJPE", "mm"),
+    ("3D-PCK", "%"),
+    ("Jitter", "mm"),
+    ("NPP", "%"),
+    ("MPE", "mm"),
+    ("FS", "cm/s"),
+)
+#: The ground-truth reference row has values for the temporal and floor metrics only.
+GT_COLUMNS = ("Jitter", "NPP", "MPE", "FS")
+
+
+@dataclasses.dataclass(frozen=True)
+class DataPreset:
+    """Dataset size and protocol of one preset.
+
+    Attributes:
+        synth: generator preset name; synth_overrides: its fields replaced (actors, frames, ...).
+        n_test_actors: the last this many actors are the test actors.
+        folds: k of cross-training caching.
+        seeds: default number of seeds of the trained rows.
+        workers: generation processes.
+    """
+
+    synth: str
+    synth_overrides: Mapping[str, Any]
+    n_test_actors: int
+    folds: int
+    seeds: int
+    workers: int
+
+
+PRESETS: dict[str, DataPreset] = {
+    # CI: 5 actors x 2 actions x 30 frames at 64 px (300 frames); 3 training actors, k = 2.
+    "tiny": DataPreset("tiny", {"n_actors": 5, "actions": 2, "frames": (30, 30)}, 2, 2, 2, 1),
+    # The demo, sized for <= ~16 min on 2 cores: 12 actors x 3 actions x ~100 frames at 96 px
+    # (~3,600 frames; 10 training actors, 2 test actors).
+    "cpu": DataPreset(
+        "small",
+        {"n_actors": 12, "sessions": 1, "actions": 3, "frames": (90, 110), "resolution": 96},
+        2,
+        3,
+        3,
+        2,
+    ),
+    # The generator's paper preset (20 actors x 3 sessions x 5 actions, 256 px).
+    "paper": DataPreset("paper", {}, 2, 3, 3, 2),
+}
+
+
+def log(msg: str) -> None:
+    print(msg, flush=True)
+
+
+def stats(values: Sequence[float | None]) -> dict[str, Any]:
+    """Mean and sample std (ddof=1; 0 for one value) of the finite values."""
+    v = [float(x) for x in values if x is not None and math.isfinite(x)]
+    if not v:
+        return {"values": list(values), "mean": None, "std": None}
+    std = float(np.std(v, ddof=1)) if len(v) > 1 else 0.0
+    return {"values": list(values), "mean": float(np.mean(v)), "std": std}
+
+
+def metric_stats(results: Sequence[Any]) -> dict[str, dict[str, Any]]:
+    """:func:`stats` of every column over the seeds' :class:`EvaluationResult`s."""
+    return {k: stats([r.metrics.get(k) for r in results]) for k, _ in COLUMNS}
+
+
+def part_stats(results: Sequence[Any]) -> dict[str, dict[str, Any]]:
+    """:func:`stats` of the upper- and lower-body MPJPE over the seeds."""
+    return {p: stats([r.per_part[p]["MPJPE"] for r in results]) for p in ("upper", "lower")}
+
+
+def pm(s: Mapping[str, Any], digits: int = 2) -> str:
+    """``"mean ± std"`` of a :func:`stats` dict (the mean alone for one value, "—" for none)."""
+    if s.get("mean") is None:
+        return "—"
+    if len(s["values"]) > 1:
+        return f"{s['mean']:.{digits}f} ± {s['std']:.{digits}f}"
+    return f"{s['mean']:.{digits}f}"
+
+
+def make_data(preset: DataPreset, root: Path, progress: bool) -> dict[str, Any]:
+    """Generates (or resumes/reuses) the dataset; returns the generator's report as a dict."""
+    rep = generate_dataset(
+        root,
+        preset.synth,
+        seed=0,
+        workers=preset.workers,
+        progress=progress,
+        **dict(preset.synth_overrides),
+    )
+    return {
+        "planned_actions": rep.n_planned,
+        "reused_actions": rep.n_skipped,
+        "generated_actions": rep.n_generated,
+        "generated_frames": rep.frames,
+        "seconds": rep.seconds,
+        "config": get_preset(preset.synth, **dict(preset.synth_overrides)).to_dict(),
+    }
+
+
+@dataclasses.dataclass
+class Setup:
+    """The first two stages of every example: the dataset and the actor split.
+
+    Attributes:
+        preset_name, preset: the data preset; seed_list: ``range(seeds)`` as a list.
+        out, data_root: the output and dataset folders; data: :func:`make_data`'s report.
+        test_actors: the last actors by name (nothing is tuned on them);
+        train_sequences, test_sequences: the split of the dataset's sequences.
+        timings: stage -> seconds (the example adds its stages); started: ``perf_counter``.
+    """
+
+    preset_name: str
+    preset: DataPreset
+    seed_list: list[int]
+    out: Path
+    data_root: Path
+    data: dict[str, Any]
+    test_actors: tuple[str, ...]
+    train_sequences: list[str]
+    test_sequences: list[str]
+    timings: dict[str, float]
+    started: float
+
+    @property
+    def progress(self) -> bool:
+        """Progress bars except in CI's ``tiny`` runs."""
+        return self.preset_name != "tiny"
+
+    def meta(self, **extra: Any) -> dict[str, Any]:
+        """The ``meta`` entry of ``results.json``: preset, seeds, split, data, command, machine,
+        timings (with ``total`` set now), and ``extra``."""
+        self.timings["total"] = time.perf_counter() - self.started
+        argv = sys.argv
+        return {
+            "preset": self.preset_name,
+            "seeds": len(self.seed_list),
+            "seed_list": self.seed_list,
+            "test_actors": list(self.test_actors),
+            "test_sequences": list(self.test_sequences),
+            "train_sequences": list(self.train_sequences),
+            **extra,
+            "data": {"root": str(self.data_root), **self.data},
+            "command": " ".join(["python", *argv]) if argv and argv[0] else "run()",
+            "machine": f"{platform.platform()}, {os.cpu_count()} CPUs, torch {torch.__version__}",
+            "timings_s": self.timings,
+        }
+
+
+def prepare(
+    preset_name: str,
+    out: Path,
+    seeds: int | None,
+    data: Path | None,
+    stages: int,
+    presets: Mapping[str, Any] = PRESETS,
+) -> Setup:
+    """Validates the arguments, generates or reuses the dataset (stage 1 of ``stages``) and
+    splits it by actor (stage 2)."""
+    if preset_name not in presets:
+        raise ValueError(f"preset: expected one of {sorted(presets)}, got {preset_name!r}")
+    p = PRESETS[preset_name]
+    n_seeds = p.seeds if seeds is None else int(seeds)
+    if n_seeds < 1:
+        raise ValueError(f"seeds: expected >= 1, got {n_seeds}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    data_root = Path(data) if data is not None else Path("data") / f"ablation-{preset_name}"
+    started = time.perf_counter()
+
+    log(f"[1/{stages}] data: {data_root} (synthetic preset {p.synth!r} {dict(p.synth_overrides)})")
+    gen = make_data(p, data_root, preset_name != "tiny")
+    timings = {"data generation": time.perf_counter() - started}
+    log(
+        f"      {gen['generated_actions']} actions generated ({gen['generated_frames']} frames), "
+        f"{gen['reused_actions']} reused, {timings['data generation']:.1f} s"
+    )
+
+    actors = sorted({actor_of(s) for s in list_sequences(data_root)})
+    test_actors = tuple(actors[-p.n_test_actors :])
+    train_seqs, test_seqs = split_by_actor(data_root, test_actors)
+    log(
+        f"[2/{stages}] split: test actors {list(test_actors)}, {len(train_seqs)} training sequences"
+    )
+    return Setup(
+        preset_name,
+        p,
+        list(range(n_seeds)),
+        out,
+        data_root,
+        gen,
+        test_actors,
+        list(train_seqs),
+        list(test_seqs),
+        timings,
+        started,
+    )
+
+
+def gt_row(gt: Mapping[str, float | None], trailing: int = 0) -> str:
+    """The ground-truth reference row of a :data:`COLUMNS` table (``trailing`` empty cells)."""
+    cells = ["—"] * (len(COLUMNS) - len(GT_COLUMNS))
+    cells += ["—" if gt.get(k) is None else f"{gt[k]:.2f}" for k in GT_COLUMNS]
+    return "| ground truth | " + " | ".join(cells + ["—"] * trailing) + " |"
+
+
+def part_table(
+    label: str, rows: Mapping[str, Mapping[str, Any]], names: Sequence[str]
+) -> list[str]:
+    """Markdown lines of the upper/lower-body MPJPE of ``rows[name]["per_part"]``."""
+    lines = ["MPJPE by body part (mm):", "", f"| {label} | upper | lower |", "|---|---:|---:|"]
+    for n in names:
+        p = rows[n]["per_part"]
+        lines.append(f"| {n} | {pm(p['upper'])} | {pm(p['lower'])} |")
+    return lines
+
+
+def footer(meta: Mapping[str, Any]) -> list[str]:
+    """Markdown lines of the stage timings, the command and the machine."""
+    lines = ["Stage timings (s):", "", "| stage | seconds |", "|---|---:|"]
+    lines += [f"| {k} | {v:.1f} |" for k, v in meta["timings_s"].items()]
+    return [*lines, "", f"Command: `{meta['command']}`", f"Machine: {meta['machine']}", ""]
+
+
+def write_results(out: Path, doc: Mapping[str, Any], markdown: str) -> None:
+    """``results.json`` (strict JSON) and ``results.md`` in ``out``, each written atomically."""
+    body = json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    atomic_write_bytes(Path(out) / "results.json", body.encode())
+    atomic_write_bytes(Path(out) / "results.md", markdown.encode())
+
+
+def main(
+    doc: str | None,
+    run: Callable[..., dict[str, Any]],
+    argv: Sequence[str] | None,
+    presets: Mapping[str, Any] = PRESETS,
+    seeds_help: str = "seeds (default 3; tiny: 2)",
+) -> dict[str, Any]:
+    """The examples' command line: ``--preset``, ``--out``, ``--seeds``, ``--data``; calls
+    ``run(preset, out, seeds, data)``."""
+    parser = argparse.ArgumentParser(
+        description=doc, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--preset", choices=sorted(presets), default="cpu")
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--seeds", type=int, default=None, help=seeds_help)
+    parser.add_argument(
+        "--data", type=Path, default=None, help="dataset folder (default data/ablation-<preset>)"
+    )
+    args = parser.parse_args(argv)
+    return run(args.preset, args.out, args.seeds, args.data)
