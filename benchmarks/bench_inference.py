@@ -177,7 +177,7 @@ def _baseline(stage: str, cls: type[nn.Module]) -> Callable[[str, torch.device],
     def build(config: str, device: torch.device) -> Built:
         preset, _ = CONFIGS[config]
         run = baseline_experiment(preset)[stage]
-        # The run's own input size: FRAME's, except egoposeformer on tiny (multiples of 32).
+        # The run's own input size (FRAME's, for every baseline).
         size = run.data.image_size
         assert size is not None
         cfg = run.model

@@ -39,9 +39,8 @@ else:
     )
     # Cross-training caching is for first stages whose predictions feed a second stage: the
     # monocular model and the stereo backbone (not refiners, not end-to-end baselines).
-    _CACHEABLE = {
-        k: v for k, v in _PRESETS.items() if isinstance(v[1].model, (EgoWholeBodyConfig, FrameBackboneConfig))
-    }
+    _FIRST_STAGES = (EgoWholeBodyConfig, FrameBackboneConfig)
+    _CACHEABLE = {k: v for k, v in _PRESETS.items() if isinstance(v[1].model, _FIRST_STAGES)}
     BackbonePreset = tyro.extras.subcommand_type_from_defaults(
         {k: v[1] for k, v in _CACHEABLE.items()}, {k: v[0] for k, v in _CACHEABLE.items()}
     )

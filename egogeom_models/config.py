@@ -53,9 +53,8 @@ The baselines of Tab. "methods" (:func:`baseline_experiment`) train on the stere
 (views left + right, images, the same image size) with its optimizer and epoch budget:
 EgoGlass and UnrealEgo in two runs (``stage="heatmap"``, then ``stage="lifting"`` loading the
 first run's ``checkpoints/last.pt`` as ``heatmap_weights``), EgoPoseFormer-style in one run
-(``frame="L"``, as the paper adapted it; its FPN needs sides that are multiples of 32, so on
-``tiny`` it reads 64 x 64 instead of 64 x 48). Their model sizes are the models' own presets
-(:func:`~egogeom_models.models.egoglass.egoglass_config`, ...).
+(``frame="L"``, as the paper adapted it). Every method reads the same image size. Their model
+sizes are the models' own presets (:func:`~egogeom_models.models.egoglass.egoglass_config`, ...).
 """
 
 from __future__ import annotations
@@ -431,14 +430,8 @@ def baseline_experiment(name: str, out: Path | None = None) -> dict[str, TrainCo
             data=data,
             out=root / f"{model}-lifting",
         )
-    # The FPN's stride-32 stage needs sides that are multiples of 32: FRAME's tiny 64 x 48 is
-    # read at 64 x 64 (the only preset where the input size differs; cpu and paper are equal).
-    epf_size = (-(-W // 32) * 32, -(-H // 32) * 32)
     cfgs["egoposeformer"] = dataclasses.replace(
-        base,
-        model=egoposeformer_config(name, frame="L"),
-        data=dataclasses.replace(data, image_size=epf_size),
-        out=root / "egoposeformer",
+        base, model=egoposeformer_config(name, frame="L"), data=data, out=root / "egoposeformer"
     )
     return cfgs
 

@@ -53,7 +53,7 @@ class RunPreset:
     """Training sizes of one preset (the model sizes come from :func:`egoposeformer_config`).
 
     Attributes:
-        image_size: ``(W, H)``, multiples of 32 (the FPN's stride).
+        image_size: ``(W, H)``, multiples of 4 (the FPN's output stride).
         optim: AdamW settings, the same for every frame.
         max_steps: cap on optimizer steps per run (``None``: the full epochs).
     """

@@ -32,10 +32,7 @@ def test_baselines_share_frames_data_and_budget(name: str) -> None:
     W, H = frame.data.image_size
     for stage, cfg in cfgs.items():
         assert cfg.data.views == ("left", "right")
-        if stage == "egoposeformer" and name == "tiny":  # its FPN needs multiples of 32
-            assert cfg.data.image_size == (64, 64)
-        else:
-            assert cfg.data.image_size == frame.data.image_size
+        assert cfg.data.image_size == frame.data.image_size
         assert cfg.optim == frame.optim and cfg.seed == frame.seed
         assert cfg.out == Path("/tmp/x") / stage
         if stage != "egoposeformer":

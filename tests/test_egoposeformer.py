@@ -210,8 +210,16 @@ def test_fpn_shapes_and_local_weights(tmp_path):
 
     fpn = LightFPN(FPNConfig(TrunkConfig("resnet18", width=8, blocks=(1, 1, 1)), 1, 16))
     assert fpn(torch.randn(2, 3, 64, 96)).shape == (2, 16, 16, 24)
-    with pytest.raises(ValueError, match="multiples of 32"):
-        fpn(torch.randn(1, 3, 48, 64))
+    with pytest.raises(ValueError, match="multiples of 4"):
+        fpn(torch.randn(1, 3, 50, 64))
+    # sides that are not multiples of 32 are padded at the bottom/right and cropped back: the
+    # same features as padding by hand, so the top-left pixel grid is unchanged
+    fpn.eval()
+    img = torch.randn(1, 3, 48, 68)
+    out = fpn(img)
+    assert out.shape == (1, 16, 12, 17)
+    by_hand = fpn(torch.nn.functional.pad(img, (0, 28, 0, 16)))[..., :12, :17]
+    torch.testing.assert_close(out, by_hand)
     torch.manual_seed(1)
     ref = torchvision.models.resnet18(weights=None)
     path = tmp_path / "r18.pt"

@@ -6,6 +6,12 @@ lateral conv, merges top-down (nearest 2x upsampling + sum, as in FPN) and smoot
 sum with one 3x3 conv. Only the stride-4 map is returned:
 ``(B, 3, H, W) -> (B, channels, H/4, W/4)``.
 
+Any H, W that are multiples of 4 are accepted: the input is zero-padded at the bottom and right
+to multiples of 32 (the coarsest stage) and the output cropped back to ``(H/4, W/4)``. Padding
+only there keeps the pixel -> feature mapping ``u_f = (u + 0.5) / 4 - 0.5`` of the unpadded image
+exact, so features sampled at projected joints stay where they belong; zero is the mean colour
+of the normalized image, the same value the convolutions pad with.
+
 Stem and layer1..layer3 are :class:`~egogeom_models.nn.trunk.ResNetTrunk` (same widths, same
 local-weights loader); ``layer4`` is built here from torchvision's block of the same architecture
 (8 x width planes, stride 2), and its weights come from the same local file when one is given
@@ -45,14 +51,14 @@ class FPNConfig:
 
 
 class LightFPN(nn.Module):
-    """``(B, 3, H, W)`` normalized images -> ``(B, channels, H/4, W/4)`` (H, W multiples of 32).
+    """``(B, 3, H, W)`` normalized images -> ``(B, channels, H/4, W/4)`` (H, W multiples of 4).
 
     Args:
         config: :class:`FPNConfig`.
     """
 
     stride = 4
-    #: H and W must be multiples of this (the coarsest stage).
+    #: Inputs are padded to multiples of this (the coarsest stage).
     multiple = 32
 
     def __init__(self, config: FPNConfig | None = None) -> None:
@@ -100,10 +106,14 @@ class LightFPN(nn.Module):
         if images.ndim != 4 or images.shape[1] != 3:
             raise ValueError(f"images: expected shape (B, 3, H, W), got {tuple(images.shape)}")
         H, W = images.shape[-2:]
-        if H % self.multiple or W % self.multiple:
+        if H % self.stride or W % self.stride:
             raise ValueError(
-                f"images: height and width must be multiples of {self.multiple}, got {H}x{W}"
+                f"images: height and width must be multiples of {self.stride}, got {H}x{W}"
             )
+        m = self.multiple
+        pad_h, pad_w = -H % m, -W % m
+        if pad_h or pad_w:
+            images = F.pad(images, (0, pad_w, 0, pad_h))
         t = self.trunk
         c2 = t.layer1(t.stem(images))
         c3 = t.layer2(c2)
@@ -112,4 +122,4 @@ class LightFPN(nn.Module):
         x = self.lateral[3](c5)
         for lat, c in zip(self.lateral[2::-1], (c4, c3, c2), strict=True):
             x = lat(c) + F.interpolate(x, size=c.shape[-2:], mode="nearest")
-        return self.smooth(x)
+        return self.smooth(x)[..., : H // self.stride, : W // self.stride]
