@@ -33,6 +33,7 @@ bench: $(STAMP)
 
 lint: $(STAMP)
 	$(PY) -m ruff check egogeom egogeom_models tests examples benchmarks
+	$(PY) -m ruff format --check egogeom egogeom_models tests examples benchmarks
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache .hypothesis

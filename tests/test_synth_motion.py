@@ -207,7 +207,9 @@ def test_ground_offset_keeps_flight_arcs():
     assert float(out.max()) == pytest.approx(0.4, abs=0.03)
 
 
-@pytest.mark.parametrize("name", ["walk", "run", "jump", "cartwheel", "backflip", "roll", "punch", "dance_a", "crawl"])
+@pytest.mark.parametrize(
+    "name", ["walk", "run", "jump", "cartwheel", "backflip", "roll", "punch", "dance_a", "crawl"]
+)
 def test_make_motion_acceptance(name):
     actor = sample_actor(np.random.default_rng(11), 4)
     fk = HumanoidFK(actor, dtype=torch.float32)

@@ -107,8 +107,8 @@ class CameraModel(ABC):
                 want = self.vector_params[n]
                 if t.ndim == 0 or (want is not None and t.shape[-1] != want):
                     raise ValueError(
-                        f"{type(self).__name__}.{n}: expected shape (..., {want if want else '*'}), "
-                        f"got {tuple(t.shape)}"
+                        f"{type(self).__name__}.{n}: expected shape "
+                        f"(..., {want if want else '*'}), got {tuple(t.shape)}"
                     )
                 batch_shapes.append(t.shape[:-1])
             else:
@@ -233,15 +233,18 @@ class CameraModel(ABC):
                 raise TypeError(f"stack: cannot mix {type(first).__name__} and {type(c).__name__}")
             if (c.width, c.height) != (first.width, first.height):
                 raise ValueError(
-                    f"stack: image sizes differ ({first.width}x{first.height} vs {c.width}x{c.height})"
+                    f"stack: image sizes differ ({first.width}x{first.height} vs "
+                    f"{c.width}x{c.height})"
                 )
             if c.batch_shape != first.batch_shape:
                 raise ValueError(
-                    f"stack: batch shapes differ ({tuple(first.batch_shape)} vs {tuple(c.batch_shape)})"
+                    f"stack: batch shapes differ ({tuple(first.batch_shape)} vs "
+                    f"{tuple(c.batch_shape)})"
                 )
             if (c.dtype, c.device) != (first.dtype, first.device):
                 raise ValueError(
-                    f"stack: cameras differ in dtype/device ({first.dtype}, {first.device} vs {c.dtype}, {c.device})"
+                    f"stack: cameras differ in dtype/device ({first.dtype}, {first.device} vs "
+                    f"{c.dtype}, {c.device})"
                 )
         nb = len(first.batch_shape)
         d = dim if dim >= 0 else dim + nb + 1
@@ -249,7 +252,7 @@ class CameraModel(ABC):
             raise IndexError(
                 f"stack: dim {dim} out of range for batch_shape {tuple(first.batch_shape)}"
             )
-        # Every camera was validated on construction: stack parameters and derived caches as they are.
+        # Every camera was validated on construction: stack parameters and derived caches as is.
         new = object.__new__(type(first))
         for n in first.meta_fields:
             object.__setattr__(new, n, getattr(first, n))
@@ -259,7 +262,10 @@ class CameraModel(ABC):
 
     def __repr__(self) -> str:
         shape = tuple(self.batch_shape)
-        return f"{type(self).__name__}(batch_shape={shape}, width={self.width}, height={self.height}, dtype={self.dtype})"
+        return (
+            f"{type(self).__name__}(batch_shape={shape}, width={self.width}, "
+            f"height={self.height}, dtype={self.dtype})"
+        )
 
     # ------------------------------------------------------------------ geometry
     def project(self, points: Tensor) -> tuple[Tensor, Tensor]:
@@ -324,7 +330,8 @@ class CameraModel(ABC):
             ok_shape = False
         if not ok_shape:
             raise ValueError(
-                f"depth: expected shape (..., {n}) broadcastable to the rays' {tuple(rays.shape[:-1])}, got {tuple(depth.shape)}"
+                f"depth: expected shape (..., {n}) broadcastable to the rays' "
+                f"{tuple(rays.shape[:-1])}, got {tuple(depth.shape)}"
             )
         depth = depth.to(rays.dtype)
         if kind == "range":
@@ -353,7 +360,7 @@ class CameraModel(ABC):
         return 2.0 * self.theta_max
 
     def in_image(self, uv: Tensor) -> Tensor:
-        """``(..., N)`` bool: pixel lies inside the image rectangle [-0.5, W-0.5] x [-0.5, H-0.5]."""
+        """``(..., N)`` bool: inside the image rectangle [-0.5, W-0.5] x [-0.5, H-0.5]."""
         check_trailing("uv", uv, (None, 2))
         u, v = uv[..., 0], uv[..., 1]
         return (u >= -0.5) & (u <= self.width - 0.5) & (v >= -0.5) & (v <= self.height - 0.5)
@@ -384,7 +391,7 @@ class CameraModel(ABC):
     def _affine_pixels(
         self: C, sx: Tensor, sy: Tensor, ox: Tensor, oy: Tensor, width: int, height: int
     ) -> C:
-        """The camera whose pixels are ``u' = sx u + ox``, ``v' = sy v + oy``, with a new image size."""
+        """The camera of pixels ``u' = sx u + ox``, ``v' = sy v + oy`` and a new image size."""
 
     def scaled(self: C, sx: float, sy: float | None = None) -> C:
         """Multiplies the intrinsics by (sx, sy), as when scaling a K matrix: u' = sx * u.

@@ -121,4 +121,3 @@ class DoubleSphere(FocalIntrinsics, CameraModel):
         rays_n = _safe_norm(rays)
         valid = valid & torch.isfinite(rays).all(-1) & (rays[..., 2] > -_ds_w2(xi, alpha) * rays_n)
         return _unit(rays, valid), valid
-

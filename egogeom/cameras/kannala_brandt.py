@@ -401,7 +401,6 @@ class KannalaBrandt(FocalIntrinsics, CameraModel):
             self._table,  # type: ignore[attr-defined]
         )
 
-
     # ------------------------------------------------------------------ conversions
     def to_kornia(self) -> Any:
         """``kornia.sensors.camera.KannalaBrandtK3`` (zero skew, batch shape () or (B,))."""

@@ -132,4 +132,3 @@ class UCM(FocalIntrinsics, CameraModel):
         rays = torch.stack([mx, my, mz], -1)
         valid = valid & torch.isfinite(rays).all(-1)
         return _unit(rays, valid), valid
-

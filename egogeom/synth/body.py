@@ -223,7 +223,7 @@ class Body:
         return out
 
     def posed_vertices_batch(self, T_world_link: Tensor) -> Tensor:
-        """(..., V, 3) world vertices for (..., L, 4, 4) link transforms (torch, any dtype/device)."""
+        """(..., V, 3) world vertices for (..., L, 4, 4) link transforms (torch, any dtype)."""
         check_trailing("T_world_link", T_world_link, (len(LINK_NAMES), 4, 4))
         v = torch.as_tensor(self.vertices, dtype=T_world_link.dtype, device=T_world_link.device)
         T = T_world_link[..., self._vertex_link_t.to(T_world_link.device), :, :]  # (..., V, 4, 4)

@@ -185,7 +185,8 @@ class Actor:
                 )
         if len(self.palette) != len(PARTS) or any(len(c) != 3 for c in self.palette):
             raise ValueError(
-                f"Actor.palette: expected {len(PARTS)} RGB triples ({', '.join(PARTS)}), got {self.palette!r}"
+                f"Actor.palette: expected {len(PARTS)} RGB triples ({', '.join(PARTS)}), "
+                f"got {self.palette!r}"
             )
 
     def colour(self, part: str) -> tuple[float, float, float]:
@@ -267,7 +268,7 @@ def urdf_path() -> Path:
 
 @functools.lru_cache(maxsize=1)
 def read_urdf() -> str:
-    """The shipped URDF as text, NUL byte stripped (the file ends with one; XML parsers reject it)."""
+    """The shipped URDF as text without its trailing NUL byte (XML parsers reject it)."""
     return urdf_path().read_text(encoding="utf-8", errors="strict").replace("\x00", "").strip()
 
 
@@ -922,7 +923,7 @@ class HumanoidFK:
     # -- transforms ---------------------------------------------------------------------------
 
     def link_transforms(self, motion: PoseSequence) -> Tensor:
-        """(T, L, 4, 4) ``T_world_link`` for :data:`LINK_NAMES` (link frames, not centres of mass)."""
+        """(T, L, 4, 4) ``T_world_link`` of :data:`LINK_NAMES` (link frames, not mass centres)."""
         root_pos = motion.root_pos.to(device=self.device, dtype=self.dtype)
         if root_pos.ndim != 2 or root_pos.shape[-1] != 3:
             raise ValueError(f"motion.root_pos: expected shape (T, 3), got {tuple(root_pos.shape)}")

@@ -117,7 +117,8 @@ def frame69_joints(
     model = model or humanoid_model()
     if T_world_link.shape[-3:] != (len(LINK_NAMES), 4, 4):
         raise ValueError(
-            f"T_world_link: expected shape (..., {len(LINK_NAMES)}, 4, 4), got {tuple(T_world_link.shape)}"
+            f"T_world_link: expected shape (..., {len(LINK_NAMES)}, 4, 4), "
+            f"got {tuple(T_world_link.shape)}"
         )
     links, offsets, mask = _gather(model)
     idx = torch.tensor(links, device=T_world_link.device)

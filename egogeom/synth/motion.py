@@ -195,8 +195,9 @@ class Clip:
             or self.joint_rot.shape != (T, len(JOINT_NAMES), 4)
         ):
             raise ValueError(
-                f"Clip {self.name!r}: expected root_pos (T, 3), root_rot (T, 4), joint_rot (T, 12, 4), got "
-                f"{tuple(self.root_pos.shape)}, {tuple(self.root_rot.shape)}, {tuple(self.joint_rot.shape)}"
+                f"Clip {self.name!r}: expected root_pos (T, 3), root_rot (T, 4), "
+                f"joint_rot (T, 12, 4), got {tuple(self.root_pos.shape)}, "
+                f"{tuple(self.root_rot.shape)}, {tuple(self.joint_rot.shape)}"
             )
         if not self.fps > 0:
             raise ValueError(f"Clip {self.name!r}: fps must be positive, got {self.fps}")
@@ -428,7 +429,7 @@ def time_warp(
 
 
 def mirror(clip: Clip) -> Clip:
-    """Left/right mirror image: reflection z -> -z of the world and the body (+z is the body's right).
+    """Left/right mirror image: reflection z -> -z of the world and the body (+z: the body's right).
 
     Positions get z negated; every rotation R becomes M R M with M = diag(1, 1, -1), i.e. the
     quaternion (w, x, y, z) becomes (w, -x, -y, z); left and right joints swap.
@@ -468,7 +469,7 @@ def rotate_heading(clip: Clip, angle: float | Tensor, pivot: Tensor | None = Non
 
 
 def set_heading(clip: Clip, angle: float, frame: int = 0) -> Clip:
-    """Rotates the clip about the vertical through its first root so that ``heading(frame) = angle``."""
+    """Rotates the clip about the vertical through its first root: ``heading(frame) = angle``."""
     return rotate_heading(
         clip, torch.as_tensor(angle, dtype=torch.float64) - heading(clip, frame).double()
     )
