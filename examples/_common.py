@@ -269,9 +269,11 @@ def main(
     argv: Sequence[str] | None,
     presets: Mapping[str, Any] = PRESETS,
     seeds_help: str = "seeds (default 3; tiny: 2)",
+    flags: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:
-    """The examples' command line: ``--preset``, ``--out``, ``--seeds``, ``--data``; calls
-    ``run(preset, out, seeds, data)``."""
+    """The examples' command line: ``--preset``, ``--out``, ``--seeds``, ``--data`` and the
+    example's own boolean ``flags`` (``{"--name": help}``, passed as ``name=True|False``); calls
+    ``run(preset, out, seeds, data, **flags)``."""
     parser = argparse.ArgumentParser(
         description=doc, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -281,5 +283,8 @@ def main(
     parser.add_argument(
         "--data", type=Path, default=None, help="dataset folder (default data/ablation-<preset>)"
     )
-    args = parser.parse_args(argv)
-    return run(args.preset, args.out, args.seeds, args.data)
+    for flag, text in (flags or {}).items():
+        parser.add_argument(flag, action="store_true", help=text)
+    args = vars(parser.parse_args(argv))
+    fixed = [args.pop(k) for k in ("preset", "out", "seeds", "data")]
+    return run(*fixed, **args)

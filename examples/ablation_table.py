@@ -19,7 +19,11 @@ Stages (each timed):
    of their backbone (every training prediction from a model that never saw its sequence); the
    rows without CT read the final backbone's predictions of its own training sequences (an
    ``in_sample`` cache, declared in its sidecar so that the leak guard lets it through). The
-   test actors always get the final backbone's predictions;
+   test actors always get the final backbone's predictions. With ``--paired-backbones`` every
+   first stage is trained once per seed (``<key>-seed<k>``) and second-stage seed k reads
+   first-stage seed k, so that a row's spread includes its first stage's training noise (the
+   SH/LSA rows differ in their first stage: without pairing their gaps mix design and one
+   backbone draw);
 4. second stages on the cached predictions, over ``--seeds`` seeds: the fusion variants (the
    parameter-free ``avg`` rows are evaluated once) and the STF. All rows use the STF's windows
    (T steps at 15 Hz), so every row trains and is scored on exactly the same frames (the last
@@ -80,22 +84,31 @@ def backbone_key(row: AblationRow) -> str:
 
 
 # ------------------------------------------------------------------------------------ stages
-def backbone_configs(name: str, data_root: Path, out: Path, test: tuple[str, ...]) -> dict:
-    """The first-stage :class:`TrainConfig` of every backbone key the rows use."""
+def backbone_configs(
+    name: str, data_root: Path, out: Path, test: tuple[str, ...], seed: int = 0
+) -> dict[str, TrainConfig]:
+    """The first-stage :class:`TrainConfig` of every backbone key the rows use, trained with
+    ``seed`` (run folder and cache ``<key>``; ``<key>-seed<k>`` for ``seed = k > 0``)."""
     mono, stereo = experiment(name).backbone, stereo_experiment(name).backbone
     progress = name != "tiny"
     cfgs: dict[str, TrainConfig] = {}
     for row in ABLATION_ROWS:
         key = backbone_key(row)
+        name_s = key if seed == 0 else f"{key}-seed{seed}"
         base = mono if row.backbone is None else stereo
         model = base.model
         if row.backbone is not None:
             model = dataclasses.replace(model, **row.backbone)
         data = dataclasses.replace(
-            base.data, root=data_root, test_actors=test, cache_root=out / "cache", cache_name=key
+            base.data, root=data_root, test_actors=test, cache_root=out / "cache", cache_name=name_s
         )
         cfgs[key] = dataclasses.replace(
-            base, model=model, data=data, out=out / "runs" / "backbones" / key, progress=progress
+            base,
+            model=model,
+            data=data,
+            seed=seed,
+            out=out / "runs" / "backbones" / name_s,
+            progress=progress,
         )
     return cfgs
 
@@ -166,9 +179,16 @@ def in_sample_cache(
 
 
 def second_stage_config(
-    name: str, row: AblationRow, data_root: Path, out: Path, test: tuple[str, ...], cache: str
+    name: str,
+    row: AblationRow,
+    data_root: Path,
+    out: Path,
+    test: tuple[str, ...],
+    cache: str,
+    folder: str = "rows",
 ) -> TrainConfig:
-    """The fusion or STF run of a row, on the STF's windows and the row's cache."""
+    """The fusion or STF run of a row, on the STF's windows and the row's cache, in
+    ``out/runs/<folder>/<row slug>``."""
     exp = stereo_experiment(name)
     base = exp.stf if row.fusion is None else exp.fusion
     model = base.model if row.fusion is None else dataclasses.replace(base.model, **row.fusion)
@@ -184,7 +204,7 @@ def second_stage_config(
     slug = row_name(row).replace("/", "").replace("+", "_").replace(" ", "_").replace("[", "")
     slug = slug.replace("]", "").replace("(", "").replace(")", "").lower()
     return dataclasses.replace(
-        base, model=model, data=data, out=out / "runs" / "rows" / slug, progress=name != "tiny"
+        base, model=model, data=data, out=out / "runs" / folder / slug, progress=name != "tiny"
     )
 
 
@@ -206,15 +226,21 @@ def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, An
         + " | ".join(f"{k} ({u})" for k, u in COLUMNS)
         + " | Paper MPJPE (mm) |"
     )
+    first_stages = (
+        "first stages trained once per seed, second-stage seed k on first-stage seed k (the "
+        "spread includes the first stage's training noise; rows without parameters: one "
+        "evaluation per first stage)"
+        if meta.get("paired_backbones")
+        else "first stages trained once (seed 0; rows without parameters: one evaluation)"
+    )
     lines = [
         f"# Stereo ablation (preset `{meta['preset']}`)",
         "",
         f"Mean ± sample std over {meta['seeds']} second-stage seeds "
-        f"({', '.join(map(str, meta['seed_list']))}; rows without parameters: one evaluation); "
+        f"({', '.join(map(str, meta['seed_list']))}); "
         f"test actors {', '.join(meta['test_actors'])} ({meta['test_frames']} frames, the last "
         f"frames of the STF's windows: T = {meta['window']} steps, undersample "
-        f"{meta['undersample']}); first stages trained once (seed 0), "
-        f"k = {meta['folds']} cross-training folds.",
+        f"{meta['undersample']}); {first_stages}; k = {meta['folds']} cross-training folds.",
         "",
         head,
         "|---|---|---|" + "---:|" * (len(COLUMNS) + 1),
@@ -235,54 +261,72 @@ def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, An
 
 # ------------------------------------------------------------------------------------- driver
 def run(
-    preset_name: str, out: Path, seeds: int | None = None, data: Path | None = None
+    preset_name: str,
+    out: Path,
+    seeds: int | None = None,
+    data: Path | None = None,
+    paired_backbones: bool = False,
 ) -> dict[str, Any]:
-    """Runs the whole ablation; returns the ``results.json`` content."""
+    """Runs the whole ablation; returns the ``results.json`` content.
+
+    With ``paired_backbones`` every first stage is trained once per seed and second-stage seed
+    k reads the caches of first-stage seed k, so that each row's spread includes the
+    first stage's training noise (second-stage runs in ``runs/rows-paired``)."""
     setup = common.prepare(preset_name, out, seeds, data, stages=5)
     p, out, seed_list, timings = setup.preset, setup.out, setup.seed_list, setup.timings
     data_root, test_actors = setup.data_root, setup.test_actors
     train_seqs, test_seqs = setup.train_sequences, setup.test_sequences
+    bb_seeds = seed_list if paired_backbones else [0]
 
-    # 3. first stages and their caches
-    bb_cfgs = backbone_configs(preset_name, data_root, out, test_actors)
-    caches: dict[tuple[str, bool], str] = {}
+    # 3. first stages and their caches, per first-stage seed
+    bb_cfgs = {s: backbone_configs(preset_name, data_root, out, test_actors, s) for s in bb_seeds}
+    caches: dict[tuple[str, bool, int], str] = {}
     cache_runs: dict[str, dict[str, list[str]]] = {}
-    for key, cfg in bb_cfgs.items():
-        t0 = time.perf_counter()
-        needs = {r.cross_training for r in ABLATION_ROWS if backbone_key(r) == key}
-        if True in needs:
-            common.log(f"[3/5] {key}: cross-training caching, k = {p.folds} folds + final model")
-            report = cross_train_cache(cfg, k=p.folds)
-            if set(report.test) != set(test_seqs) or any(
-                set(seen) & set(test_seqs) for seen in report.trained_on.values()
-            ):
-                raise RuntimeError(f"caching {key}: a first-stage run saw a test sequence")
-            caches[(key, True)] = cfg.data.cache_name
-            cache_runs[key] = {k: sorted(v) for k, v in report.trained_on.items()}
-        if False in needs:
-            common.log(f"[3/5] {key}: final model + in-sample cache (rows without CT)")
-            caches[(key, False)], _ = in_sample_cache(cfg, train_seqs, test_seqs)
-            cache_runs.setdefault(key, {})["final"] = sorted(train_seqs)
-        timings[f"first stage {key}"] = time.perf_counter() - t0
+    for bseed, cfgs in bb_cfgs.items():
+        for key, cfg in cfgs.items():
+            t0 = time.perf_counter()
+            name = cfg.data.cache_name
+            needs = {r.cross_training for r in ABLATION_ROWS if backbone_key(r) == key}
+            if True in needs:
+                common.log(f"[3/5] {name}: cross-training caching, k = {p.folds} folds + final")
+                report = cross_train_cache(cfg, k=p.folds)
+                if set(report.test) != set(test_seqs) or any(
+                    set(seen) & set(test_seqs) for seen in report.trained_on.values()
+                ):
+                    raise RuntimeError(f"caching {name}: a first-stage run saw a test sequence")
+                caches[(key, True, bseed)] = name
+                cache_runs[name] = {k: sorted(v) for k, v in report.trained_on.items()}
+            if False in needs:
+                common.log(f"[3/5] {name}: final model + in-sample cache (rows without CT)")
+                caches[(key, False, bseed)], _ = in_sample_cache(cfg, train_seqs, test_seqs)
+                cache_runs.setdefault(name, {})["final"] = sorted(train_seqs)
+            timings[f"first stage {name}"] = time.perf_counter() - t0
 
     # 4. second stages
-    common.log(f"[4/5] rows x seeds {seed_list}")
+    folder = "rows-paired" if paired_backbones else "rows"
+    common.log(f"[4/5] rows x seeds {seed_list} (first-stage seeds {bb_seeds})")
     results: dict[str, list[EvaluationResult]] = {}
     rows: dict[str, dict[str, Any]] = {}
     t_rows = time.perf_counter()
     for row in ABLATION_ROWS:
         key = row_name(row)
-        cache = caches[(backbone_key(row), row.cross_training)]
-        cfg = second_stage_config(preset_name, row, data_root, out, test_actors, cache)
+        row_caches = {b: caches[(backbone_key(row), row.cross_training, b)] for b in bb_seeds}
+        cfg_of = {
+            b: second_stage_config(preset_name, row, data_root, out, test_actors, c, folder)
+            for b, c in row_caches.items()
+        }
+        cfg = cfg_of[0]
         t0 = time.perf_counter()
         fixed = row.fusion is not None and row.fusion.get("merge") == "avg"
-        if fixed:
-            results[key], seconds, used = [evaluate_fixed(cfg, test_seqs)], [], [0]
+        if fixed:  # no parameters: one evaluation per first-stage seed
+            results[key] = [evaluate_fixed(c, test_seqs) for c in cfg_of.values()]
+            seconds, used = [], bb_seeds
         else:
             results[key], seconds, used = [], [], seed_list
             for seed in seed_list:
+                c = cfg_of[seed if paired_backbones else 0]
                 run_cfg = dataclasses.replace(
-                    cfg, seed=seed, out=Path(cfg.out) / f"seed{seed}", resume=True
+                    c, seed=seed, out=Path(c.out) / f"seed{seed}", resume=True
                 )
                 res = train(run_cfg, eval_sequences=list(test_seqs))
                 assert res.eval is not None
@@ -298,13 +342,14 @@ def run(
             "frame": row.frame,
             "cross_training": row.cross_training,
             "backbone": backbone_key(row),
-            "cache": cache,
+            "cache": row_caches[0],
+            "caches": list(row_caches.values()),
             "seeds": used,
             "metrics": common.metric_stats(results[key]),
             "paper_MPJPE": row.paper_mpjpe_mm,
             "seconds": seconds,
             "config": to_dict(cfg),
-            "backbone_config": to_dict(bb_cfgs[backbone_key(row)]),
+            "backbone_config": to_dict(bb_cfgs[0][backbone_key(row)]),
         }
     timings["second stages (train + test evaluation)"] = time.perf_counter() - t_rows
 
@@ -317,6 +362,8 @@ def run(
         window=stf_data.window,
         undersample=stf_data.undersample,
         folds=p.folds,
+        backbone_seeds=bb_seeds,
+        paired_backbones=paired_backbones,
         cache_runs=cache_runs,
     )
     doc = {**rows, "meta": meta}
@@ -330,7 +377,16 @@ def run(
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    return common.main(__doc__, run, argv, seeds_help="second-stage seeds (default 3; tiny: 2)")
+    return common.main(
+        __doc__,
+        run,
+        argv,
+        seeds_help="second-stage seeds (default 3; tiny: 2)",
+        flags={
+            "--paired-backbones": "train every first stage once per seed; second-stage seed k "
+            "reads first-stage seed k (the spread then includes the first stage's noise)"
+        },
+    )
 
 
 if __name__ == "__main__":

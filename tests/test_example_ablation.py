@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from egogeom.io import actor_of, list_actions, list_sequences
 from egogeom_models.caching import cache_dir, read_cache
@@ -127,3 +128,34 @@ def test_rerun_reuses_runs_and_caches(ablation) -> None:
     for name, r in doc.items():
         if name != "meta":
             assert again[name]["metrics"]["MPJPE"]["values"] == r["metrics"]["MPJPE"]["values"]
+
+
+def test_paired_backbones_spread_over_first_stage_seeds(ablation) -> None:
+    """``--paired-backbones``: second-stage seed k reads first-stage seed k; seed 0 reuses the
+    unpaired run's first stages and reproduces its numbers."""
+    tmp, doc, mod = ablation
+    out = tmp / "out"
+    paired = mod["main"](
+        ["--preset", "tiny", "--out", str(out), "--data", str(tmp / "data"), "--paired-backbones"]
+    )
+    meta = paired["meta"]
+    assert meta["paired_backbones"] is True and meta["backbone_seeds"] == [0, 1]
+    assert "first stages trained once per seed" in (out / "results.md").read_text()
+    for row in ABLATION_ROWS:
+        name = mod["row_name"](row)
+        r, single = paired[name], doc[name]
+        key = mod["backbone_key"](row)
+        suffix = "" if row.cross_training else "-insample"
+        assert r["caches"] == [key + suffix, f"{key}-seed1{suffix}"]
+        values = r["metrics"]["MPJPE"]["values"]
+        assert len(values) == 2 and all(math.isfinite(v) for v in values)
+        # seed 0 on first-stage seed 0: the unpaired run's numbers (retrained in rows-paired)
+        assert values[0] == pytest.approx(single["metrics"]["MPJPE"]["values"][0], rel=1e-5)
+    for key in ("stereo_sh_lsa", "egowholebody"):
+        b0 = load_checkpoint(out / "runs" / "backbones" / key / "final" / "checkpoints" / "last.pt")
+        b1 = load_checkpoint(
+            out / "runs" / "backbones" / f"{key}-seed1" / "final" / "checkpoints" / "last.pt"
+        )
+        assert json.loads(b1["config_json"])["seed"] == 1
+        w0, w1 = (next(iter(b["model"].values())) for b in (b0, b1))
+        assert not torch.equal(w0, w1)  # another draw of the first stage
