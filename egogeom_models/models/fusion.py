@@ -39,6 +39,7 @@ from torch import Tensor, nn
 from egogeom import se3
 from egogeom_models.base import LEFT, PoseModel, joints_loss, last_frame, target_left_cam
 from egogeom_models.models.refiner import frame_from_left
+from egogeom_models.nn.mlp import mlp
 from egogeom_models.registry import register
 
 __all__ = ["FusionConfig", "Fusion", "AblationRow", "ABLATION_ROWS", "fusion_views"]
@@ -217,16 +218,7 @@ class Fusion(PoseModel):
         self.mlp: nn.Sequential | None = None
         if cfg.merge != "avg":
             n_in = n_views * 3 * cfg.num_joints + (12 if cfg.condition else 0)
-            layers: list[nn.Module] = []
-            for h in cfg.hidden:
-                layers += [nn.Linear(n_in, h), nn.ReLU(inplace=True)]
-                if cfg.dropout > 0:
-                    layers.append(nn.Dropout(cfg.dropout))
-                n_in = h
-            last = nn.Linear(n_in, 3 * cfg.num_joints)
-            nn.init.zeros_(last.weight)
-            nn.init.zeros_(last.bias)
-            self.mlp = nn.Sequential(*layers, last)
+            self.mlp = mlp(n_in, cfg.hidden, 3 * cfg.num_joints, cfg.dropout, zero_last=True)
         # dtype anchor for the parameter-free variants (avg).
         self.register_buffer("_anchor", torch.zeros(()), persistent=False)
 

@@ -31,7 +31,7 @@ from collections.abc import Mapping
 from typing import Any, ClassVar, Literal
 
 import torch
-from torch import Tensor, nn
+from torch import Tensor
 
 from egogeom import frames, se3
 from egogeom_models.base import (
@@ -41,6 +41,7 @@ from egogeom_models.base import (
     last_frame,
     target_left_cam,
 )
+from egogeom_models.nn.mlp import mlp
 from egogeom_models.registry import register
 
 __all__ = ["RefinerConfig", "Refiner", "frame_from_left"]
@@ -135,18 +136,7 @@ class Refiner(PoseModel):
             )
         self.config = cfg
         n_in = 3 * cfg.num_joints + (12 if cfg.condition else 0)
-        layers: list[nn.Module] = []
-        for h in cfg.hidden:
-            layers += [nn.Linear(n_in, h), nn.ReLU(inplace=True)]
-            if cfg.dropout > 0:
-                layers.append(nn.Dropout(cfg.dropout))
-            n_in = h
-        last = nn.Linear(n_in, 3 * cfg.num_joints)
-        if cfg.residual:
-            nn.init.zeros_(last.weight)
-            nn.init.zeros_(last.bias)
-        layers.append(last)
-        self.mlp = nn.Sequential(*layers)
+        self.mlp = mlp(n_in, cfg.hidden, 3 * cfg.num_joints, cfg.dropout, zero_last=cfg.residual)
 
     def forward(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
         self.check_batch(batch)

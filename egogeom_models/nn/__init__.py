@@ -1,4 +1,5 @@
-"""Building blocks of the learners: ResNet trunk, heatmap + depth head, FisheyeViT front end."""
+"""Building blocks of the learners: ResNet trunk, light FPN, heatmap + depth head, FisheyeViT
+front end, the refiners' MLP."""
 
 from egogeom_models.nn.fisheye_vit import (
     FisheyeViT,
@@ -10,6 +11,7 @@ from egogeom_models.nn.fisheye_vit import (
 )
 from egogeom_models.nn.fpn import FPNConfig, LightFPN
 from egogeom_models.nn.heads import HeatmapDepthHead, HeatmapsDepths
+from egogeom_models.nn.mlp import mlp
 from egogeom_models.nn.trunk import ResNetTrunk, TrunkConfig, load_state_dict_file
 
 __all__ = [
@@ -26,4 +28,5 @@ __all__ = [
     "ResNetTrunk",
     "TrunkConfig",
     "load_state_dict_file",
+    "mlp",
 ]
