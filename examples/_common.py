@@ -26,7 +26,17 @@ import torch
 
 from egogeom.atomic import atomic_write_bytes
 from egogeom.io import actor_of, list_sequences, split_by_actor
+from egogeom.metrics import EvaluationResult
 from egogeom.synth.generate import generate_dataset, get_preset
+from egogeom_models.data import (
+    ResumableSampler,
+    build_dataset,
+    jointset_name,
+    make_loader,
+    model_needs,
+)
+from egogeom_models.training import evaluate
+from egogeom_models.training.loop import num_threads
 
 #: The seven metrics of the paper's tables, in its order, with their units.
 COLUMNS = (
@@ -229,6 +239,18 @@ def prepare(
         timings,
         started,
     )
+
+
+def evaluate_on(model: Any, cfg: Any, test_sequences: Sequence[str]) -> EvaluationResult:
+    """``model`` scored on ``test_sequences`` read with ``cfg.data`` (what the model needs),
+    in ``cfg.optim.eval_batch_size`` batches, on ``cfg.num_threads`` threads."""
+    ds = build_dataset(cfg.data, list(test_sequences), **model_needs(model))
+    loader = make_loader(ds, ResumableSampler(len(ds), shuffle=False), cfg.optim.eval_batch_size)
+    with num_threads(cfg.num_threads):
+        res = evaluate(model, loader, jointset=jointset_name(cfg.data.joints), fps=cfg.data.fps)
+    if res is None:
+        raise RuntimeError(f"evaluation: no test window in {list(test_sequences)}")
+    return res
 
 
 def gt_row(gt: Mapping[str, float | None], trailing: int = 0) -> str:

@@ -49,16 +49,9 @@ from egogeom.io import list_actions
 from egogeom.metrics import EvaluationResult
 from egogeom_models.caching import cache_dir, cache_predictions, config_hash, cross_train_cache
 from egogeom_models.config import TrainConfig, experiment, stereo_experiment, to_dict
-from egogeom_models.data import (
-    ResumableSampler,
-    build_dataset,
-    jointset_name,
-    make_loader,
-    model_needs,
-)
 from egogeom_models.models import Fusion
 from egogeom_models.models.fusion import ABLATION_ROWS, AblationRow
-from egogeom_models.training import evaluate, train
+from egogeom_models.training import train
 from egogeom_models.training.evaluate import load_model
 from egogeom_models.training.loop import num_threads
 
@@ -210,13 +203,7 @@ def second_stage_config(
 
 def evaluate_fixed(cfg: TrainConfig, test_seqs: Sequence[str]) -> EvaluationResult:
     """A parameter-free fusion (``avg``) under the same evaluation protocol."""
-    model = Fusion(cfg.model).eval()
-    ds = build_dataset(cfg.data, list(test_seqs), **model_needs(model))
-    loader = make_loader(ds, ResumableSampler(len(ds), shuffle=False), cfg.optim.eval_batch_size)
-    with num_threads(cfg.num_threads):
-        res = evaluate(model, loader, jointset=jointset_name(cfg.data.joints), fps=cfg.data.fps)
-    assert res is not None
-    return res
+    return common.evaluate_on(Fusion(cfg.model).eval(), cfg, test_seqs)
 
 
 def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, Any]) -> str:

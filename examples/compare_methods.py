@@ -42,17 +42,9 @@ import torch
 from egogeom.metrics import EvaluationResult
 from egogeom_models.caching import cross_train_cache
 from egogeom_models.config import TrainConfig, baseline_experiment, stereo_experiment, to_dict
-from egogeom_models.data import (
-    ResumableSampler,
-    build_dataset,
-    jointset_name,
-    make_loader,
-    model_needs,
-)
 from egogeom_models.models.fusion import ABLATION_ROWS
-from egogeom_models.training import evaluate, train
+from egogeom_models.training import train
 from egogeom_models.training.evaluate import load_model
-from egogeom_models.training.loop import num_threads
 
 if (_HERE := str(Path(__file__).resolve().parent)) not in sys.path:
     sys.path.insert(0, _HERE)  # the examples' shared helpers, also when run with runpy
@@ -83,13 +75,7 @@ def scored_data(cfg: TrainConfig, window: int, undersample: int) -> TrainConfig:
 
 def evaluate_run(cfg: TrainConfig, checkpoint: Path, test_seqs: Sequence[str]) -> EvaluationResult:
     """A trained run's checkpoint on the test sequences read with ``cfg.data``."""
-    model, _ = load_model(checkpoint)
-    ds = build_dataset(cfg.data, list(test_seqs), **model_needs(model))
-    loader = make_loader(ds, ResumableSampler(len(ds), shuffle=False), cfg.optim.eval_batch_size)
-    with num_threads(cfg.num_threads):
-        res = evaluate(model, loader, jointset=jointset_name(cfg.data.joints), fps=cfg.data.fps)
-    assert res is not None
-    return res
+    return common.evaluate_on(load_model(checkpoint)[0], cfg, test_seqs)
 
 
 def baseline_runs(
