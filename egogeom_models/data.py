@@ -93,6 +93,10 @@ class CachedPredictions(Dataset):
     def keys(self) -> list[tuple[str, str]]:
         return self.frames.keys
 
+    def locate(self, index: int) -> tuple[str, str, np.ndarray]:
+        """``(sequence, action, frame indices (T,))`` of item ``index`` (the frames' own)."""
+        return self.frames.locate(index)
+
     def meta(self, sequence: str, action: str) -> dict[str, Any]:
         """The sidecar of one action's cache (fold, trained_on, config hash, ...)."""
         return self._load(sequence, action)[2]

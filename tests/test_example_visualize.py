@@ -113,6 +113,39 @@ def test_untrained_model_from_config_and_prediction_drawn(toy) -> None:
     assert np.isfinite(far).all()
 
 
+def test_model_on_cached_predictions(toy) -> None:
+    """A second stage (here FRAME's fusion) reads a first stage's cache: drawn like the others."""
+    import dataclasses
+
+    import torch
+
+    from egogeom_models.caching import cache_predictions
+    from egogeom_models.models import FrameBackbone, Fusion
+    from egogeom_models.models.frame_backbone import FrameBackboneConfig
+    from egogeom_models.models.fusion import FusionConfig
+    from egogeom_models.nn import TrunkConfig
+
+    tmp, cfg, mod = toy
+    data = dataclasses.replace(cfg.data, cache_root=tmp / "cache", cache_name="bb")
+    torch.manual_seed(0)
+    backbone = FrameBackbone(
+        FrameBackboneConfig(trunk=TrunkConfig("resnet18", width=8, blocks=(1, 1, 1)))
+    ).eval()
+    meta = {"trained_on": ["actor00_seq1"], "run": "final"}
+    cache_predictions(backbone, data, ["actor01_seq1"], "bb", meta, cache_root=tmp / "cache")
+    fusion = Fusion(FusionConfig(views="stereo", frame="F", merge="mlp_avg")).eval()
+    r = mod["visualize_model"](
+        fusion,
+        dataclasses.replace(cfg, data=data),
+        tmp / "data",
+        tmp / "out_cached",
+        frames=2,
+        label="fusion",
+    )
+    assert r["sequence"] == "actor01_seq1"
+    _check_outputs(r, 2)
+
+
 def test_bad_arguments(toy) -> None:
     tmp, _, mod = toy
     with pytest.raises(FileNotFoundError, match="no checkpoints"):

@@ -119,6 +119,10 @@ def test_cached_predictions_carry_every_view_over_the_window(stereo_cache) -> No
     assert torch.equal(item["initial_views"], want.to(item["initial_views"].dtype))
     batch = collate([view[i] for i in range(4)])
     assert batch["initial_views"].shape == (4, 3, 2, J, 3)
+    for i in (0, 2, len(view) - 1):  # where an item comes from: the frames' own answer
+        seq, act, idx = view.locate(i)
+        assert (seq, act) == (view[i]["sequence"], view[i]["action"])
+        assert np.array_equal(idx, frames.locate(i)[2])
 
 
 def test_model_needs_flags_the_cache_for_fusion_and_stf() -> None:
