@@ -19,7 +19,11 @@ the floor and the frames L, R, M (ground-truth poses) and F (the floor frame of 
 (:func:`egogeom.viz.sample.draw_scene_3d`) with the prediction overlaid. Predictions are mapped to
 the world with the ground-truth left camera pose, as the evaluation protocol does.
 
-Outputs: ``OUT/<label>/frame_<NNNNN>.png`` per frame and ``OUT/<label>/<sequence>_<action>.gif``.
+Every model is drawn on the same frames: frames are picked among those that every model predicts
+(the last frame of one of its windows; a temporal model's first frames have no full window).
+
+Outputs: ``OUT/<label>/frame_<NNNNN>.png`` per frame and ``OUT/<label>/<sequence>_<action>.gif``;
+with several models also ``OUT/all/``: each frame's pictures of all models stacked, and a GIF.
 """
 
 from __future__ import annotations
@@ -72,13 +76,22 @@ def find_checkpoints(runs: Sequence[Path], checkpoints: Sequence[Path]) -> dict[
     return found
 
 
-def pick_frames(ds: Any, action: str, k: int) -> list[int]:
-    """Indices of ``k`` dataset items evenly spaced over ``action`` (fewer if it is short)."""
-    idx = [i for i in range(len(ds)) if ds.locate(i)[1] == action]
-    if not idx:
+def window_ends(ds: Any, action: str) -> dict[int, int]:
+    """``{frame: item index}`` of ``action``'s windows, keyed by each window's last frame (the
+    frame a model predicts): models with other windows are compared on the same frames."""
+    ends = {int(f[-1]): i for i in range(len(ds)) for _, a, f in [ds.locate(i)] if a == action}
+    if not ends:
         raise ValueError(f"action: {action!r} has no windows in this dataset")
-    sel = np.unique(np.linspace(0, len(idx) - 1, max(1, k)).round().astype(int))
-    return [idx[i] for i in sel]
+    return ends
+
+
+def pick_frames(frames: Sequence[int], k: int) -> list[int]:
+    """``k`` of ``frames`` evenly spaced (fewer if there are fewer), sorted."""
+    f = sorted(frames)
+    if not f:
+        raise ValueError("frames: none to pick from (no frame every model can predict)")
+    sel = np.unique(np.linspace(0, len(f) - 1, max(1, k)).round().astype(int))
+    return [f[i] for i in sel]
 
 
 def _bones(parents: Sequence[int]) -> list[tuple[int, int]]:
@@ -163,25 +176,25 @@ def _fig_png(fig: Any) -> bytes:
     return buf.getvalue()
 
 
-@torch.no_grad()
-def visualize_model(
+def _gif(pngs: Sequence[Path], path: Path, ms: int) -> None:
+    from PIL import Image
+
+    ims = [Image.open(p).convert("P", palette=Image.Palette.ADAPTIVE) for p in pngs]
+    with atomic_path(path, suffix=".gif") as tmp:
+        ims[0].save(tmp, save_all=True, append_images=ims[1:], duration=ms, loop=0)
+
+
+def model_dataset(
     model: nn.Module,
     cfg: Any,
     data_root: Path,
-    out: Path,
-    *,
     sequence: str | None = None,
     action: str | None = None,
-    frames: int = 8,
-    label: str = "model",
-    gif_ms: int = 200,
-) -> dict[str, Any]:
-    """Draws ``frames`` frames of ``sequence``/``action`` for one model (eval mode, CPU) whose
-    run config is ``cfg`` (its ``data`` settings: window, views, image size, joints); returns
-    ``{"pngs": [...], "gif": path, "sequence", "action", "frames"}``."""
+) -> tuple[Any, Any, str, str]:
+    """``(dataset, data config, sequence, action)`` a model is drawn from: its run's data
+    settings (window, image size, joints, cache) on both views of ``sequence`` (default: the
+    first test sequence of ``cfg``) and ``action`` (default: its first)."""
     import dataclasses
-
-    from PIL import Image
 
     data = dataclasses.replace(cfg.data, root=Path(data_root))
     if tuple(data.views) != ("left", "right"):
@@ -196,7 +209,34 @@ def visualize_model(
         action = list_actions(data_root, sequence)[0]
     needs = model_needs(model)
     ds = build_dataset(data, [sequence], images=True, cached=needs.get("cached", False))
-    picks = pick_frames(ds, action, frames)
+    return ds, data, sequence, action
+
+
+@torch.no_grad()
+def visualize_model(
+    model: nn.Module,
+    cfg: Any,
+    data_root: Path,
+    out: Path,
+    *,
+    sequence: str | None = None,
+    action: str | None = None,
+    frames: int = 8,
+    at: Sequence[int] | None = None,
+    label: str = "model",
+    gif_ms: int = 200,
+) -> dict[str, Any]:
+    """Draws ``frames`` frames of ``sequence``/``action`` evenly spaced, or the frames ``at``
+    (frame numbers), for one model (eval mode, CPU) whose run config is ``cfg`` (its ``data``
+    settings: window, views, image size, joints); returns ``{"pngs": [...], "gif": path,
+    "sequence", "action", "frames": frame numbers, "items": dataset indices}``."""
+    ds, data, sequence, action = model_dataset(model, cfg, data_root, sequence, action)
+    ends = window_ends(ds, action)
+    wanted = pick_frames(ends, frames) if at is None else [int(f) for f in at]
+    missing = [f for f in wanted if f not in ends]
+    if missing:
+        raise ValueError(f"at: frames {missing} are not the last frame of any window of {label}")
+    picks = [ends[f] for f in wanted]
     js = get_joint_set(jointset_name(data.joints))
     names, parents = list(js.names), list(js.parents)
     model = model.eval()
@@ -225,10 +265,39 @@ def visualize_model(
         atomic_write_bytes(path, _fig_png(fig))
         pngs.append(path)
     gif = dest / f"{sequence}_{action}.gif"
-    ims = [Image.open(p).convert("P", palette=Image.Palette.ADAPTIVE) for p in pngs]
-    with atomic_path(gif, suffix=".gif") as tmp:
-        ims[0].save(tmp, save_all=True, append_images=ims[1:], duration=gif_ms, loop=0)
-    return {"pngs": pngs, "gif": gif, "sequence": sequence, "action": action, "frames": picks}
+    _gif(pngs, gif, gif_ms)
+    return {
+        "pngs": pngs,
+        "gif": gif,
+        "sequence": sequence,
+        "action": action,
+        "frames": wanted,
+        "items": picks,
+    }
+
+
+def stack_pictures(done: Mapping[str, Mapping[str, Any]], out: Path, gif_ms: int = 200) -> dict:
+    """The methods' pictures of each frame stacked top to bottom (in ``done``'s order) into
+    ``out/frame_<NNNNN>.png``, and their GIF; returns ``{"pngs", "gif"}``."""
+    from PIL import Image
+
+    first = next(iter(done.values()))
+    out.mkdir(parents=True, exist_ok=True)
+    pngs = []
+    for k, f in enumerate(first["frames"]):
+        ims = [Image.open(r["pngs"][k]).convert("RGB") for r in done.values()]
+        sheet = Image.new("RGB", (max(i.width for i in ims), sum(i.height for i in ims)), "white")
+        y = 0
+        for im in ims:
+            sheet.paste(im, (0, y))
+            y += im.height
+        path = out / f"frame_{f:05d}.png"
+        with atomic_path(path, suffix=".png") as tmp:
+            sheet.save(tmp, format="PNG", optimize=True)
+        pngs.append(path)
+    gif = out / f"{first['sequence']}_{first['action']}.gif"
+    _gif(pngs, gif, gif_ms)
+    return {"pngs": pngs, "gif": gif}
 
 
 def run(
@@ -239,16 +308,25 @@ def run(
     action: str | None = None,
     frames: int = 8,
 ) -> dict[str, dict[str, Any]]:
-    """Every checkpoint drawn on the same sequence/action (the first model's default)."""
+    """Every checkpoint drawn on the same sequence, action and frames (the first model's default
+    sequence and action; frames every model can predict, whatever its window); with several
+    checkpoints also ``out/all``: each frame's pictures of every model stacked."""
+    loaded = {label: load_model(ckpt, "cpu") for label, ckpt in checkpoints.items()}
+    shared: set[int] | None = None
+    for model, cfg in loaded.values():
+        ds, _, sequence, action = model_dataset(model, cfg, data, sequence, action)
+        ends = set(window_ends(ds, action))
+        shared = ends if shared is None else shared & ends
+    at = pick_frames(sorted(shared or ()), frames)
     done: dict[str, dict[str, Any]] = {}
-    for label, ckpt in checkpoints.items():
-        model, cfg = load_model(ckpt, "cpu")
-        r = visualize_model(
-            model, cfg, data, out, sequence=sequence, action=action, frames=frames, label=label
+    for label, (model, cfg) in loaded.items():
+        done[label] = visualize_model(
+            model, cfg, data, out, sequence=sequence, action=action, at=at, label=label
         )
-        sequence, action = r["sequence"], r["action"]
-        done[label] = r
-        print(f"{label}: {len(r['pngs'])} PNGs and {r['gif']}", flush=True)
+        print(f"{label}: {len(done[label]['pngs'])} PNGs and {done[label]['gif']}", flush=True)
+    if len(done) > 1:
+        sheets = stack_pictures(done, Path(out) / "all")
+        print(f"all: {len(sheets['pngs'])} stacked PNGs and {sheets['gif']}", flush=True)
     return done
 
 

@@ -77,6 +77,32 @@ def test_cli_on_a_checkpoint(toy) -> None:
     _check_outputs(r, 3)
 
 
+def test_several_models_on_the_same_frames_and_stacked(toy) -> None:
+    tmp, _, mod = toy
+    out = tmp / "out_two"
+    ckpt = tmp / "runs" / "F" / "checkpoints" / "last.pt"
+    argv = ["--run", str(tmp / "runs" / "F"), "--checkpoint", str(ckpt)]
+    done = mod["main"]([*argv, "--data", str(tmp / "data"), "--out", str(out), "--frames", "2"])
+    assert list(done) == ["runs_F", "F_last"]
+    assert done["runs_F"]["frames"] == done["F_last"]["frames"]
+    with Image.open(done["runs_F"]["pngs"][0]) as im:
+        w, h = im.size
+    sheets = sorted((out / "all").glob("frame_*.png"))
+    assert [p.name for p in sheets] == [p.name for p in done["runs_F"]["pngs"]]
+    with Image.open(sheets[0]) as im:
+        assert im.size == (w, 2 * h)
+    with Image.open(next((out / "all").glob("*.gif"))) as gif:
+        assert gif.n_frames == 2
+
+
+def test_frames_every_model_predicts(toy) -> None:
+    _, _, mod = toy
+    assert mod["pick_frames"]([5, 1, 3, 9, 7], 3) == [1, 5, 9]
+    assert mod["pick_frames"]([4], 3) == [4]
+    with pytest.raises(ValueError, match="no frame every model"):
+        mod["pick_frames"]([], 2)
+
+
 def test_untrained_model_from_config_and_prediction_drawn(toy) -> None:
     tmp, cfg, mod = toy
     model = EgoPoseFormer(egoposeformer_config("tiny", frame="L"))
@@ -99,7 +125,7 @@ def test_untrained_model_from_config_and_prediction_drawn(toy) -> None:
     from egogeom_models.data import build_dataset
 
     ds = build_dataset(cfg.data, ["actor00_seq1"], images=True)
-    batch = collate([ds[r["frames"][0]]])
+    batch = collate([ds[r["items"][0]]])
     names = [str(i) for i in range(15)]
     parents = [-1] + [0] * 14
     far = batch["joints_world"][:, -1].to(torch.float64).numpy() + 0.3
@@ -147,7 +173,10 @@ def test_model_on_cached_predictions(toy) -> None:
 
 
 def test_bad_arguments(toy) -> None:
-    tmp, _, mod = toy
+    tmp, cfg, mod = toy
+    model = EgoPoseFormer(egoposeformer_config("tiny", frame="L"))
+    with pytest.raises(ValueError, match="not the last frame of any window"):
+        mod["visualize_model"](model, cfg, tmp / "data", tmp / "out_bad", at=[999])
     with pytest.raises(FileNotFoundError, match="no checkpoints"):
         mod["find_checkpoints"]([tmp / "data"], [])
     with pytest.raises(SystemExit):
