@@ -8,9 +8,9 @@ animated GIF of a sequence, for one or more trained models.
 
 ``--run DIR`` (repeatable) takes ``DIR/checkpoints/last.pt`` or, when ``DIR`` holds several run
 folders, every ``**/checkpoints/last.pt`` below it (one method/checkpoint each);
-``--checkpoint PATH`` (repeatable) names checkpoints directly. ``--sequence``/``--action`` pick
-what is drawn (default: the first test sequence of the first model's config, its first action);
-``--frames K`` frames evenly spaced over the action are drawn.
+``--checkpoint [LABEL=]PATH`` (repeatable) names checkpoints directly. ``--sequence`` and
+``--action`` pick what is drawn (default: the first test sequence of the first model's config,
+its first action); ``--frames K`` frames evenly spaced over the action are drawn.
 
 Each picture: the left and right fisheye images with the ground truth (side colours, filled =
 visible, rings = occluded; :func:`egogeom.viz.sample.draw_view`) and the prediction (black
@@ -52,7 +52,7 @@ from egogeom_models.training.evaluate import camera_to_world, load_model, to_dev
 PRED_COLOUR = "black"
 
 
-def find_checkpoints(runs: Sequence[Path], checkpoints: Sequence[Path]) -> dict[str, Path]:
+def find_checkpoints(runs: Sequence[Path], checkpoints: Sequence[Path | str]) -> dict[str, Path]:
     """``label -> checkpoint`` for ``--run`` folders and ``--checkpoint`` files."""
     found: dict[str, Path] = {}
     for r in runs:
@@ -69,10 +69,14 @@ def find_checkpoints(runs: Sequence[Path], checkpoints: Sequence[Path]) -> dict[
             label = re.sub(r"[^A-Za-z0-9_.-]+", "_", rel.as_posix().strip("/"))
             found[label if label not in found else f"{label}_{len(found)}"] = p
     for c in checkpoints:
-        c = Path(c)
+        text, label = str(c), None
+        if "=" in text and not Path(text).is_file():  # LABEL=PATH
+            label, text = text.split("=", 1)
+        c = Path(text)
         if not c.is_file():
             raise FileNotFoundError(f"checkpoint: {c} is not a file")
-        found[re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{c.parent.parent.name}_{c.stem}")] = c
+        label = label or f"{c.parent.parent.name}_{c.stem}"
+        found[re.sub(r"[^A-Za-z0-9_.-]+", "_", label)] = c
     return found
 
 
@@ -335,7 +339,9 @@ def main(argv: Sequence[str] | None = None) -> dict[str, dict[str, Any]]:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--run", type=Path, action="append", default=[], help="run folder")
-    parser.add_argument("--checkpoint", type=Path, action="append", default=[])
+    parser.add_argument(
+        "--checkpoint", action="append", default=[], help="[LABEL=]PATH of a checkpoint"
+    )
     parser.add_argument("--data", type=Path, required=True, help="dataset folder")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--sequence", default=None)
