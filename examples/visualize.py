@@ -52,6 +52,11 @@ from egogeom_models.training.evaluate import camera_to_world, load_model, to_dev
 PRED_COLOUR = "black"
 
 
+def _safe(label: str) -> str:
+    """A label as a folder name."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", label)
+
+
 def find_checkpoints(runs: Sequence[Path], checkpoints: Sequence[Path | str]) -> dict[str, Path]:
     """``label -> checkpoint`` for ``--run`` folders and ``--checkpoint`` files."""
     found: dict[str, Path] = {}
@@ -66,7 +71,7 @@ def find_checkpoints(runs: Sequence[Path], checkpoints: Sequence[Path | str]) ->
             rel = (
                 Path(r.parent.name, r.name) if p == direct else Path(r.name, run_dir.relative_to(r))
             )
-            label = re.sub(r"[^A-Za-z0-9_.-]+", "_", rel.as_posix().strip("/"))
+            label = _safe(rel.as_posix().strip("/"))
             found[label if label not in found else f"{label}_{len(found)}"] = p
     for c in checkpoints:
         text, label = str(c), None
@@ -75,8 +80,7 @@ def find_checkpoints(runs: Sequence[Path], checkpoints: Sequence[Path | str]) ->
         c = Path(text)
         if not c.is_file():
             raise FileNotFoundError(f"checkpoint: {c} is not a file")
-        label = label or f"{c.parent.parent.name}_{c.stem}"
-        found[re.sub(r"[^A-Za-z0-9_.-]+", "_", label)] = c
+        found[label or _safe(f"{c.parent.parent.name}_{c.stem}")] = c
     return found
 
 
@@ -244,7 +248,7 @@ def visualize_model(
     js = get_joint_set(jointset_name(data.joints))
     names, parents = list(js.names), list(js.parents)
     model = model.eval()
-    dest = Path(out) / label
+    dest = Path(out) / _safe(label)
     dest.mkdir(parents=True, exist_ok=True)
     pngs: list[Path] = []
     for i in picks:

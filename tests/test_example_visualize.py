@@ -83,8 +83,8 @@ def test_several_models_on_the_same_frames_and_stacked(toy) -> None:
     ckpt = tmp / "runs" / "F" / "checkpoints" / "last.pt"
     argv = ["--run", str(tmp / "runs" / "F"), "--checkpoint", f"Named run={ckpt}"]
     done = mod["main"]([*argv, "--data", str(tmp / "data"), "--out", str(out), "--frames", "2"])
-    assert list(done) == ["runs_F", "Named_run"]
-    assert done["runs_F"]["frames"] == done["Named_run"]["frames"]
+    assert list(done) == ["runs_F", "Named run"]
+    assert done["runs_F"]["frames"] == done["Named run"]["frames"]
     with Image.open(done["runs_F"]["pngs"][0]) as im:
         w, h = im.size
     sheets = sorted((out / "all").glob("frame_*.png"))
