@@ -63,6 +63,8 @@ METHODS: dict[str, tuple[str, float, str]] = {
     "egoposeformer": ("EgoPoseFormer-style (L)", 69.18, "egoposeformer"),
     "frame": ("FRAME (STF)", 47.53, "frame"),
 }
+#: The paper's inference times (ms, RTX 3090, Tab. "methods").
+PAPER_MS = {"egoglass": 8.97, "unrealego": 6.87, "egoposeformer": 14.36, "frame": 2.68}
 STF_ROW = next(r for r in ABLATION_ROWS if r.label == "Ours (STF)")
 
 
@@ -106,7 +108,8 @@ def latency(preset: str, steps: int, warmup: int) -> dict[str, dict[str, Any]]:
 
 
 def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, Any]) -> str:
-    head = ["method", *(f"{k} ({u})" for k, u in COLUMNS), "ms", "x FRAME", "paper MPJPE"]
+    head = ["method", *(f"{k} ({u})" for k, u in COLUMNS), "ms", "x FRAME"]
+    head += ["paper MPJPE", "paper ms", "paper x FRAME"]
     lines = [
         f"# Methods ({meta['preset']} preset, {meta['seeds']} seed(s), test actors "
         f"{', '.join(meta['test_actors'])}, {meta['test_frames']} test frames)",
@@ -115,11 +118,16 @@ def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, An
         "|" + "---|" * len(head),
     ]
     ref = rows["frame"]["latency"].get("median_ms")
-    for r in rows.values():
+    for key, r in rows.items():
         lat = r["latency"].get("median_ms")
         cells = [r["label"], *(common.pm(r["metrics"][k]) for k, _ in COLUMNS)]
         cells += [f"{lat:.2f}" if lat else "—", f"{lat / ref:.2f}" if lat and ref else "—"]
-        cells.append(f"{r['paper_MPJPE']:.2f}")
+        paper_ms = PAPER_MS[key]
+        cells += [
+            f"{r['paper_MPJPE']:.2f}",
+            f"{paper_ms:.2f}",
+            f"{paper_ms / PAPER_MS['frame']:.2f}",
+        ]
         lines.append("| " + " | ".join(cells) + " |")
     lines += [
         "",

@@ -50,6 +50,7 @@ def test_rows_have_finite_metrics_and_latency_ratios(methods) -> None:
     frame_ms = on_disk["frame"]["latency"]["median_ms"]
     row = next(ln for ln in md.splitlines() if ln.startswith("| EgoGlass |"))
     assert f"{on_disk['egoglass']['latency']['median_ms'] / frame_ms:.2f}" in row.split(" | ")
+    assert row.endswith("| 105.56 | 8.97 | 3.35 |")  # the paper's MPJPE, ms and ratio
 
 
 def test_held_out_actors_never_trained_on(methods) -> None:
