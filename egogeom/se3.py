@@ -209,7 +209,7 @@ class _PolarProjection(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, M: Tensor) -> Tensor:  # type: ignore[override]
+    def forward(ctx, M: Tensor) -> Tensor:
         U, S, Vh = torch.linalg.svd(M)
         d = torch.sign(torch.linalg.det(U @ Vh))
         d = torch.where(d == 0, torch.ones_like(d), d)
@@ -220,7 +220,7 @@ class _PolarProjection(torch.autograd.Function):
         return R
 
     @staticmethod
-    def backward(ctx, grad: Tensor) -> Tensor:  # type: ignore[override]
+    def backward(ctx, grad: Tensor) -> Tensor:
         R, Vh, s = ctx.saved_tensors
         V = Vh.transpose(-1, -2)
         B = R.transpose(-1, -2) @ grad

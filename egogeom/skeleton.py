@@ -267,7 +267,14 @@ class JointSet:
                         raise ValueError(f"index_tree: parent {p!r} of {order[k]!r} is not a joint")
                     parents[k] = lookup[p]
             return cls(name, tuple(order), tuple(parents))
-        joints = [r[1] for r in rows]
+        joints: list[int] = []
+        for r in rows:
+            j = r[1]
+            if j is None or isinstance(j, str):
+                raise ValueError(
+                    f"index_tree: joint {j!r} in a tree of indices; use all names or all indices"
+                )
+            joints.append(j)
         if sorted(joints) != list(range(n)):
             raise ValueError(f"index_tree: joint indices must be 0..{n - 1} exactly once")
         if names is None:
@@ -279,7 +286,7 @@ class JointSet:
         if len(names) != n:
             raise ValueError(f"index_tree: {n} joints but {len(names)} names")
         parents = [-1] * n
-        for p, j in rows:
+        for (p, _), j in zip(rows, joints, strict=True):
             parents[int(j)] = -1 if p is None else int(p)
         return cls(name, tuple(names), tuple(parents))
 
@@ -350,9 +357,7 @@ def _mo2cap2(order: Sequence[str], name: str, aliases: Sequence[str] | None = No
         "RightUpLeg": "Neck", "RightLeg": "RightUpLeg",
         "RightFoot": "RightLeg", "RightToeBase": "RightFoot",
     }  # fmt: skip
-    parents = tuple(
-        -1 if parent_name[n] is None else list(order).index(parent_name[n]) for n in order
-    )
+    parents = tuple(-1 if (p := parent_name[n]) is None else list(order).index(p) for n in order)
     return JointSet(name, tuple(order), parents, tuple(aliases) if aliases is not None else None)
 
 

@@ -476,16 +476,16 @@ class FocalIntrinsics:
     scale by sx, cx shifts by ox; the same for fy, cy along v.
     """
 
-    def _affine_pixels(self, sx, sy, ox, oy, width, height):  # type: ignore[no-untyped-def]
+    def _affine_pixels(self, sx, sy, ox, oy, width, height):
         changes = {
             "fx": self.fx * sx,
             "fy": self.fy * sy,
             "cx": self.cx * sx + ox,
             "cy": self.cy * sy + oy,
-        }  # type: ignore[attr-defined]
-        if "skew" in self.param_names():  # type: ignore[attr-defined]
-            changes["skew"] = self.skew * sx  # type: ignore[attr-defined]
-        return self.replace(width=width, height=height, **changes)  # type: ignore[attr-defined]
+        }
+        if "skew" in self.param_names():
+            changes["skew"] = self.skew * sx
+        return self.replace(width=width, height=height, **changes)
 
 
 def _check_positive(name: str, value: float) -> None:

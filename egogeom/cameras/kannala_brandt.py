@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import Tensor
@@ -207,7 +207,7 @@ def _newton_safe(
     neg_td: Tensor,
     ks: tuple[Tensor, ...],
     dks: tuple[Tensor, ...],
-):  # type: ignore[no-untyped-def]
+) -> tuple[Tensor, Tensor, Tensor]:
     """One safeguarded Newton step on ``d(theta) - theta_d``: bisect when it leaves ``[lo, hi]``."""
     t2 = th * th
     f = torch.addcmul(neg_td, th, _poly(t2, *ks))
@@ -313,6 +313,12 @@ class KannalaBrandt(FocalIntrinsics, CameraModel):
     model = "kannala_brandt"
     vector_params = {"k": 4}
     derived = {"_theta_max": 0, "_d_max": 0, "_table": 1}
+    if TYPE_CHECKING:
+        # The derived caches: set by _validate_params (object.__setattr__), never dataclass
+        # fields at run time; declared here for the type checker only.
+        _theta_max: Tensor = dataclasses.field(init=False)
+        _d_max: Tensor = dataclasses.field(init=False)
+        _table: Tensor = dataclasses.field(init=False)
 
     def _validate_params(self) -> None:
         name = type(self).__name__
@@ -374,12 +380,12 @@ class KannalaBrandt(FocalIntrinsics, CameraModel):
 
     @property
     def theta_max(self) -> Tensor:
-        return self._theta_max  # type: ignore[attr-defined,no-any-return]
+        return self._theta_max
 
     @property
     def d_max(self) -> Tensor:
         """``(*batch,)`` normalized image-circle radius ``d(theta_max)``."""
-        return self._d_max  # type: ignore[attr-defined,no-any-return]
+        return self._d_max
 
     # ------------------------------------------------------------------ geometry
     def _project(self, points: Tensor) -> tuple[Tensor, Tensor]:
@@ -398,7 +404,7 @@ class KannalaBrandt(FocalIntrinsics, CameraModel):
             self.k,
             self.theta_max,
             self._d_max,
-            self._table,  # type: ignore[attr-defined]
+            self._table,
         )
 
     # ------------------------------------------------------------------ conversions

@@ -212,7 +212,7 @@ class OCam(CameraModel):
             uv, self.xc, self.yc, self.c, self.d, self.e, self.poly_c2w, self.radius
         )
 
-    def _affine_pixels(self, sx, sy, ox, oy, width, height):  # type: ignore[no-untyped-def]
+    def _affine_pixels(self, sx, sy, ox, oy, width, height):
         # diag(sx, sy) A = sy [[c sx/sy, d sx/sy], [e, 1]]: the rho plane scales by sy, so
         # W2C scales by sy and C2W must satisfy C2W'(sy rho) = sy C2W(rho): a_i' = a_i sy^(1 - i).
         k = sx / sy

@@ -194,13 +194,13 @@ def _check_action(
         n_vis += int(sel.sum())
         if sel.any():
             e = np.linalg.norm(uv - a.joints_2d[v].astype(np.float64), axis=-1)[sel]
-            err = float(e.max())
-            max_px = max(max_px, err)
-            if err > px_tol:
+            px_err = float(e.max())
+            max_px = max(max_px, px_err)
+            if px_err > px_tol:
                 worst = np.argwhere(sel)[int(np.argmax(e))]
                 report.add(
                     vpath,
-                    f"joints2D differs from the projection of joints_3D by up to {err:.3g} px "
+                    f"joints2D differs from the projection of joints_3D by up to {px_err:.3g} px "
                     f"(frame {worst[0]}, joint {worst[1]}; tolerance {px_tol:g} px)",
                 )
     report.actions.append(

@@ -616,7 +616,11 @@ class FrameReader:
         return img
 
     def images(
-        self, sequence: str, action: str, frames: Sequence[int], decoder: Decoder = "auto"
+        self,
+        sequence: str,
+        action: str,
+        frames: Sequence[int] | np.ndarray,
+        decoder: Decoder = "auto",
     ) -> np.ndarray:
         """``(T, V, H, W, 3)`` uint8 frames of the reader's views (through the image cache)."""
         out = [

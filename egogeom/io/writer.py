@@ -61,7 +61,9 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 def _npz_bytes(**arrays: np.ndarray) -> bytes:
     buf = io.BytesIO()
-    np.savez(buf, **arrays)
+    # numpy's stub matches **arrays against the `allow_pickle: bool` keyword newer numpy has;
+    # passing allow_pickle explicitly would store it as an array on older numpy.
+    np.savez(buf, **arrays)  # type: ignore[arg-type]
     return buf.getvalue()
 
 
@@ -300,7 +302,7 @@ class ActionWriter:
         if j3d.ndim != 3 or j3d.shape[-1] != 3:
             raise ValueError(f"joints_3d: expected shape (T, J, 3), got {j3d.shape}")
         n, J = j3d.shape[:2]
-        per_view = {}
+        per_view: dict[str, dict[str, np.ndarray]] = {}
         for name, value, tail in (
             ("joints_2d", joints_2d, (2,)),
             ("joints_cam", joints_cam, (3,)),

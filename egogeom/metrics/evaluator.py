@@ -458,9 +458,9 @@ class Evaluator:
 
         seq_rows: dict[str, list[int]] = {}
         act_rows: dict[str, list[int]] = {}
-        for k, (seq, act) in enumerate(keys_sorted):
-            seq_rows.setdefault(seq, []).append(k)
-            act_rows.setdefault(act, []).append(k)
+        for row, (seq, act) in enumerate(keys_sorted):
+            seq_rows.setdefault(seq, []).append(row)
+            act_rows.setdefault(act, []).append(row)
         glob, glob_gt = pooled(sums, None), pooled(gt_sums, None)
         per_seq = {name: pooled(sums, rows) for name, rows in seq_rows.items()}
         per_act = {name: pooled(sums, rows) for name, rows in act_rows.items()}
@@ -469,7 +469,7 @@ class Evaluator:
         keys = list(METRICS)
         zero_if_empty = ("MPE", "FS")  # no penetration / no contact: 0 by definition
 
-        def joint_stats(indices: Sequence[int]) -> dict[str, float]:
+        def joint_stats(indices: Sequence[int]) -> dict[str, float | None]:
             return {
                 k: float(joint_sum[k][list(indices)].sum() / (n_frames * len(indices)))
                 for k in _POSITION

@@ -56,13 +56,13 @@ class _TopEigenvector(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, a: Tensor) -> Tensor:  # type: ignore[override]
+    def forward(ctx, a: Tensor) -> Tensor:
         evals, evecs = torch.linalg.eigh(a)
         ctx.save_for_backward(evals, evecs)
         return evecs[..., -1]
 
     @staticmethod
-    def backward(ctx, grad_v: Tensor) -> Tensor:  # type: ignore[override]
+    def backward(ctx, grad_v: Tensor) -> Tensor:
         evals, evecs = ctx.saved_tensors
         top = evals[..., -1:]
         gap = top - evals  # (..., n); 0 for the top eigenvalue itself

@@ -156,13 +156,13 @@ class Body:
         n = 0
         for li in range(len(LINK_NAMES)):
             start = n
-            for v, f, part, k in per_link[li]:
+            for v, f, part_id, k in per_link[li]:
                 fprim.append(np.full(len(f), k))
                 verts.append(v)
                 faces.append(f + n)
                 vlink.append(np.full(len(v), li))
                 flink.append(np.full(len(f), li))
-                fpart.append(np.full(len(f), part))
+                fpart.append(np.full(len(f), part_id))
                 n += len(v)
             self.link_slices.append(slice(start, n))
         self.vertices = np.concatenate(verts)

@@ -206,7 +206,8 @@ def _random_colour(rng: np.random.Generator) -> tuple[float, float, float]:
     h = rng.uniform(0.0, 1.0)
     s = rng.choice([rng.uniform(0.05, 0.25), rng.uniform(0.35, 0.8)])
     v = rng.uniform(0.2, 0.85)
-    return tuple(float(c) for c in colorsys.hsv_to_rgb(h, s, v))  # type: ignore[return-value]
+    r, g, b = colorsys.hsv_to_rgb(h, s, v)
+    return (float(r), float(g), float(b))
 
 
 def sample_actor(rng: np.random.Generator | int, actor_id: int) -> Actor:
@@ -221,9 +222,12 @@ def sample_actor(rng: np.random.Generator | int, actor_id: int) -> Actor:
     leg, arm, torso = (float(v) for v in rng.uniform(0.94, 1.06, size=3))
     width = float(rng.uniform(0.95, 1.08))
     girth = float(rng.uniform(0.9, 1.15))
-    skin = _SKIN_TONES[rng.integers(len(_SKIN_TONES))] * rng.uniform(0.95, 1.05)
-    skin = tuple(float(c) for c in np.clip(skin, 0.0, 1.0))
-    hair = tuple(float(c) for c in _HAIR_TONES[rng.integers(len(_HAIR_TONES))])
+    skin_r, skin_g, skin_b = np.clip(
+        _SKIN_TONES[rng.integers(len(_SKIN_TONES))] * rng.uniform(0.95, 1.05), 0.0, 1.0
+    )
+    skin = (float(skin_r), float(skin_g), float(skin_b))
+    hair_r, hair_g, hair_b = _HAIR_TONES[rng.integers(len(_HAIR_TONES))]
+    hair = (float(hair_r), float(hair_g), float(hair_b))
     top = _random_colour(rng)
     bottom = _random_colour(rng)
     shoes = _random_colour(rng)
@@ -248,7 +252,7 @@ def sample_actor(rng: np.random.Generator | int, actor_id: int) -> Actor:
         torso=torso,
         width=width,
         girth=girth,
-        palette=palette,  # type: ignore[arg-type]
+        palette=palette,
         seed=int(rng.integers(2**31 - 1)),
     )
 
@@ -277,6 +281,21 @@ def _floats(text: str | None, n: int) -> tuple[float, ...]:
     if len(values) != n:
         raise ValueError(f"humanoid.urdf: expected {n} numbers, got {text!r}")
     return values
+
+
+def _vec3(text: str | None) -> tuple[float, float, float]:
+    x, y, z = _floats(text, 3)
+    return (x, y, z)
+
+
+def _attr(element: ET.Element | None, key: str, what: str) -> str:
+    """Attribute ``key`` of ``element``; a clear error when either is missing."""
+    if element is None:
+        raise ValueError(f"humanoid.urdf: {what} is missing")
+    value = element.get(key)
+    if value is None:
+        raise ValueError(f"humanoid.urdf: {what} has no {key!r} attribute")
+    return value
 
 
 def _rpy_matrix(rpy: tuple[float, ...]) -> np.ndarray:
@@ -390,32 +409,52 @@ def _parse_urdf() -> tuple[tuple[_JointSpec, ...], tuple[Primitive, ...]]:
     prims = []
     for link in root.findall("link"):
         for col in link.findall("collision"):
+            link_name = _attr(link, "name", "a <link> with a collision")
             org = col.find("origin")
-            xyz = _floats(org.get("xyz") if org is not None else None, 3)
+            xyz = _vec3(org.get("xyz") if org is not None else None)
             rot = _rpy_matrix(_floats(org.get("rpy") if org is not None else None, 3))
             geo = col.find("geometry")
             if geo is None or len(geo) != 1:
                 raise ValueError(
-                    f"humanoid.urdf: link {link.get('name')!r} has no single collision geometry"
+                    f"humanoid.urdf: link {link_name!r} has no single collision geometry"
                 )
             g = geo[0]
-            rot_t = tuple(tuple(float(v) for v in row) for row in rot)
-            common = dict(link=link.get("name"), centre=xyz, rotation=rot_t, name=link.get("name"))
+            rot_t = tuple((float(a), float(b), float(c)) for a, b, c in rot)
+            what = f"the {g.tag} of link {link_name!r}"
             if g.tag == "sphere":
-                prims.append(Primitive(kind="sphere", radius=float(g.get("radius")), **common))
+                prims.append(
+                    Primitive(
+                        kind="sphere",
+                        radius=float(_attr(g, "radius", what)),
+                        link=link_name,
+                        centre=xyz,
+                        rotation=rot_t,
+                        name=link_name,
+                    )
+                )
             elif g.tag == "capsule":
                 prims.append(
                     Primitive(
                         kind="capsule",
-                        radius=float(g.get("radius")),
-                        half_length=0.5 * float(g.get("length")),
-                        **common,
+                        radius=float(_attr(g, "radius", what)),
+                        half_length=0.5 * float(_attr(g, "length", what)),
+                        link=link_name,
+                        centre=xyz,
+                        rotation=rot_t,
+                        name=link_name,
                     )
                 )
             elif g.tag == "box":
-                size = _floats(g.get("size"), 3)
+                sx, sy, sz = _vec3(g.get("size"))
                 prims.append(
-                    Primitive(kind="box", half_extents=tuple(0.5 * s for s in size), **common)
+                    Primitive(
+                        kind="box",
+                        half_extents=(0.5 * sx, 0.5 * sy, 0.5 * sz),
+                        link=link_name,
+                        centre=xyz,
+                        rotation=rot_t,
+                        name=link_name,
+                    )
                 )
             else:
                 raise ValueError(f"humanoid.urdf: unsupported collision geometry {g.tag!r}")
@@ -423,14 +462,16 @@ def _parse_urdf() -> tuple[tuple[_JointSpec, ...], tuple[Primitive, ...]]:
     for j in root.findall("joint"):
         org = j.find("origin")
         ax = j.find("axis")
+        joint_name = _attr(j, "name", "a <joint>")
+        what = f"joint {joint_name!r}"
         joints.append(
             _JointSpec(
-                name=j.get("name"),
-                kind=j.get("type"),
-                parent=j.find("parent").get("link"),
-                child=j.find("child").get("link"),
-                origin=_floats(org.get("xyz") if org is not None else None, 3),
-                axis=_floats(ax.get("xyz") if ax is not None else None, 3)
+                name=joint_name,
+                kind=_attr(j, "type", what),
+                parent=_attr(j.find("parent"), "link", f"the <parent> of {what}"),
+                child=_attr(j.find("child"), "link", f"the <child> of {what}"),
+                origin=_vec3(org.get("xyz") if org is not None else None),
+                axis=_vec3(ax.get("xyz") if ax is not None else None)
                 if ax is not None
                 else (0.0, 0.0, 1.0),
             )
@@ -491,7 +532,8 @@ def humanoid_model(actor: Actor | None = None) -> HumanoidModel:
         f = getattr(actor, _SHAPE_FACTOR[p.link]) if p.link in _SHAPE_FACTOR else 1.0
         if p.link in ("root", "chest", "neck"):
             f = actor.torso if p.link != "neck" else 1.0
-        centre = tuple(s * f * c for c in p.centre)
+        c0, c1, c2 = p.centre
+        centre = (s * f * c0, s * f * c1, s * f * c2)
         if p.kind == "box":  # the feet: length with scale, thickness/width with girth too
             he = (
                 s * p.half_extents[0],
@@ -503,7 +545,7 @@ def humanoid_model(actor: Actor | None = None) -> HumanoidModel:
             centre = (s * p.centre[0], cy, s * p.centre[2])
             out_prims.append(
                 Primitive(p.link, "box", centre, p.rotation, half_extents=he, name=p.name)
-            )  # type: ignore[arg-type]
+            )
             continue
         radius = s * actor.girth * p.radius
         if p.link == "neck":  # the head does not get fatter with the body
@@ -517,7 +559,7 @@ def humanoid_model(actor: Actor | None = None) -> HumanoidModel:
                 radius=radius,
                 half_length=s * f * p.half_length,
                 name=p.name,
-            )  # type: ignore[arg-type]
+            )
         )
     model = HumanoidModel(tuple(out_joints), tuple(out_prims), actor)
     return replace(model, fillers=_fillers(model))
@@ -894,7 +936,7 @@ class HumanoidFK:
         )
         names = self.chain.get_joint_parameter_names()
         # column of the FK input for each (clip joint, euler axis) pair
-        cols = []
+        cols: list[int] = []
         for j in JOINT_NAMES:
             if j in SPHERICAL_JOINTS:
                 cols.extend(names.index(f"{j}_{a}") for a in "xyz")

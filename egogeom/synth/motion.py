@@ -23,12 +23,16 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 from torch import Tensor
 
 from egogeom.synth.humanoid import JOINT_NAMES, Actor, _require
+
+if TYPE_CHECKING:
+    from typing import Self
 
 __all__ = [
     "CLIP_NAMES",
@@ -213,18 +217,25 @@ class Clip:
         return int(self.root_pos.shape[0])
 
     @property
+    def _segment(self) -> Tensor:
+        """``segment``, which ``__post_init__`` fills when it is not given."""
+        if self.segment is None:  # pragma: no cover - __post_init__ always sets it
+            raise RuntimeError(f"Clip {self.name!r}: segment was never filled")
+        return self.segment
+
+    @property
     def duration(self) -> float:
         """Seconds spanned from the first to the last frame."""
         return (self.n_frames - 1) / self.fps
 
-    def slice(self, start: int, stop: int) -> Clip:
+    def slice(self, start: int, stop: int) -> Self:
         """Frames [start, stop)."""
         return replace(
             self,
             root_pos=self.root_pos[start:stop],
             root_rot=self.root_rot[start:stop],
             joint_rot=self.joint_rot[start:stop],
-            segment=self.segment[start:stop],  # type: ignore[index]
+            segment=self._segment[start:stop],
         )
 
 
@@ -243,7 +254,7 @@ class Motion(Clip):
     ground_offset: Tensor | None = None
     contacts: Tensor | None = None
 
-    def slice(self, start: int, stop: int) -> Motion:
+    def slice(self, start: int, stop: int) -> Self:
         """Frames [start, stop), per-frame extras included."""
         out = super().slice(start, stop)
         cut = lambda x: None if x is None else x[start:stop]  # noqa: E731
@@ -349,8 +360,8 @@ def resample(clip: Clip, fps: float, *, times: Tensor | None = None) -> Clip:
         root_pos=pos.to(dt),
         root_rot=rot.to(dt),
         joint_rot=jr.to(dt),
-        segment=clip.segment[idx],
-    )  # type: ignore[index]
+        segment=clip._segment[idx],
+    )
 
 
 def load_clip(name: str, fps: float = 30.0, *, dtype: torch.dtype = torch.float32) -> Clip:
@@ -523,14 +534,14 @@ def concatenate(clips: Sequence[Clip], blend_seconds: float = 0.3) -> Clip:
         jr = quat_slerp(
             out.joint_rot[a:], nxt.joint_rot[:n], w[:, None].expand(-1, len(JOINT_NAMES))
         )
-        seg = nxt.segment + len(sources)  # type: ignore[operator]
+        seg = nxt._segment + len(sources)
         sources.extend(nxt.sources)
         out = replace(
             out,
             root_pos=torch.cat([out.root_pos[:a], pos, nxt.root_pos[n:]]),
             root_rot=_continuous(torch.cat([out.root_rot[:a], rot, nxt.root_rot[n:]])),
             joint_rot=_continuous(torch.cat([out.joint_rot[:a], jr, nxt.joint_rot[n:]])),
-            segment=torch.cat([out.segment[:a], seg]),  # type: ignore[index]
+            segment=torch.cat([out._segment[:a], seg]),
             sources=tuple(sources),
         )
     name = "+".join(dict.fromkeys(sources)) if len(clips) > 1 else out.name
@@ -1143,11 +1154,11 @@ def make_motion(
     i = 0
     while True:
         cname = clips[i % len(clips)]
-        c = one(cname)
+        part = one(cname)
         if cname in LOOPING_CLIPS and seconds is not None and len(clips) == 1:
-            c = repeat(c, seconds + 0.5)
-        parts.append(c)
-        total += c.duration - (blend_seconds if parts[:-1] else 0.0)
+            part = repeat(part, seconds + 0.5)
+        parts.append(part)
+        total += part.duration - (blend_seconds if parts[:-1] else 0.0)
         i += 1
         if (seconds is None and i >= len(clips)) or (
             seconds is not None and total >= seconds and i >= len(clips)

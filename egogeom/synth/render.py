@@ -165,7 +165,10 @@ class RayScene:
             g, f, d = self.first_hit(o, dirs[live])
             d = d + start[live]
             ok = (g >= 0) & (d < limit[live])
-            rays.append(live[ok]), geoms.append(g[ok]), faces.append(f[ok]), dists.append(d[ok])
+            rays.append(live[ok])
+            geoms.append(g[ok])
+            faces.append(f[ok])
+            dists.append(d[ok])
             live = live[ok]
             # step past the surface just hit (relative step: float32 inside embree)
             start[live] = d[ok] + np.maximum(1e-5, 1e-6 * d[ok])
@@ -216,8 +219,8 @@ def camera_rays(camera: CameraModel, max_angle: float = math.pi) -> CameraRays:
             "camera_rays: expected an unbatched camera, "
             f"got batch_shape {tuple(camera.batch_shape)}"
         )
-    rays, valid = camera.pixel_rays()
-    rays = rays.detach().to(torch.float64).reshape(-1, 3).cpu().numpy()
+    rays_t, valid = camera.pixel_rays()
+    rays = rays_t.detach().to(torch.float64).reshape(-1, 3).cpu().numpy()
     angle = np.arccos(np.clip(rays[:, 2], -1.0, 1.0))
     ok = valid.reshape(-1).cpu().numpy() & (angle <= max_angle)
     index = np.flatnonzero(ok)
@@ -227,8 +230,8 @@ def camera_rays(camera: CameraModel, max_angle: float = math.pi) -> CameraRays:
     base = rays[index]
 
     def step(du: float, dv: float) -> tuple[np.ndarray, np.ndarray]:
-        nb, ok_nb = camera.unproject(grid + torch.tensor([du, dv], dtype=grid.dtype))
-        nb = nb.detach().to(torch.float64).cpu().numpy()[index]
+        nb_t, ok_nb = camera.unproject(grid + torch.tensor([du, dv], dtype=grid.dtype))
+        nb = nb_t.detach().to(torch.float64).cpu().numpy()[index]
         return np.arccos(np.clip(np.einsum("ij,ij->i", nb, base), -1.0, 1.0)), ok_nb.cpu().numpy()[
             index
         ]
@@ -275,7 +278,13 @@ def _as_pose(name: str, T: Tensor | np.ndarray) -> tuple[np.ndarray, np.ndarray]
 
 def face_colors_of(mesh: trimesh.Trimesh) -> np.ndarray:
     """``(F, 3)`` per-face colours in [0, 1] from a mesh's ``visual.face_colors``."""
-    return np.asarray(mesh.visual.face_colors, dtype=np.float64)[:, :3] / 255.0
+    visual = mesh.visual
+    if not isinstance(visual, trimesh.visual.ColorVisuals):
+        raise ValueError(
+            f"face_colors_of: the mesh has {type(visual).__name__} visuals, not colours; "
+            "pass face_colors explicitly"
+        )
+    return np.asarray(visual.face_colors, dtype=np.float64)[:, :3] / 255.0
 
 
 ROOM, BODY = 0, 1  # geometry ids in a frame's RayScene
@@ -423,7 +432,8 @@ class Renderer:
             shade *= (1.0 - vignetting * (rays.angle / top) ** 2).astype(np.float32)
         color = albedo * (shade * np.float32(255.0))[:, None]
         if noise_std > 0.0:
-            color += rng.normal(0.0, noise_std, color.shape).astype(np.float32)  # type: ignore[union-attr]
+            assert rng is not None  # noise_std > 0 without an rng was refused above
+            color += rng.normal(0.0, noise_std, color.shape).astype(np.float32)
 
         H, W = rays.height, rays.width
         image = np.zeros((H * W, 3), dtype=np.uint8)

@@ -12,6 +12,7 @@ the motion) which stays free of furniture.
 from __future__ import annotations
 
 import dataclasses
+from typing import cast
 
 import numpy as np
 import trimesh
@@ -119,7 +120,7 @@ def shade_materials(
             gw = 0.03
             shade = 0.85 + 0.3 * _hash2(cell[:, 0], cell[:, 1], m_id)[:, None]
             shade = _filtered(shade, 1.0, w[:, None], 0.5)
-            grout = (np.minimum(frac, 1 - frac) < gw).any(-1).astype(np.float64)
+            grout = np.asarray((np.minimum(frac, 1 - frac) < gw).any(-1), dtype=np.float64)
             t = _filtered(grout, 1 - (1 - 2 * gw) ** 2, w, gw)[:, None]
             col = (1 - t) * a * shade + t * b
         elif m.kind == WOOD:
@@ -173,11 +174,13 @@ def make_room(
 
     def color(lo: float = 0.15, hi: float = 0.95) -> tuple[float, float, float]:
         base = rng.uniform(lo, hi)
-        return tuple(float(c) for c in np.clip(base + rng.normal(0, 0.12, 3), 0.02, 1.0))
+        r, g, b = np.clip(base + rng.normal(0, 0.12, 3), 0.02, 1.0)
+        return (float(r), float(g), float(b))
 
     floor_kind = int(rng.choice([CHECKER, TILES, WOOD]))
     if floor_kind == WOOD:
-        fa = tuple(float(c) for c in np.array([0.55, 0.36, 0.2]) * rng.uniform(0.6, 1.3))
+        fa_r, fa_g, fa_b = np.array([0.55, 0.36, 0.2]) * rng.uniform(0.6, 1.3)
+        fa = (float(fa_r), float(fa_g), float(fa_b))
         fb = (0.12, 0.08, 0.05)
         fscale = rng.uniform(0.12, 0.22)
     else:
@@ -254,7 +257,9 @@ def make_room(
         )
         add(_box(lo, hi), len(materials) - 1)
 
-    mesh = trimesh.util.concatenate(parts)
+    # concatenate() is annotated as returning a Geometry; given only Trimesh parts it returns a
+    # Trimesh.
+    mesh = cast(trimesh.Trimesh, trimesh.util.concatenate(parts))
     light = np.array([rng.uniform(x0, x1), height - 0.05, rng.uniform(z0, z1)])
     return Room(
         mesh=mesh,

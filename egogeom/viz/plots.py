@@ -1,7 +1,8 @@
 """Error plots like the paper's Fig. "errors": per-joint box plots and per-body-part histograms.
 
 matplotlib is an optional extra (``pip install -e ".[viz]"``), imported only when a plot is made.
-Every function draws into ``ax`` when given (else a new figure) and returns the ``Figure``.
+Every function draws into ``ax`` when given (else a new figure) and returns the ``Figure`` (the
+``SubFigure`` when ``ax`` lives in one).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from egogeom.skeleton import MO2CAP2, JointSet, get_joint_set
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure, SubFigure
 
 __all__ = ["joint_error_boxplot", "part_error_histogram"]
 
@@ -47,7 +48,7 @@ def _errors(errors: Any, jointset: JointSet) -> np.ndarray:
     return e
 
 
-def _axes(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Figure, Axes]:
+def _axes(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Figure | SubFigure, Axes]:
     plt = _pyplot()
     if ax is None:
         fig, ax = plt.subplots(figsize=figsize, constrained_layout=True)
@@ -63,7 +64,7 @@ def joint_error_boxplot(
     ax: Axes | None = None,
     title: str | None = "Per-joint error",
     showfliers: bool = False,
-) -> Figure:
+) -> Figure | SubFigure:
     """Box plot of per-joint errors (mm), left and right joints merged into one box by default.
 
     Args:
@@ -100,7 +101,7 @@ def part_error_histogram(
     max_error: float | None = None,
     ax: Axes | None = None,
     title: str | None = "Error distribution by body part",
-) -> Figure:
+) -> Figure | SubFigure:
     """Histograms (densities) of joint errors per body part, overlaid; several methods/stages
     may be compared by passing ``{"stage name": errors, ...}``.
 
@@ -133,7 +134,7 @@ def part_error_histogram(
             label = f"{name} {part} limbs".strip() if name else f"{part} limbs"
             ax.hist(
                 np.clip(values, edges[0], edges[-1]),
-                bins=edges,
+                bins=edges.tolist(),
                 density=True,
                 histtype="step",
                 label=label,

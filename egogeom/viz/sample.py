@@ -24,6 +24,7 @@ from egogeom.io import layout
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d import Axes3D
 
 __all__ = ["body_bones", "draw_view", "draw_scene_3d", "draw_sample", "world_to_plot"]
 
@@ -119,7 +120,7 @@ def draw_view(
         ax.set_title(title, fontsize=9)
 
 
-def _triad(ax: Axes, T: np.ndarray, label: str, length: float, away: np.ndarray) -> None:
+def _triad(ax: Axes3D, T: np.ndarray, label: str, length: float, away: np.ndarray) -> None:
     """Axis triad of ``T (4, 4)``; the label sits ``away`` (world direction) from the origin so
     that labels of nearby frames (L, M, R are centimetres apart) do not overlap."""
     o = world_to_plot(T[:3, 3])
@@ -131,7 +132,7 @@ def _triad(ax: Axes, T: np.ndarray, label: str, length: float, away: np.ndarray)
 
 
 def draw_scene_3d(
-    ax: Axes,
+    ax: Axes3D,
     joints_world: np.ndarray,
     names: Sequence[str],
     parents: Sequence[int],
@@ -168,8 +169,8 @@ def draw_scene_3d(
                 [centre[0] + g, np.full_like(g, floor_height), centre[2] + np.full_like(g, a)], -1
             ),
         ):
-            q = world_to_plot(line)
-            ax.plot(q[:, 0], q[:, 1], q[:, 2], color="0.75", lw=0.6)
+            pl = world_to_plot(line)
+            ax.plot(pl[:, 0], pl[:, 1], pl[:, 2], color="0.75", lw=0.6)
     mean = origins.mean(0) if len(origins) else np.zeros(3)
     for label, T in frames.items():
         T = np.asarray(T, dtype=np.float64)
