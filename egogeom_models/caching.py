@@ -32,7 +32,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -40,6 +40,9 @@ import torch
 from egogeom.io import folds_by_actor, list_actions, list_sequences, split_by_actor
 from egogeom.io.reader import DatasetError
 from egogeom.io.writer import atomic_write_bytes
+
+if TYPE_CHECKING:
+    from egogeom_models.base import PoseModel
 
 __all__ = [
     "CacheReport",
@@ -113,7 +116,7 @@ def _is_done(folder: Path, hash_: str) -> bool:
 
 @torch.no_grad()
 def cache_predictions(
-    model: torch.nn.Module,
+    model: PoseModel,
     data: Any,
     sequences: Sequence[str],
     name: str,
@@ -200,7 +203,7 @@ def cross_train_cache(
     k: int = 3,
     name: str | None = None,
     test_sequences: Sequence[str] | None = None,
-    model_factory: Callable[[], torch.nn.Module] | None = None,
+    model_factory: Callable[[], PoseModel] | None = None,
     final: bool = True,
 ) -> CacheReport:
     """Cross-training caching of a first-stage model (paper Sec. 4.4).
@@ -230,7 +233,9 @@ def cross_train_cache(
         train_seqs = [s for s in list_sequences(root) if s not in test_seqs]
     folds = folds_by_actor(root, k, train_seqs)
     body = to_dict(cfg)
-    hashed = {key: body[key] for key in ("model", "data", "optim", "seed") if key in body}
+    hashed: dict[str, Any] = {
+        key: body[key] for key in ("model", "data", "optim", "seed") if key in body
+    }
     hashed["data"] = {
         kk: v
         for kk, v in hashed.get("data", {}).items()

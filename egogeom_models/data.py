@@ -146,7 +146,7 @@ class CachedPredictions(Dataset):
 
 def model_needs(model: Any) -> dict[str, bool]:
     """``build_dataset`` flags from a model's ``inputs``: images, cached predictions, cameras."""
-    inputs = getattr(model, "inputs", frozenset())
+    inputs: frozenset[str] = getattr(model, "inputs", frozenset())
     return {
         "images": "images" in inputs,
         "cached": "initial_cam" in inputs or "initial_views" in inputs,

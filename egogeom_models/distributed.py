@@ -12,11 +12,16 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import torch
 import torch.distributed as dist
 from torch import nn
+
+if TYPE_CHECKING:
+    from torch.nn.parallel import DistributedDataParallel
+
+_M = TypeVar("_M", bound=nn.Module)
 
 __all__ = [
     "DistInfo",
@@ -125,8 +130,8 @@ def gather_objects(obj: Any) -> list[Any] | None:
 
 
 def wrap_ddp(
-    model: nn.Module, info: DistInfo, *, find_unused_parameters: bool = False
-) -> nn.Module:
+    model: _M, info: DistInfo, *, find_unused_parameters: bool = False
+) -> _M | DistributedDataParallel:
     """``DistributedDataParallel(model)`` when the job has several processes, else ``model``.
 
     The model must already be on ``info.device``; DDP broadcasts rank 0's weights at wrap time,

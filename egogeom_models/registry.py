@@ -115,7 +115,7 @@ def dataclass_from_dict(cls: type, data: dict[str, Any]) -> Any:
 def _coerce(tp: Any, v: Any) -> Any:
     if tp is None:
         return v
-    if dataclasses.is_dataclass(tp) and isinstance(v, dict):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp) and isinstance(v, dict):
         return dataclass_from_dict(tp, v)
     origin = typing.get_origin(tp)
     if origin is tuple and isinstance(v, list):
@@ -125,7 +125,7 @@ def _coerce(tp: Any, v: Any) -> Any:
         return tuple(_coerce(a, x) for a, x in zip(args, v, strict=False)) if args else tuple(v)
     if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
         for a in typing.get_args(tp):
-            if dataclasses.is_dataclass(a) and isinstance(v, dict):
+            if isinstance(a, type) and dataclasses.is_dataclass(a) and isinstance(v, dict):
                 return dataclass_from_dict(a, v)
             if typing.get_origin(a) is tuple and isinstance(v, list):
                 return _coerce(a, v)

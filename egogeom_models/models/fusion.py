@@ -39,7 +39,7 @@ from torch import Tensor, nn
 from egogeom import se3
 from egogeom_models.base import LEFT, PoseModel, joints_loss, last_frame, target_left_cam
 from egogeom_models.models.refiner import frame_from_left
-from egogeom_models.nn.mlp import mlp
+from egogeom_models.nn.mlp import mlp, mlp_dtype
 from egogeom_models.registry import register
 
 __all__ = ["FusionConfig", "Fusion", "AblationRow", "ABLATION_ROWS", "fusion_views"]
@@ -208,6 +208,7 @@ class Fusion(PoseModel):
     inputs: ClassVar[frozenset[str]] = frozenset(
         {"initial_views", "T_world_middle_tracked", "T_middle_cam"}
     )
+    _anchor: Tensor  # buffer (registered in __init__)
 
     def __init__(self, config: FusionConfig | None = None) -> None:
         super().__init__()
@@ -233,7 +234,7 @@ class Fusion(PoseModel):
                 f"{cfg.num_joints}, 3), "
                 f"got {tuple(batch['initial_views'].shape)}"
             )
-        dtype = self.mlp[0].weight.dtype if self.mlp is not None else self._anchor.dtype
+        dtype = mlp_dtype(self.mlp) if self.mlp is not None else self._anchor.dtype
         T_wm = last_frame(batch["T_world_middle_tracked"], "T_world_middle_tracked").to(dtype)
         T_mc = batch["T_middle_cam"].to(dtype)
         views, T_frame_L, T_cond = fusion_views(

@@ -121,6 +121,7 @@ class DeconvDecoder(nn.Module):
         self.up = nn.Sequential(*layers)
         self.out = nn.Conv2d(c, num_joints, 1)
         self.upsample = 2 ** len(tuple(channels))
+        assert self.out.bias is not None  # Conv2d's default bias=True
         nn.init.normal_(self.out.weight, std=1e-3)
         nn.init.zeros_(self.out.bias)
 

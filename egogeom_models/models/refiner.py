@@ -41,7 +41,7 @@ from egogeom_models.base import (
     last_frame,
     target_left_cam,
 )
-from egogeom_models.nn.mlp import mlp
+from egogeom_models.nn.mlp import mlp, mlp_dtype
 from egogeom_models.registry import register
 
 __all__ = ["RefinerConfig", "Refiner", "frame_from_left"]
@@ -147,7 +147,7 @@ class Refiner(PoseModel):
                 f"initial_cam: expected shape (B, T, {cfg.num_joints}, 3), "
                 f"got {tuple(batch['initial_cam'].shape)}"
             )
-        dtype = self.mlp[0].weight.dtype
+        dtype = mlp_dtype(self.mlp)
         T_wm = last_frame(batch["T_world_middle_tracked"], "T_world_middle_tracked").to(dtype)
         T_ml = batch["T_middle_cam"][:, LEFT].to(dtype)
         T_frame_L, T_cond = frame_from_left(cfg.frame, T_wm, T_ml, cfg.up, cfg.floor_height)

@@ -134,6 +134,12 @@ class StreamingFRAME(nn.Module):
     Call it at the STF's rate (15 Hz in the paper: every second frame of a 30 fps stream).
     """
 
+    # buffers (registered in __init__)
+    T_device_cams: Tensor
+    preds: Tensor
+    poses: Tensor
+    count: Tensor
+
     def __init__(
         self,
         backbone: FrameBackbone,

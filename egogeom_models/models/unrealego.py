@@ -87,6 +87,7 @@ class StereoUNetHeatmapNet(nn.Module):
         self.dec2 = _block(views * c2 + d3, d2)
         self.dec1 = _block(views * c1 + d2, d1)
         self.out = nn.Conv2d(d1, views * num_joints, 1)
+        assert self.out.bias is not None  # Conv2d's default bias=True
         nn.init.normal_(self.out.weight, std=1e-3)
         nn.init.zeros_(self.out.bias)
 

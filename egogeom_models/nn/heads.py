@@ -60,7 +60,7 @@ class HeatmapDepthHead(nn.Module):
         )
         # Small last layer: flat heatmaps (soft-argmax at the centre) and depths near depth_init.
         last = self.net[-1]
-        assert isinstance(last, nn.Conv2d)
+        assert isinstance(last, nn.Conv2d) and last.bias is not None
         nn.init.normal_(last.weight, std=1e-3)
         nn.init.zeros_(last.bias)
 

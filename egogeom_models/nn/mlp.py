@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import torch
 from torch import nn
 
-__all__ = ["mlp"]
+__all__ = ["mlp", "mlp_dtype"]
 
 
 def mlp(
@@ -29,3 +30,11 @@ def mlp(
         nn.init.zeros_(last.weight)
         nn.init.zeros_(last.bias)
     return nn.Sequential(*layers, last)
+
+
+def mlp_dtype(net: nn.Sequential) -> torch.dtype:
+    """The parameter dtype of an :func:`mlp`: its first layer's (a ``Linear``) weight dtype."""
+    first = net[0]
+    if not isinstance(first, nn.Linear):
+        raise TypeError(f"mlp_dtype: expected a Linear first layer, got {type(first).__name__}")
+    return first.weight.dtype

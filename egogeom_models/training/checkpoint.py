@@ -39,6 +39,11 @@ FORMAT = "egogeom_models.checkpoint/1"
 def rng_state() -> dict[str, Any]:
     """RNG states of torch (CPU, every CUDA device), numpy's global generator and ``random``."""
     np_state = np.random.get_state()
+    if not isinstance(np_state, tuple):  # the legacy form is a dict for non-MT19937 generators
+        raise RuntimeError(
+            "rng_state: numpy's global generator is not MT19937 "
+            f"(got a {type(np_state).__name__} state)"
+        )
     py_state = random.getstate()
     out: dict[str, Any] = {
         "torch": torch.get_rng_state(),

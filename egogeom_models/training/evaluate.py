@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import torch
 from torch import Tensor, nn
@@ -21,6 +21,9 @@ from torch.utils.data import DataLoader
 from egogeom import se3
 from egogeom.cameras.base import CameraModel
 from egogeom.metrics import EvaluationResult, Evaluator
+
+if TYPE_CHECKING:
+    from egogeom_models.base import PoseModel
 
 __all__ = [
     "to_device",
@@ -53,7 +56,7 @@ def camera_to_world(batch: Mapping[str, Any], pred_cam: Tensor) -> Tensor:
 
 @torch.no_grad()
 def predict_batches(
-    model: nn.Module,
+    model: PoseModel,
     loader: DataLoader,
     device: torch.device | str,
     *,
@@ -75,7 +78,7 @@ def predict_batches(
 
 
 def evaluate(
-    model: nn.Module,
+    model: PoseModel | nn.parallel.DistributedDataParallel,
     loader: DataLoader,
     *,
     device: torch.device | str = "cpu",
@@ -119,7 +122,7 @@ def evaluate(
     return ev.compute()
 
 
-def load_model(checkpoint: str | Path, device: torch.device | str = "cpu") -> tuple[nn.Module, Any]:
+def load_model(checkpoint: str | Path, device: torch.device | str = "cpu") -> tuple[PoseModel, Any]:
     """``(model in eval mode, TrainConfig)`` rebuilt from a checkpoint (weights-only load)."""
     from egogeom_models.config import from_dict
     from egogeom_models.registry import build_model

@@ -25,7 +25,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -56,6 +56,9 @@ from egogeom_models.training.checkpoint import (
 )
 from egogeom_models.training.evaluate import evaluate, to_device
 from egogeom_models.training.logging import JSONLLogger
+
+if TYPE_CHECKING:
+    from egogeom_models.base import PoseModel
 
 __all__ = [
     "TrainResult",
@@ -88,7 +91,7 @@ class TrainResult:
         seconds: wall time of this call.
     """
 
-    module: nn.Module
+    module: PoseModel
     checkpoint: Path | None
     epoch: int
     global_step: int
@@ -155,7 +158,7 @@ def _identity(d: dict[str, Any]) -> dict[str, Any]:
     return ident
 
 
-def _default_factory(cfg: Any) -> Callable[[], nn.Module]:
+def _default_factory(cfg: Any) -> Callable[[], PoseModel]:
     from egogeom_models.registry import build_model
 
     return lambda: build_model(cfg.model)
@@ -175,7 +178,7 @@ def train(
     *,
     train_sequences: Sequence[str] | None = None,
     eval_sequences: Sequence[str] | None = None,
-    model_factory: Callable[[], nn.Module] | None = None,
+    model_factory: Callable[[], PoseModel] | None = None,
     dist_info: DistInfo | None = None,
 ) -> TrainResult:
     """Trains ``cfg.model`` (or ``model_factory()``) on ``train_sequences``.
@@ -212,7 +215,7 @@ def _train(
     cfg: Any,
     train_sequences: Sequence[str] | None,
     eval_sequences: Sequence[str] | None,
-    model_factory: Callable[[], nn.Module] | None,
+    model_factory: Callable[[], PoseModel] | None,
     dist_info: DistInfo | None,
 ) -> TrainResult:
     t_start = time.time()
