@@ -34,6 +34,7 @@ bench: $(STAMP)
 lint: $(STAMP)
 	$(PY) -m ruff check egogeom egogeom_models tests examples benchmarks
 	$(PY) -m ruff format --check egogeom egogeom_models tests examples benchmarks
+	$(PY) -m mypy egogeom egogeom_models
 
 clean:
-	rm -rf $(VENV) build dist *.egg-info .pytest_cache .hypothesis
+	rm -rf $(VENV) build dist *.egg-info .pytest_cache .hypothesis .mypy_cache
