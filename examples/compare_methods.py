@@ -129,6 +129,7 @@ def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, An
             f"{paper_ms / PAPER_MS['frame']:.2f}",
         ]
         lines.append("| " + " | ".join(cells) + " |")
+    lines.append(common.gt_row(meta["gt_reference"], trailing=5))
     lines += [
         "",
         f"Latency: CPU, batch 1, median of {meta['latency_steps']} streaming steps, "
@@ -213,6 +214,7 @@ def run(
         window=win,
         undersample=und,
         latency_steps=steps,
+        gt_reference=first.gt_reference,
     )
     doc = {**rows, "meta": meta}
     md = render_markdown(rows, meta)

@@ -51,6 +51,9 @@ def test_rows_have_finite_metrics_and_latency_ratios(methods) -> None:
     row = next(ln for ln in md.splitlines() if ln.startswith("| EgoGlass |"))
     assert f"{on_disk['egoglass']['latency']['median_ms'] / frame_ms:.2f}" in row.split(" | ")
     assert row.endswith("| 105.56 | 8.97 | 3.35 |")  # the paper's MPJPE, ms and ratio
+    gt = next(ln for ln in md.splitlines() if ln.startswith("| ground truth |"))
+    assert len(gt.split("|")) == len(row.split("|"))  # as many cells as a method's row
+    assert f"{on_disk['meta']['gt_reference']['NPP']:.2f}" in gt
 
 
 def test_held_out_actors_never_trained_on(methods) -> None:
