@@ -217,7 +217,7 @@ def cross_train_cache(
         model_factory: builds a fresh model per run (default: the registry, from ``cfg.model``).
         final: also train the final model on all training data and cache the test split.
     """
-    from egogeom_models.config import to_dict
+    from egogeom_models.config import learned_from, to_dict
     from egogeom_models.distributed import barrier
     from egogeom_models.training.loop import num_threads, train
 
@@ -232,15 +232,7 @@ def cross_train_cache(
         test_seqs = list(test_sequences)
         train_seqs = [s for s in list_sequences(root) if s not in test_seqs]
     folds = folds_by_actor(root, k, train_seqs)
-    body = to_dict(cfg)
-    hashed: dict[str, Any] = {
-        key: body[key] for key in ("model", "data", "optim", "seed") if key in body
-    }
-    hashed["data"] = {
-        kk: v
-        for kk, v in hashed.get("data", {}).items()
-        if kk not in ("cache_root", "num_workers", "image_cache_mb")
-    }
+    hashed = learned_from(to_dict(cfg), ("model", "data", "optim", "seed"))
     hashed["k"] = k
     h = config_hash(hashed)
     report = CacheReport(folds=folds, test=list(test_seqs))

@@ -477,6 +477,21 @@ def _plain(v: Any) -> Any:
     return v
 
 
+#: :class:`DataConfig` fields that say where files live or how fast they are read, not what a
+#: run learns from: a copied run folder or cache stays valid when only these differ.
+LOCATION_FIELDS = ("cache_root", "num_workers", "image_cache_mb")
+
+
+def learned_from(body: dict[str, Any], keys: tuple[str, ...]) -> dict[str, Any]:
+    """The entries ``keys`` of a :func:`to_dict` body (``None`` where absent), its ``data``
+    without :data:`LOCATION_FIELDS`: what identifies a run (resume) or a cache (its hash)."""
+    picked = {k: body.get(k) for k in keys}
+    data = picked.get("data")
+    if isinstance(data, dict):
+        picked["data"] = {k: v for k, v in data.items() if k not in LOCATION_FIELDS}
+    return picked
+
+
 def to_dict(cfg: TrainConfig) -> dict[str, Any]:
     """JSON-ready dict of a run config; ``model`` carries its registry name."""
     from egogeom_models.registry import config_to_dict

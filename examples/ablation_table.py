@@ -48,7 +48,13 @@ from typing import Any
 from egogeom.io import list_actions
 from egogeom.metrics import EvaluationResult
 from egogeom_models.caching import cache_dir, cache_predictions, config_hash, cross_train_cache
-from egogeom_models.config import TrainConfig, experiment, stereo_experiment, to_dict
+from egogeom_models.config import (
+    TrainConfig,
+    experiment,
+    learned_from,
+    stereo_experiment,
+    to_dict,
+)
 from egogeom_models.models import Fusion
 from egogeom_models.models.fusion import ABLATION_ROWS, AblationRow
 from egogeom_models.training import train
@@ -107,11 +113,7 @@ def backbone_configs(
 
 
 def _hash(cfg: TrainConfig, **extra: Any) -> str:
-    body = to_dict(cfg)
-    hashed = {k: body[k] for k in ("model", "data", "optim", "seed")}
-    hashed["data"] = {
-        k: v for k, v in hashed["data"].items() if k not in ("cache_root", "num_workers")
-    }
+    hashed = learned_from(to_dict(cfg), ("model", "data", "optim", "seed"))
     return config_hash({**hashed, **extra})
 
 

@@ -69,11 +69,9 @@ __all__ = [
     "num_threads",
 ]
 
-# Fields whose change makes a checkpoint another run's (the rest may change on resume).
+# Fields whose change makes a checkpoint another run's (the rest may change on resume; so may
+# the data fields that only say where files live, config.LOCATION_FIELDS).
 _RUN_IDENTITY = ("model", "data", "seed")
-#: Data fields that say where files live or how fast they are read, not what a run learns from:
-#: a run folder copied next to another cache folder still resumes.
-_LOCATION_FIELDS = ("cache_root", "num_workers", "image_cache_mb")
 
 
 @dataclass
@@ -152,10 +150,9 @@ def build_optimizer(
 
 
 def _identity(d: dict[str, Any]) -> dict[str, Any]:
-    ident = {k: d.get(k) for k in _RUN_IDENTITY}
-    if isinstance(ident["data"], dict):
-        ident["data"] = {k: v for k, v in ident["data"].items() if k not in _LOCATION_FIELDS}
-    return ident
+    from egogeom_models.config import learned_from
+
+    return learned_from(d, _RUN_IDENTITY)
 
 
 def _default_factory(cfg: Any) -> Callable[[], PoseModel]:
