@@ -8,13 +8,14 @@ name. A dataset's own labels are kept in :attr:`JointSet.aliases` and are accept
 
 Sets defined here:
 
-* :data:`FRAME69` — the 69 joints the FRAME dataset stores. **Caveat:** the dataset's exact
-  names and order are not public outside its ``meta/skeleton/index_tree.json`` (which holds
-  ``[[parent_index | null, joint_index], ...]``, i.e. indices, not names). ``FRAME69`` is a
-  Mixamo-style order with the joint kinds FRAME documents (Hips, Spine..Spine4, Neck, Head,
-  Head_end, eyes, shoulders, arms, 20 finger joints per hand, legs, feet, toes, toe ends),
-  69 in total. Readers of real data must take parents from ``index_tree.json``
-  (:meth:`JointSet.from_index_tree`) and check the names against the release.
+* :data:`FRAME69` — the 69 joints the FRAME dataset stores, in its order and with its names
+  (the FRAME reference code's ``KEYPOINT_NAMES``): Hips, Spine, Spine1..Spine4, Neck, Head,
+  Head_end; per side (Left 9-33, Right 34-58) Shoulder, Arm, ForeArm, Hand, the five fingers
+  Thumb, Index, Middle, Ring, Pinky as ``1``, ``2``, ``3``, ``3_end`` each, then ``Hand_end``;
+  then LeftUpLeg, LeftLeg, LeftFoot, LeftToeBase, LeftToeBase_end and the same on the right.
+  The dataset's ``meta/skeleton/index_tree.json`` holds only indices; the parents here are the
+  ones that tree's kinematics implies, and readers of real data take the release's own tree
+  (:meth:`JointSet.from_index_tree`).
 * :data:`MO2CAP2` — the 15-joint evaluation set in FRAME's order (the paper's skeleton).
 * :data:`MO2CAP2_EGOWHOLEBODY` — the same 15 joints in the Mo2Cap2/SceneEgo/EgoWholeBody order
   (neck, right arm, left arm, right leg, left leg).
@@ -311,19 +312,16 @@ def _build_frame69() -> JointSet:
     add("Neck", "Spine4")
     add("Head", "Neck")
     add("Head_end", "Head")
-    add("LeftEye", "Head")
-    add("RightEye", "Head")
     for side in ("Left", "Right"):
         add(f"{side}Shoulder", "Spine4")
         add(f"{side}Arm", f"{side}Shoulder")
         add(f"{side}ForeArm", f"{side}Arm")
         add(f"{side}Hand", f"{side}ForeArm")
         for finger in ("Thumb", "Index", "Middle", "Ring", "Pinky"):
-            for k in range(1, 5):
-                add(
-                    f"{side}Hand{finger}{k}",
-                    f"{side}Hand" if k == 1 else f"{side}Hand{finger}{k - 1}",
-                )
+            chain = [f"{side}Hand{finger}{k}" for k in (1, 2, 3)] + [f"{side}Hand{finger}3_end"]
+            for k, joint in enumerate(chain):
+                add(joint, f"{side}Hand" if k == 0 else chain[k - 1])
+        add(f"{side}Hand_end", f"{side}Hand")
     for side in ("Left", "Right"):
         add(f"{side}UpLeg", "Hips")
         add(f"{side}Leg", f"{side}UpLeg")
@@ -334,7 +332,7 @@ def _build_frame69() -> JointSet:
     return JointSet("frame69", tuple(names), tuple(parents))
 
 
-#: FRAME's 69 joints (Mixamo-style order; see the module docstring's caveat).
+#: FRAME's 69 joints in the dataset's order (see the module docstring).
 FRAME69: JointSet = _build_frame69()
 
 _MO2CAP2_FRAME_ORDER = (

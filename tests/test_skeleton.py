@@ -142,3 +142,65 @@ def test_merged_groups():
     assert g["Neck"] == (0,)
     assert g["ForeArm"] == (MO2CAP2.index("LeftForeArm"), MO2CAP2.index("RightForeArm"))
     assert len(g) == 8
+
+
+#: The FRAME dataset's joint order as its reference code lists it (``KEYPOINT_NAMES`` of
+#: ``framevision/dataset/keypoint_map/order.py``), pinned here name by name.
+_FRAME_REFERENCE_ORDER = (
+    ["Hips", "Spine", "Spine1", "Spine2", "Spine3", "Spine4", "Neck", "Head", "Head_end"]
+    + [
+        name
+        for side in ("Left", "Right")
+        for name in (
+            [f"{side}Shoulder", f"{side}Arm", f"{side}ForeArm", f"{side}Hand"]
+            + [
+                f"{side}Hand{finger}{k}"
+                for finger in ("Thumb", "Index", "Middle", "Ring", "Pinky")
+                for k in ("1", "2", "3", "3_end")
+            ]
+            + [f"{side}Hand_end"]
+        )
+    ]
+    + [
+        f"{side}{kind}"
+        for side in ("Left", "Right")
+        for kind in ("UpLeg", "Leg", "Foot", "ToeBase", "ToeBase_end")
+    ]
+)
+
+
+def test_frame69_is_the_reference_order():
+    assert len(_FRAME_REFERENCE_ORDER) == 69
+    assert list(FRAME69.names) == _FRAME_REFERENCE_ORDER
+    # a few positions spelled out, so a change of the generator above cannot hide a shift
+    assert FRAME69.names[9:13] == ("LeftShoulder", "LeftArm", "LeftForeArm", "LeftHand")
+    assert FRAME69.names[13:17] == (
+        "LeftHandThumb1",
+        "LeftHandThumb2",
+        "LeftHandThumb3",
+        "LeftHandThumb3_end",
+    )
+    assert FRAME69.names[33] == "LeftHand_end" and FRAME69.names[58] == "RightHand_end"
+    assert FRAME69.names[59] == "LeftUpLeg" and FRAME69.names[68] == "RightToeBase_end"
+
+
+def test_mo2cap2_indices_in_frame69():
+    idx = sk.conversion_indices(FRAME69, MO2CAP2)
+    assert idx == (6, 10, 11, 12, 35, 36, 37, 59, 60, 61, 62, 64, 65, 66, 67)
+    assert FRAME69.indices(MO2CAP2.names) == idx
+
+
+def test_frame69_parents_follow_the_kinematic_chain():
+    parent = {FRAME69.names[c]: FRAME69.names[p] for p, c in FRAME69.bones}
+    assert FRAME69.parents[0] == -1 and list(FRAME69.parents).count(-1) == 1
+    assert parent["Neck"] == "Spine4" and parent["LeftShoulder"] == "Spine4"
+    assert parent["LeftHandThumb1"] == "LeftHand"
+    assert parent["LeftHandThumb3_end"] == "LeftHandThumb3"
+    assert parent["RightHand_end"] == "RightHand"
+    assert parent["RightToeBase_end"] == "RightToeBase" and parent["LeftUpLeg"] == "Hips"
+    assert [FRAME69.names[j] for j in FRAME69.mirror[9:13]] == [
+        "RightShoulder",
+        "RightArm",
+        "RightForeArm",
+        "RightHand",
+    ]

@@ -222,7 +222,7 @@ def test_joints_fill_mo2cap2_and_order(fk64):
     for n in MO2CAP2.names:
         assert mask[FRAME69.index(n)], n
     assert set(FILLED_JOINTS) == {n for n, m in zip(FRAME69.names, mask.tolist(), strict=True) if m}
-    assert len(FILLED_JOINTS) == 69 - 40  # everything but the fingers
+    assert len(FILLED_JOINTS) == 69 - 42  # everything but the fingers and the hand ends
     assert torch.isfinite(J).all()
     # fingers sit at their wrist
     assert torch.allclose(J[:, FRAME69.index("LeftHandIndex2")], J[:, FRAME69.index("LeftHand")])

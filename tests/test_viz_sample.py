@@ -38,7 +38,7 @@ def test_body_bones_skip_fingers():
     bones = S.body_bones(FRAME69.names, FRAME69.parents)
     names = {FRAME69.names[c] for c, _ in bones} | {FRAME69.names[p] for _, p in bones}
     assert not any(f in n for n in names for f in ("Thumb", "Index", "Middle", "Ring", "Pinky"))
-    assert len(bones) == 68 - 40  # 69 joints, one root, 40 finger bones
+    assert len(bones) == 68 - 42  # 69 joints, one root, 40 finger and 2 hand-end bones
     assert len(S.body_bones(MO2CAP2.names, MO2CAP2.parents)) == 14
 
 
@@ -100,7 +100,7 @@ def test_draw_sample_writes_the_figure(toy, tmp_path):
         uv, vis = a.joints_2d[v][2], a.masks[v][2].astype(bool)
         body = np.array(
             [
-                not any(f in n for f in ("Thumb", "Index", "Middle", "Ring", "Pinky"))
+                not any(f in n for f in ("Thumb", "Index", "Middle", "Ring", "Pinky", "Hand_end"))
                 for n in FRAME69.names
             ]
         )

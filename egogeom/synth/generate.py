@@ -308,10 +308,8 @@ class ActorKit:
     filled: np.ndarray
 
 
-# joints on the surface of their link (eyes, top of the head, toe tips): a small radius
-_SURFACE_JOINTS = frozenset(
-    {"Head_end", "LeftEye", "RightEye", "LeftToeBase_end", "RightToeBase_end"}
-)
+# joints on the surface of their link (top of the head, toe tips): a small radius
+_SURFACE_JOINTS = frozenset({"Head_end", "LeftToeBase_end", "RightToeBase_end"})
 
 
 def joint_links(model: Any) -> tuple[list[int], list[int], np.ndarray]:

@@ -10,12 +10,12 @@ scale with the body and bone lengths are constant per actor):
 * interpolated along the spine: Spine (half way root -> chest), Spine2..Spine4 (1/4, 1/2, 3/4
   of chest -> neck); LeftShoulder/RightShoulder (clavicle base, on the chest link);
 * on the head sphere: Head (half a radius below its centre: the skull base), Head_end (its
-  top), LeftEye/RightEye (on its front surface);
+  top);
 * on the foot box: ToeBase (ball of the foot, 55 % of the half length ahead of the box centre,
   near the sole), ToeBase_end (the box's front edge, near the sole).
 
-The humanoid has no fingers: the 40 finger joints are placed at their wrist and their mask is
-False. Every one of the 15 Mo2Cap2 joints is filled.
+The humanoid has no fingers: the 40 finger joints and the two ``Hand_end`` joints are placed at
+their wrist and their mask is False. Every one of the 15 Mo2Cap2 joints is filled.
 """
 
 from __future__ import annotations
@@ -58,10 +58,6 @@ def joint_table(
     c, r = m.head_centre, m.head_radius
     table["Head"] = ("neck", _add(c, (0.0, -0.5 * r, 0.0)))
     table["Head_end"] = ("neck", _add(c, (0.0, r, 0.0)))
-    eye = torch.tensor([0.90, 0.12, 0.33])
-    eye = (eye / eye.norm()).tolist()
-    table["LeftEye"] = ("neck", _add(c, (eye[0], eye[1], -eye[2]), r))
-    table["RightEye"] = ("neck", _add(c, (eye[0], eye[1], eye[2]), r))
     for side, sign in (("Left", "left"), ("Right", "right")):
         sh = m.joint(f"{sign}_shoulder").origin
         table[f"{side}Shoulder"] = ("chest", (0.5 * sh[0], 0.95 * sh[1], 0.3 * sh[2]))

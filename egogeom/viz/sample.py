@@ -28,7 +28,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["body_bones", "draw_view", "draw_scene_3d", "draw_sample", "world_to_plot"]
 
-_FINGERS = ("Thumb", "Index", "Middle", "Ring", "Pinky")
+# finger joints and hand ends: the synthetic humanoid has no hands to draw them on
+_FINGERS = ("Thumb", "Index", "Middle", "Ring", "Pinky", "Hand_end")
 _SIDE_COLOUR = {"Left": "#1f6fd6", "Right": "#d62728", "": "#2ca02c"}
 _AXIS_COLOUR = ("#e41a1c", "#4daf4a", "#377eb8")  # x, y, z
 # world (x, y, z), y up -> plot (X, Y, Z), Z up: X = x, Y = -z, Z = y (det +1: no mirror)
@@ -56,7 +57,8 @@ def _side(name: str) -> str:
 
 
 def body_bones(names: Sequence[str], parents: Sequence[int]) -> list[tuple[int, int]]:
-    """``(child, parent)`` index pairs of a skeleton's bones without the finger joints."""
+    """``(child, parent)`` index pairs of a skeleton's bones without the finger and hand-end
+    joints."""
     keep = [not any(f in n for f in _FINGERS) for n in names]
     return [(j, int(p)) for j, p in enumerate(parents) if p >= 0 and keep[j] and keep[int(p)]]
 
