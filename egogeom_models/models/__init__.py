@@ -5,6 +5,7 @@ from egogeom_models.models.egoposeformer import EgoPoseFormer, EgoPoseFormerConf
 from egogeom_models.models.egowholebody import EgoWholeBody, EgoWholeBodyConfig
 from egogeom_models.models.frame_backbone import FrameBackbone, FrameBackboneConfig
 from egogeom_models.models.fusion import Fusion, FusionConfig
+from egogeom_models.models.mean_pose import MeanPose, MeanPoseConfig
 from egogeom_models.models.refiner import Refiner, RefinerConfig, frame_from_left
 from egogeom_models.models.stf import STF, STFConfig
 from egogeom_models.models.streaming import FRAME, FrameConfig, StreamingFRAME
@@ -28,6 +29,8 @@ __all__ = [
     "FrameBackboneConfig",
     "Fusion",
     "FusionConfig",
+    "MeanPose",
+    "MeanPoseConfig",
     "STF",
     "STFConfig",
     "FRAME",
