@@ -129,6 +129,9 @@ class DataConfig:
         fps: frame rate of the frame indices (temporal metrics).
         cache_name: name of the cross-training cache (``actions/<action>/cache/<name>/``).
         cache_root: separate root for the cache (``None``: inside the dataset folder).
+        photometric: strength in [0, 1] of the photometric augmentation of training images
+            (:func:`egogeom_models.augment.photometric_augment`; 0: none). Evaluation and
+            caching always read the images as stored.
     """
 
     root: Path = Path("data/synth")
@@ -145,6 +148,7 @@ class DataConfig:
     fps: float = 30.0
     cache_name: str = "egowholebody"
     cache_root: Path | None = None
+    photometric: float = 0.0
 
 
 @dataclass
@@ -314,7 +318,10 @@ def _stereo(name: str, stf: STFConfig, stf_optim: OptimConfig, window: int) -> S
     b, r = mono.backbone, mono.refiner
     assert isinstance(b.model, EgoWholeBodyConfig) and isinstance(r.model, RefinerConfig)
     bb = FrameBackboneConfig(
-        num_joints=b.model.num_joints, trunk=b.model.trunk, head_hidden=b.model.head_hidden
+        num_joints=b.model.num_joints,
+        trunk=b.model.trunk,
+        head_hidden=b.model.head_hidden,
+        head_upsample=b.model.head_upsample,
     )
     b_data = dataclasses.replace(b.data, views=STEREO_VIEWS, cache_name="frame_backbone")
     r_data = dataclasses.replace(r.data, views=STEREO_VIEWS, cache_name="frame_backbone")

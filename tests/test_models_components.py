@@ -111,6 +111,19 @@ def test_head_shapes_and_initial_depth(views):
         HeatmapDepthHead(64, 0)
 
 
+@pytest.mark.parametrize("upsample", [1, 2])
+def test_head_upsampling_gives_finer_maps_that_unproject(upsample):
+    head = HeatmapDepthHead(64, 15, hidden=32, views=2, depth_init=0.8, upsample=upsample)
+    out = head(torch.randn(2, 64, 6, 4))
+    f = 2**upsample
+    assert out.heatmaps.shape == out.depthmaps.shape == (2, 2, 15, 6 * f, 4 * f)
+    assert (out.depthmaps - 0.8).abs().max() < 0.05 and out.heatmaps.abs().max() < 0.05
+    with pytest.raises(ValueError, match="upsample"):
+        HeatmapDepthHead(64, 15, upsample=-1)
+    with pytest.raises(ValueError, match="upsample"):
+        HeatmapDepthHead(64, 15, upsample=True)
+
+
 class _FixedMaps(torch.nn.Module):
     """A head stand-in returning constructed maps (the trunk's output is ignored)."""
 

@@ -98,3 +98,15 @@ def test_z_depth_and_errors(batch):
 def test_paper_configuration_builds():
     m = EgoWholeBody(EgoWholeBodyConfig())  # ResNet-50 trunk, 1024 channels into the head
     assert m.trunk.out_channels == 1024 and m.head.net[0].in_channels == 1024
+
+
+def test_upsampling_head_maps_at_stride_4(batch):
+    torch.manual_seed(0)
+    m = build_model(EgoWholeBodyConfig(**{**SMALL, "head_upsample": 2})).eval()
+    with torch.no_grad():
+        out = m(batch)
+    B = batch["images"].shape[0]
+    assert out["heatmaps"].shape == (B, 15, 16, 16)  # 64 px at stride 4
+    assert torch.isfinite(out["joints_cam"]).all() and out["valid"].all()
+    # near-flat maps start every joint near the image centre (pixel 31.5 of 64)
+    torch.testing.assert_close(out["uv"], torch.full_like(out["uv"], 31.5), atol=1.0, rtol=0.0)

@@ -44,6 +44,7 @@ class EgoWholeBodyConfig:
         front_end: ``"resnet"`` (trunk + conv head) or ``"fisheye_vit"`` (tangent-patch ViT).
         trunk: ResNet trunk (``resnet`` front end).
         head_hidden: middle channels of the conv head.
+        head_upsample: x2 upsampling stages of the head (maps at stride ``16 / 2**n``).
         vit: FisheyeViT settings (``fisheye_vit`` front end).
         init_beta: initial soft-argmax temperature (learnable per joint).
         depth_init: initial depth of the depth maps (metres).
@@ -55,6 +56,7 @@ class EgoWholeBodyConfig:
     front_end: Literal["resnet", "fisheye_vit"] = "resnet"
     trunk: TrunkConfig = dataclasses.field(default_factory=TrunkConfig)
     head_hidden: int = 256
+    head_upsample: int = 0
     vit: FisheyeViTConfig = dataclasses.field(default_factory=FisheyeViTConfig)
     init_beta: float = 1.0
     depth_init: float = 1.0
@@ -81,7 +83,7 @@ class EgoWholeBody(PoseModel):
         if cfg.front_end == "resnet":
             self.trunk = ResNetTrunk(cfg.trunk)
             self.head = HeatmapDepthHead(
-                self.trunk.out_channels, J, cfg.head_hidden, 1, cfg.depth_init
+                self.trunk.out_channels, J, cfg.head_hidden, 1, cfg.depth_init, cfg.head_upsample
             )
             self.unproject = Unproject25D(J, cfg.init_beta, cfg.depth_kind)
         else:

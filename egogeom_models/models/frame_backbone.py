@@ -52,6 +52,7 @@ class FrameBackboneConfig:
         num_joints: J.
         trunk: the ResNet trunk shared by both views (ResNet-50 at width 64 in the paper).
         head_hidden: middle channels of the conv head.
+        head_upsample: x2 upsampling stages of the head (maps at stride ``16 / 2**n``).
         shared_head: one head over the concatenated stereo features (SH) or one head per view.
         lsa: learnable per-joint soft-argmax temperature (LSA) or the fixed ``init_beta``.
         init_beta: (initial) soft-argmax temperature.
@@ -63,6 +64,7 @@ class FrameBackboneConfig:
     num_joints: int = 15
     trunk: TrunkConfig = dataclasses.field(default_factory=TrunkConfig)
     head_hidden: int = 256
+    head_upsample: int = 0
     shared_head: bool = True
     lsa: bool = True
     init_beta: float = 1.0
@@ -94,10 +96,13 @@ class FrameBackbone(PoseModel):
         self.trunk = ResNetTrunk(cfg.trunk)
         C = self.trunk.out_channels
         if cfg.shared_head:
-            self.head = HeatmapDepthHead(VIEWS * C, J, cfg.head_hidden, VIEWS, cfg.depth_init)
+            self.head = HeatmapDepthHead(
+                VIEWS * C, J, cfg.head_hidden, VIEWS, cfg.depth_init, cfg.head_upsample
+            )
         else:
             self.heads = nn.ModuleList(
-                HeatmapDepthHead(C, J, cfg.head_hidden, 1, cfg.depth_init) for _ in range(VIEWS)
+                HeatmapDepthHead(C, J, cfg.head_hidden, 1, cfg.depth_init, cfg.head_upsample)
+                for _ in range(VIEWS)
             )
         # LSA off keeps the module (same state-dict layout) but freezes the temperature.
         self.soft_argmax = LearnableSoftArgmax(J, cfg.init_beta)

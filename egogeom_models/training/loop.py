@@ -34,6 +34,7 @@ from torch import nn
 from egogeom.io import split_by_actor
 from egogeom.io.writer import atomic_write_bytes
 from egogeom.metrics import EvaluationResult
+from egogeom_models.augment import photometric_augment
 from egogeom_models.data import (
     ResumableSampler,
     build_dataset,
@@ -344,6 +345,10 @@ def _train(
         bar.set_description(f"epoch {epoch + 1}/{cfg.optim.epochs}")
         for batch in loader:
             batch = to_device(batch, device)
+            if cfg.data.photometric and "images" in batch:
+                # a pure function of (seed, rank, step): resumed runs see the same images
+                key = (cfg.seed * 1_000_003 + info.rank) * 1_000_003 + global_step
+                batch["images"] = photometric_augment(batch["images"], cfg.data.photometric, key)
             out_ = model(batch)
             loss, parts = module.loss(batch, out_)
             opt.zero_grad(set_to_none=True)
