@@ -205,6 +205,7 @@ def cross_train_cache(
     test_sequences: Sequence[str] | None = None,
     model_factory: Callable[[], PoseModel] | None = None,
     final: bool = True,
+    jobs: int = 1,
 ) -> CacheReport:
     """Cross-training caching of a first-stage model (paper Sec. 4.4).
 
@@ -216,10 +217,12 @@ def cross_train_cache(
         test_sequences: override the test split (default: every sequence of the test actors).
         model_factory: builds a fresh model per run (default: the registry, from ``cfg.model``).
         final: also train the final model on all training data and cache the test split.
+        jobs: runs trained at the same time, each in its own (spawned) process; on a small
+            machine give each ``cfg.num_threads = 1``. ``model_factory`` must then be picklable
+            (a module-level function). One process per machine under ``torchrun``: keep 1.
     """
     from egogeom_models.config import learned_from, to_dict
     from egogeom_models.distributed import barrier
-    from egogeom_models.training.loop import num_threads, train
 
     name = name or cfg.data.cache_name
     root = Path(cfg.data.root)
@@ -236,7 +239,6 @@ def cross_train_cache(
     hashed["k"] = k
     h = config_hash(hashed)
     report = CacheReport(folds=folds, test=list(test_seqs))
-    cache_root = cfg.data.cache_root
     out_root = Path(cfg.out)
 
     runs: list[tuple[str, list[str], list[str]]] = []
@@ -245,6 +247,7 @@ def cross_train_cache(
     if final:
         runs.append(("final", list(train_seqs), list(test_seqs)))
 
+    work: list[_Run] = []
     for run, seen, predict_on in runs:
         report.trained_on[run] = seen
         overlap = sorted(set(seen) & set(predict_on))
@@ -257,36 +260,98 @@ def cross_train_cache(
         if not todo and run != "final":  # the final run is resumed anyway: its checkpoint is wanted
             continue
         run_cfg = dataclasses.replace(cfg, out=out_root / run, resume=True)
-        result = train(
-            run_cfg, train_sequences=seen, eval_sequences=None, model_factory=model_factory
-        )
-        if run == "final":
-            report.final_checkpoint = result.checkpoint
-        if result.is_main and todo:
-            meta = {
-                "name": name,
-                "run": run,
-                "fold": run,
-                "trained_on": sorted(seen),
-                "config_hash": h,
-                "checkpoint": str(result.checkpoint),
-                "epochs": result.epoch,
-                "global_step": result.global_step,
-            }
-            with num_threads(getattr(cfg, "num_threads", None)):
-                report.written[run] = cache_predictions(
-                    result.module,
-                    cfg.data,
-                    todo,
-                    name,
-                    meta,
-                    cache_root=cache_root,
-                    batch_size=cfg.optim.eval_batch_size,
-                    device=result.device,
-                    progress=cfg.progress,
+        work.append(_Run(run_cfg, run, seen, todo, name, h, model_factory))
+
+    if not isinstance(jobs, int) or isinstance(jobs, bool) or jobs < 1:
+        raise ValueError(f"jobs: expected a positive integer, got {jobs!r}")
+    if jobs > 1 and _world_size() > 1:
+        raise ValueError("jobs: parallel fold runs are for one machine; under torchrun use jobs=1")
+    if jobs == 1 or len(work) < 2:
+        for w in work:
+            done = _train_and_cache(w)
+            report.written[w.run] = done[0]
+            if w.run == "final":
+                report.final_checkpoint = done[1]
+            barrier()
+        return report
+
+    # Runs are independent: train them side by side in spawned processes (one run per process,
+    # each on cfg.num_threads threads), the largest first so that the pool drains evenly.
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    quiet = [dataclasses.replace(w, cfg=dataclasses.replace(w.cfg, progress=False)) for w in work]
+    quiet.sort(key=lambda w: -len(w.seen))
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+        futures = {pool.submit(_train_and_cache, w): w.run for w in quiet}
+        for fut in as_completed(futures):
+            run = futures[fut]
+            written, ckpt = fut.result()  # re-raises a run's error here
+            report.written[run] = written
+            if run == "final":
+                report.final_checkpoint = ckpt
+            if cfg.progress:
+                print(
+                    f"cross-training: {run} trained and cached "
+                    f"({len(written)} actions, {time.perf_counter() - t0:.0f} s)",
+                    flush=True,
                 )
-        barrier()
     return report
+
+
+@dataclass(frozen=True)
+class _Run:
+    """One run of :func:`cross_train_cache` (picklable: parallel runs go to other processes)."""
+
+    cfg: Any
+    run: str
+    seen: list[str]
+    todo: list[str]
+    name: str
+    hash: str
+    model_factory: Callable[[], PoseModel] | None
+
+
+def _world_size() -> int:
+    import os
+
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        return int(torch.distributed.get_world_size())
+    return int(os.environ.get("WORLD_SIZE", "1"))
+
+
+def _train_and_cache(w: _Run) -> tuple[list[tuple[str, str]], Path | None]:
+    """Trains (or resumes) one run, then caches its predictions on ``w.todo``."""
+    from egogeom_models.training.loop import num_threads, train
+
+    cfg = w.cfg
+    result = train(cfg, train_sequences=w.seen, eval_sequences=None, model_factory=w.model_factory)
+    written: list[tuple[str, str]] = []
+    if result.is_main and w.todo:
+        meta = {
+            "name": w.name,
+            "run": w.run,
+            "fold": w.run,
+            "trained_on": sorted(w.seen),
+            "config_hash": w.hash,
+            "checkpoint": str(result.checkpoint),
+            "epochs": result.epoch,
+            "global_step": result.global_step,
+        }
+        with num_threads(getattr(cfg, "num_threads", None)):
+            written = cache_predictions(
+                result.module,
+                cfg.data,
+                w.todo,
+                w.name,
+                meta,
+                cache_root=cfg.data.cache_root,
+                batch_size=cfg.optim.eval_batch_size,
+                device=result.device,
+                progress=cfg.progress,
+            )
+    return written, result.checkpoint
 
 
 def _pending(data: Any, sequences: Sequence[str], name: str, h: str) -> list[str]:

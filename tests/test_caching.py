@@ -126,3 +126,28 @@ def test_write_cache_validates(tmp_path: Path) -> None:
         write_cache(tmp_path, np.zeros((3, 15, 3)), np.arange(3), {})
     with pytest.raises(ValueError, match="NaN"):
         write_cache(tmp_path, np.full((3, 1, 15, 3), np.nan), np.arange(3), {})
+
+
+def test_parallel_runs_write_the_same_cache_as_sequential_ones(tmp_path: Path) -> None:
+    root = toy_root(tmp_path / "data", n_actors=N_ACTORS, n_frames=N_FRAMES)
+    caches = {}
+    for jobs in (1, 2):
+        cfg = mlp_config(root, tmp_path / f"runs{jobs}", epochs=1, test_actors=("actor04",))
+        data = dataclasses.replace(cfg.data, cache_root=tmp_path / f"cache{jobs}", cache_name="m")
+        cfg = dataclasses.replace(cfg, data=data, num_threads=1)
+        rep = cross_train_cache(cfg, k=2, model_factory=MLP2D, jobs=jobs)
+        assert sorted(rep.written) == ["final", "fold0", "fold1"]
+        final = tmp_path / f"runs{jobs}" / "final"
+        assert rep.final_checkpoint == final / "checkpoints" / "last.pt"
+        caches[jobs] = {
+            (s, a): read_cache(cache_dir(data.cache_root, s, a, "m"))
+            for s, a in (x for r in rep.written.values() for x in r)
+        }
+    assert caches[1].keys() == caches[2].keys() and len(caches[1]) == N_ACTORS * 2
+    for key, (j1, f1, m1) in caches[1].items():
+        j2, f2, m2 = caches[2][key]
+        np.testing.assert_array_equal(j1, j2)  # same runs, same bits, whichever process
+        np.testing.assert_array_equal(f1, f2)
+        assert m1["trained_on"] == m2["trained_on"] and m1["run"] == m2["run"]
+    with pytest.raises(ValueError, match="jobs"):
+        cross_train_cache(cfg, k=2, model_factory=MLP2D, jobs=0)
