@@ -253,6 +253,94 @@ def evaluate_on(model: Any, cfg: Any, test_sequences: Sequence[str]) -> Evaluati
     return res
 
 
+def mean_pose_label(frame: str) -> str:
+    """The results key and table label of a mean-pose row: ``"mean pose (L)"``."""
+    return f"mean pose ({frame})"
+
+
+def mean_pose_rows(
+    cfg: Any,
+    train_sequences: Sequence[str],
+    test_sequences: Sequence[str],
+    frames: Sequence[str] = ("L", "F"),
+) -> tuple[dict[str, dict[str, Any]], dict[str, EvaluationResult]]:
+    """The no-image rows of a table: a :class:`egogeom_models.models.MeanPose` per frame,
+    fitted on every stored frame of ``train_sequences`` (read with ``cfg.data``'s joints and
+    views, no images) and scored by :func:`evaluate_on` on ``test_sequences`` read with
+    ``cfg.data``: the same windows, hence the same test frames, as the table's rows scored with
+    ``cfg``. F takes ``up`` and ``floor_height`` from ``cfg.model`` where it has them (the
+    learners' F).
+
+    Returns:
+        ``(rows, results)`` keyed by :func:`mean_pose_label`: the ``results.json`` rows (label,
+        frame, metrics and per-part stats of the single deterministic evaluation, the fitted
+        mean, the sequences it was fitted on, configs) and the :class:`EvaluationResult`s.
+    """
+    from egogeom_models.config import to_dict
+    from egogeom_models.models.mean_pose import MeanPose
+    from egogeom_models.registry import config_to_dict
+
+    train, test = list(train_sequences), list(test_sequences)
+    if not train:
+        raise ValueError("mean pose: no training sequence")
+    leak = sorted(set(train) & set(test))
+    if leak:
+        raise ValueError(f"mean pose: sequences {leak} are in both the training and test splits")
+    train_ds = build_dataset(cfg.data, train, images=False, cameras=False)
+    geometry = {k: getattr(cfg.model, k) for k in ("up", "floor_height") if hasattr(cfg.model, k)}
+    data = to_dict(cfg)["data"]
+    rows: dict[str, dict[str, Any]] = {}
+    results: dict[str, EvaluationResult] = {}
+    for frame in frames:
+        key = mean_pose_label(frame)
+        model = MeanPose.from_dataset(train_ds, frame, **geometry)
+        res = evaluate_on(model.eval(), cfg, test)
+        results[key] = res
+        rows[key] = {
+            "label": key,
+            "frame": frame,
+            "seeds": [],
+            "metrics": metric_stats([res]),
+            "per_part": part_stats([res]),
+            "paper_MPJPE": None,
+            "seconds": [],
+            "fitted_on": sorted({s for s, _ in model.fitted_on}),
+            "fit_frames": int(model.num_frames),
+            "mean_joints_m": model.mean_frame.tolist(),
+            "config": {"model": config_to_dict(model.config), "data": data},
+        }
+    return rows, results
+
+
+def mean_pose_line(row: Mapping[str, Any], lead: Sequence[str] = (), trailing: int = 0) -> str:
+    """A mean-pose row of a :data:`COLUMNS` table: label, ``lead`` cells, the seven metrics,
+    ``trailing`` empty cells."""
+    cells = [row["label"], *lead, *(pm(row["metrics"][k]) for k, _ in COLUMNS)]
+    return "| " + " | ".join(cells + ["—"] * trailing) + " |"
+
+
+def mean_pose_note(rows: Mapping[str, Mapping[str, Any]]) -> str:
+    """The sentence under a table that says what its mean-pose rows are."""
+    if not rows:
+        return ""
+    n = next(iter(rows.values()))["fit_frames"]
+    names = ", ".join(f"`{k}`" for k in rows)
+    return (
+        f"Rows {names}: no images, no parameters: the mean of the training actors' joints over "
+        f"all their {n} frames, taken in L (predicted as that constant) or in the floor frame F "
+        "of the tracked device pose (predicted in F and mapped back to L through each test "
+        "frame's tracked pose); deterministic, one evaluation on the same test frames."
+    )
+
+
+def mpjpe_ratio(num: Mapping[str, Any], den: Mapping[str, Any]) -> float | None:
+    """``MPJPE(num) / MPJPE(den)`` of two rows' mean MPJPE (``None`` when either is missing)."""
+    a, b = num["metrics"]["MPJPE"].get("mean"), den["metrics"]["MPJPE"].get("mean")
+    if a is None or b is None or b <= 0:
+        return None
+    return float(a) / float(b)
+
+
 def gt_row(gt: Mapping[str, float | None], trailing: int = 0) -> str:
     """The ground-truth reference row of a :data:`COLUMNS` table (``trailing`` empty cells)."""
     cells = ["—"] * (len(COLUMNS) - len(GT_COLUMNS))

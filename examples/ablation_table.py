@@ -27,7 +27,9 @@ Stages (each timed):
 4. second stages on the cached predictions, over ``--seeds`` seeds: the fusion variants (the
    parameter-free ``avg`` rows are evaluated once) and the STF. All rows use the STF's windows
    (T steps at 15 Hz), so every row trains and is scored on exactly the same frames (the last
-   frame of each window);
+   frame of each window); plus the no-image rows ``mean pose (L)`` / ``mean pose (F)`` (the
+   training actors' mean joints in L or in the tracked F, :class:`egogeom_models.models.MeanPose`,
+   scored on the same windows);
 5. evaluation on the test actors with :class:`egogeom.metrics.Evaluator`.
 
 Outputs in ``--out``: ``results.md`` (the table beside the paper's MPJPE), ``results.json``
@@ -208,8 +210,14 @@ def evaluate_fixed(cfg: TrainConfig, test_seqs: Sequence[str]) -> EvaluationResu
     return common.evaluate_on(Fusion(cfg.model).eval(), cfg, test_seqs)
 
 
-def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, Any]) -> str:
-    """``results.md``: the paper-style table with the paper's MPJPE beside ours."""
+def render_markdown(
+    rows: Mapping[str, Mapping[str, Any]],
+    meta: Mapping[str, Any],
+    mean_rows: Mapping[str, Mapping[str, Any]] | None = None,
+) -> str:
+    """``results.md``: the paper-style table with the paper's MPJPE beside ours, then the
+    no-image ``mean_rows``."""
+    mean_rows = mean_rows or {}
     head = (
         "| Method | Frame | CT | "
         + " | ".join(f"{k} ({u})" for k, u in COLUMNS)
@@ -241,6 +249,11 @@ def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, An
             + " | ".join(cells)
             + f" | {r['paper_MPJPE']:.2f} |"
         )
+    lines += [
+        common.mean_pose_line(r, lead=(r["frame"], "—"), trailing=1) for r in mean_rows.values()
+    ]
+    if mean_rows:
+        lines += ["", common.mean_pose_note(mean_rows)]
     lines += ["", "Backbone per row (first stage, cache):", "", "| Method | backbone | cache |"]
     lines.append("|---|---|---|")
     for key, r in rows.items():
@@ -342,8 +355,24 @@ def run(
         }
     timings["second stages (train + test evaluation)"] = time.perf_counter() - t_rows
 
+    # the no-image rows, on the STF's windows like every row
+    t0 = time.perf_counter()
+    stf_row = next(r for r in ABLATION_ROWS if r.fusion is None)
+    stf_cfg = second_stage_config(
+        preset_name,
+        stf_row,
+        data_root,
+        out,
+        test_actors,
+        caches[(backbone_key(stf_row), stf_row.cross_training, 0)],
+        folder,
+    )
+    mean_rows, mean_results = common.mean_pose_rows(stf_cfg, train_seqs, test_seqs)
+    timings["mean-pose rows (fit + test evaluation)"] = time.perf_counter() - t0
+
     first = next(iter(results.values()))[0]
-    if any(r.num_frames != first.num_frames for rs in results.values() for r in rs):
+    scored = [r for rs in results.values() for r in rs] + list(mean_results.values())
+    if any(r.num_frames != first.num_frames for r in scored):
         raise RuntimeError("rows were scored on different test frames")
     stf_data = stereo_experiment(preset_name).stf.data
     meta = setup.meta(
@@ -355,8 +384,8 @@ def run(
         paired_backbones=paired_backbones,
         cache_runs=cache_runs,
     )
-    doc = {**rows, "meta": meta}
-    md = render_markdown(rows, meta)
+    doc = {**rows, **mean_rows, "meta": meta}
+    md = render_markdown(rows, meta, mean_rows)
     common.write_results(out, doc, md)
     common.log("[5/5] results (test actors):\n")
     common.log(md)

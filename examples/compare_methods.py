@@ -19,7 +19,9 @@ Stages:
    lifter on the frozen heatmap network), EgoPoseFormer-style in frame L (as the paper adapted it);
    each trained on the training actors only;
 5. evaluation on the test actors with :class:`egogeom.metrics.Evaluator` on the STF's windows
-   (every method scored on exactly the same frames: each window's last frame);
+   (every method scored on exactly the same frames: each window's last frame), beside the
+   no-image rows ``mean pose (L)`` / ``mean pose (F)`` (the training actors' mean joints in L or
+   in the tracked F, :class:`egogeom_models.models.MeanPose`, on the same windows);
 6. latency: one streaming step at batch 1 per method with ``benchmarks/bench_inference.py``'s
    builders and timer, in this run, ratios to FRAME.
 
@@ -107,7 +109,13 @@ def latency(preset: str, steps: int, warmup: int) -> dict[str, dict[str, Any]]:
     return rows
 
 
-def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, Any]) -> str:
+def render_markdown(
+    rows: Mapping[str, Mapping[str, Any]],
+    meta: Mapping[str, Any],
+    mean_rows: Mapping[str, Mapping[str, Any]] | None = None,
+) -> str:
+    """``results.md``: the methods with latency, then the no-image ``mean_rows``."""
+    mean_rows = mean_rows or {}
     head = ["method", *(f"{k} ({u})" for k, u in COLUMNS), "ms", "x FRAME"]
     head += ["paper MPJPE", "paper ms", "paper x FRAME"]
     lines = [
@@ -129,7 +137,10 @@ def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, An
             f"{paper_ms / PAPER_MS['frame']:.2f}",
         ]
         lines.append("| " + " | ".join(cells) + " |")
+    lines += [common.mean_pose_line(r, trailing=5) for r in mean_rows.values()]
     lines.append(common.gt_row(meta["gt_reference"], trailing=5))
+    if mean_rows:
+        lines += ["", common.mean_pose_note(mean_rows)]
     lines += [
         "",
         f"Latency: CPU, batch 1, median of {meta['latency_steps']} streaming steps, "
@@ -194,8 +205,14 @@ def run(
     steps, warmup = (5, 2) if preset_name == "tiny" else (30, 5)
     lat = latency(preset_name, steps, warmup)
 
+    # the no-image rows, on the STF's windows like every method
+    t0 = time.perf_counter()
+    mean_rows, mean_results = common.mean_pose_rows(stf_cfg, train_seqs, test_seqs)
+    timings["mean-pose rows (fit + test evaluation)"] = time.perf_counter() - t0
+
     first = results["frame"][0]
-    if any(r.num_frames != first.num_frames for rs in results.values() for r in rs):
+    scored = [r for rs in results.values() for r in rs] + list(mean_results.values())
+    if any(r.num_frames != first.num_frames for r in scored):
         raise RuntimeError("methods were scored on different test frames")
     rows = {
         k: {
@@ -216,8 +233,8 @@ def run(
         latency_steps=steps,
         gt_reference=first.gt_reference,
     )
-    doc = {**rows, "meta": meta}
-    md = render_markdown(rows, meta)
+    doc = {**rows, **mean_rows, "meta": meta}
+    md = render_markdown(rows, meta, mean_rows)
     common.write_results(out, doc, md)
     common.log(md)
     common.log(f"wrote {out / 'results.md'}, {out / 'results.json'} ({timings['total']:.1f} s)")

@@ -18,7 +18,10 @@ Stages (each timed):
    actors that predicts the test actors): every cached prediction comes from a model that never
    saw that frame's sequence;
 4. refiners L, M, F, L+, F+: the same cached predictions, epochs and seeds for every row,
-   repeated over ``--seeds`` seeds; plus the ``initial`` row (the first stage alone);
+   repeated over ``--seeds`` seeds; plus the ``initial`` row (the first stage alone) and the
+   no-image rows ``mean pose (L)`` / ``mean pose (F)`` (the training actors' mean joints in L or
+   in the tracked F, :class:`egogeom_models.models.MeanPose`), with the first stage's MPJPE
+   ratio to ``mean pose (L)``;
 5. evaluation on the test actors with :class:`egogeom.metrics.Evaluator`.
 
 Outputs in ``--out``: ``results.md`` (the table beside the paper's numbers), ``results.json``
@@ -161,8 +164,14 @@ def plot_errors(results: Mapping[str, EvaluationResult], path: Path) -> None:
         plt.close(fig)
 
 
-def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, Any]) -> str:
-    """``results.md``: the paper-style table, the upper/lower split and the run's facts."""
+def render_markdown(
+    rows: Mapping[str, Mapping[str, Any]],
+    meta: Mapping[str, Any],
+    mean_rows: Mapping[str, Mapping[str, Any]] | None = None,
+) -> str:
+    """``results.md``: the paper-style table (learners, then the no-image ``mean_rows``), the
+    first stage's ratio to ``mean pose (L)``, the upper/lower split and the run's facts."""
+    mean_rows = mean_rows or {}
     head = (
         "| Refinement Frame | "
         + " | ".join(f"{k} ({u})" for k, u in COLUMNS)
@@ -185,8 +194,15 @@ def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, An
         paper = f"{PAPER_MPJPE[name]:.2f}" if name in PAPER_MPJPE else "—"
         cells = [common.pm(r["metrics"][k]) for k, _ in COLUMNS]
         lines.append(f"| {label} | " + " | ".join(cells) + f" | {paper} |")
+    lines += [common.mean_pose_line(r, trailing=1) for r in mean_rows.values()]
     lines += [common.gt_row(meta["gt_reference"], trailing=1), ""]
-    lines += common.part_table("Refinement Frame", rows, ("initial", *ROWS))
+    ratio = mean_rows.get(common.mean_pose_label("L"), {}).get("first_stage_MPJPE_ratio")
+    if ratio is not None:
+        lines += [f"first stage / mean pose (L): {ratio:.2f} (MPJPE)", ""]
+    if mean_rows:
+        lines += [common.mean_pose_note(mean_rows), ""]
+    parts = {**rows, **mean_rows}
+    lines += common.part_table("Refinement Frame", parts, ("initial", *ROWS, *mean_rows))
     return "\n".join([*lines, "", *common.footer(meta)])
 
 
@@ -218,6 +234,12 @@ def run(
         "initial": [evaluate_initial(exp.refiner, test_seqs)]
     }
     timings["initial evaluation"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    mean_rows, mean_results = common.mean_pose_rows(exp.refiner, setup.train_sequences, test_seqs)
+    timings["mean-pose rows (fit + test evaluation)"] = time.perf_counter() - t0
+    n_test = results["initial"][0].num_frames
+    if any(r.num_frames != n_test for r in mean_results.values()):
+        raise RuntimeError("the mean-pose rows were scored on other test frames")
     common.log(f"[4/5] refiners {list(ROWS)} x seeds {seed_list}")
     row_seconds: dict[str, list[float]] = {}
     t0 = time.perf_counter()
@@ -248,6 +270,8 @@ def run(
                 "model": {**to_dict(exp.refiner)["model"], "frame": frame, "condition": condition},
             }
     rows["initial"]["config"] = to_dict(exp.backbone)
+    mean_L = mean_rows[common.mean_pose_label("L")]
+    mean_L["first_stage_MPJPE_ratio"] = common.mpjpe_ratio(rows["initial"], mean_L)
     plot_errors(
         {"initial": results["initial"][0], "L": results["L"][0], "F": results["F"][0]},
         out / "per_joint_errors.png",
@@ -260,8 +284,8 @@ def run(
         cache_runs={k: sorted(v) for k, v in report.trained_on.items()},
         gt_reference=results["initial"][0].gt_reference,
     )
-    doc = {**rows, "meta": meta}
-    md = render_markdown(rows, meta)
+    doc = {**rows, **mean_rows, "meta": meta}
+    md = render_markdown(rows, meta, mean_rows)
     common.write_results(out, doc, md)
     common.log("[5/5] results (test actors):\n")
     common.log(md)

@@ -16,10 +16,13 @@ Stages (each timed):
    default folder ``data/ablation-<preset>``: generated once, reused by every example);
 2. split: the last two actors are the test actors, fixed by name; nothing is tuned on them;
 3. for each frame and seed: one model trained on the training actors (both views), evaluated on
-   the test actors with :class:`egogeom.metrics.Evaluator` (world frame, all seven metrics).
+   the test actors with :class:`egogeom.metrics.Evaluator` (world frame, all seven metrics),
+   beside the no-image rows ``mean pose (L)`` / ``mean pose (F)`` (the training actors' mean
+   joints in L or in the tracked F, :class:`egogeom_models.models.MeanPose`).
 
 Outputs in ``--out``: ``results.md`` (mean ± sample std over seeds), ``results.json`` (keyed
-``"L"``, ``"M"``, ``"F"``: per-seed values, mean, std, config, seconds; plus ``meta``) and the run
+``"L"``, ``"M"``, ``"F"``: per-seed values, mean, std, config, seconds; ``"mean pose (L)"``,
+``"mean pose (F)"``: one deterministic evaluation; plus ``meta``) and the run
 folders under ``runs/<frame>/seed<k>`` (config, checkpoints with their training sequences,
 logs). Rerunning the same command resumes: finished runs are reused.
 """
@@ -118,8 +121,14 @@ def train_frame(
     return res.eval, res.seconds, cfg
 
 
-def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, Any]) -> str:
-    """``results.md``: one row per anchor frame, all seven metrics, mean ± std over seeds."""
+def render_markdown(
+    rows: Mapping[str, Mapping[str, Any]],
+    meta: Mapping[str, Any],
+    mean_rows: Mapping[str, Mapping[str, Any]] | None = None,
+) -> str:
+    """``results.md``: one row per anchor frame, all seven metrics, mean ± std over seeds, then
+    the no-image ``mean_rows``."""
+    mean_rows = mean_rows or {}
     head = "| Anchor frame | " + " | ".join(f"{k} ({u})" for k, u in COLUMNS) + " |"
     lines = [
         f"# EgoPoseFormer-style refiner: anchors in L, M, F (preset `{meta['preset']}`)",
@@ -135,8 +144,12 @@ def render_markdown(rows: Mapping[str, Mapping[str, Any]], meta: Mapping[str, An
     for f in FRAMES:
         cells = [common.pm(rows[f]["metrics"][k]) for k, _ in COLUMNS]
         lines.append(f"| {f} | " + " | ".join(cells) + " |")
+    lines += [common.mean_pose_line(r) for r in mean_rows.values()]
     lines += [common.gt_row(meta["gt_reference"]), ""]
-    lines += common.part_table("Anchor frame", rows, FRAMES)
+    if mean_rows:
+        lines += [common.mean_pose_note(mean_rows), ""]
+    parts = {**rows, **mean_rows}
+    lines += common.part_table("Anchor frame", parts, (*FRAMES, *mean_rows))
     return "\n".join([*lines, "", *common.footer(meta)])
 
 
@@ -169,6 +182,9 @@ def run(
             common.log(f"      {f} seed {seed}: MPJPE {res['MPJPE']:.2f} mm ({sec:.1f} s)")
         timings[f"frame {f} (train + test evaluation)"] = time.perf_counter() - t0
 
+    t0 = time.perf_counter()
+    mean_rows, mean_results = common.mean_pose_rows(base, setup.train_sequences, test_seqs)
+    timings["mean-pose rows (fit + test evaluation)"] = time.perf_counter() - t0
     rows: dict[str, dict[str, Any]] = {}
     for f, rs in results.items():
         rows[f] = {
@@ -179,11 +195,14 @@ def run(
             "config": configs[f],
         }
     first = results["L"][0]
+    scored = [r for rs in results.values() for r in rs] + list(mean_results.values())
+    if any(r.num_frames != first.num_frames for r in scored):
+        raise RuntimeError("rows were scored on different test frames")
     meta = setup.meta(
         test_frames=first.num_frames, paper_MPJPE=PAPER_MPJPE, gt_reference=first.gt_reference
     )
-    doc = {**rows, "meta": meta}
-    md = render_markdown(rows, meta)
+    doc = {**rows, **mean_rows, "meta": meta}
+    md = render_markdown(rows, meta, mean_rows)
     common.write_results(out, doc, md)
     common.log(md)
     common.log(f"wrote {out / 'results.md'}, {out / 'results.json'}")

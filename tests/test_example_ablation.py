@@ -22,6 +22,7 @@ from egogeom_models.training import load_checkpoint
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "ablation_table.py"
 COLUMNS = ("MPJPE", "PA-MPJPE", "3D-PCK", "Jitter", "NPP", "MPE", "FS")
+MEAN_ROWS = ("mean pose (L)", "mean pose (F)")
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +39,7 @@ def test_every_row_has_finite_numbers_beside_the_paper(ablation) -> None:
     assert on_disk == json.loads(json.dumps(doc))
     names = [mod["row_name"](r) for r in ABLATION_ROWS]
     assert len(set(names)) == len(ABLATION_ROWS) == 9
-    assert [k for k in on_disk if k != "meta"] == names
+    assert [k for k in on_disk if k != "meta"] == [*names, *MEAN_ROWS]
     for row, name in zip(ABLATION_ROWS, names, strict=True):
         r = on_disk[name]
         fixed = row.fusion is not None and row.fusion["merge"] == "avg"
@@ -71,6 +72,29 @@ def test_every_row_has_finite_numbers_beside_the_paper(ablation) -> None:
     assert on_disk["meta"]["timings_s"]["total"] > 0
 
 
+def test_mean_pose_rows_on_the_stf_windows(ablation) -> None:
+    """The no-image rows: one deterministic evaluation of all seven metrics, fitted on the
+    training actors only, scored on the STF's windows (the same test frames as every row)."""
+    tmp, doc, _ = ablation
+    on_disk = json.loads((tmp / "out" / "results.json").read_text())
+    stf = on_disk["Ours (STF) [F]"]
+    for name, frame in zip(MEAN_ROWS, ("L", "F"), strict=True):
+        r = on_disk[name]
+        assert r["label"] == name and r["frame"] == frame and r["seeds"] == []
+        for key in COLUMNS:
+            s = r["metrics"][key]
+            assert len(s["values"]) == 1 and math.isfinite(s["mean"]), (name, key)
+        assert r["metrics"]["MPJPE"]["mean"] > 0
+        assert r["fitted_on"] == sorted(doc["meta"]["train_sequences"])
+        assert not set(r["fitted_on"]) & set(doc["meta"]["test_sequences"])
+        assert r["config"]["model"]["model"] == "mean_pose"
+        assert r["config"]["model"]["frame"] == frame
+        for k in ("window", "undersample", "stride", "joints"):
+            assert r["config"]["data"][k] == stf["config"]["data"][k], k
+    # L and F differ (the tracked F moves with the head's pitch and height)
+    assert on_disk[MEAN_ROWS[0]]["metrics"]["MPJPE"] != on_disk[MEAN_ROWS[1]]["metrics"]["MPJPE"]
+
+
 def test_markdown_table(ablation) -> None:
     tmp, _, _ = ablation
     md = (tmp / "out" / "results.md").read_text()
@@ -80,6 +104,11 @@ def test_markdown_table(ablation) -> None:
     assert md.count("| w/ MLP+avg+SH+LSA | ") == 2  # in M and in F
     for paper in ("| 87.94 |", "| 59.53 |", "| 54.08 |", "| 47.53 |"):
         assert paper in md
+    lines = md.splitlines()
+    head = next(ln for ln in lines if ln.startswith("| Method | Frame | CT |"))
+    for name, frame in zip(MEAN_ROWS, ("L", "F"), strict=True):
+        row = next(ln for ln in lines if ln.startswith(f"| {name} | {frame} | — |"))
+        assert len(row.split("|")) == len(head.split("|")) and row.endswith("| — |")
 
 
 def test_protocol_caches_and_runs(ablation) -> None:

@@ -15,6 +15,7 @@ from egogeom.io import actor_of
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "compare_methods.py"
 COLUMNS = ("MPJPE", "PA-MPJPE", "3D-PCK", "Jitter", "NPP", "MPE", "FS")
+MEAN_ROWS = ("mean pose (L)", "mean pose (F)")
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +35,7 @@ def test_rows_have_finite_metrics_and_latency_ratios(methods) -> None:
         "unrealego",
         "egoposeformer",
         "frame",
+        *MEAN_ROWS,
     ]
     for key in ("egoglass", "unrealego", "egoposeformer", "frame"):
         r = on_disk[key]
@@ -54,6 +56,16 @@ def test_rows_have_finite_metrics_and_latency_ratios(methods) -> None:
     gt = next(ln for ln in md.splitlines() if ln.startswith("| ground truth |"))
     assert len(gt.split("|")) == len(row.split("|"))  # as many cells as a method's row
     assert f"{on_disk['meta']['gt_reference']['NPP']:.2f}" in gt
+    # the no-image rows: all seven metrics once, a full row with empty latency/paper cells
+    for name in MEAN_ROWS:
+        r = on_disk[name]
+        assert r["seeds"] == [] and r["fitted_on"] == sorted(on_disk["meta"]["train_sequences"])
+        for c in COLUMNS:
+            s = r["metrics"][c]
+            assert len(s["values"]) == 1 and math.isfinite(s["mean"]), (name, c)
+        line = next(ln for ln in md.splitlines() if ln.startswith(f"| {name} |"))
+        assert len(line.split("|")) == len(row.split("|"))
+        assert line.endswith("| — | — | — | — | — |")
 
 
 def test_held_out_actors_never_trained_on(methods) -> None:

@@ -17,6 +17,8 @@ from egogeom_models.training import load_checkpoint
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "monocular_frame_ablation.py"
 ROWS = ("initial", "L", "M", "F", "L+", "F+")
+MEAN_ROWS = ("mean pose (L)", "mean pose (F)")
+COLUMNS = ("MPJPE", "PA-MPJPE", "3D-PCK", "Jitter", "NPP", "MPE", "FS")
 
 
 @pytest.fixture(scope="module")
@@ -45,6 +47,43 @@ def test_results_json_has_every_row_with_finite_numbers(ablation) -> None:
     assert on_disk["F+"]["config"]["model"]["condition"] is True
     assert on_disk["L"]["paper_MPJPE"] == 85.63 and on_disk["L+"]["paper_MPJPE"] is None
     assert on_disk["meta"]["timings_s"]["total"] > 0
+
+
+def test_mean_pose_rows_on_the_same_frames_with_the_first_stage_ratio(ablation) -> None:
+    tmp, doc, _ = ablation
+    on_disk = json.loads((tmp / "out" / "results.json").read_text())
+    assert [k for k in on_disk if k != "meta"] == [*ROWS, *MEAN_ROWS]
+    train = sorted(on_disk["meta"]["train_sequences"])
+    for name, frame in zip(MEAN_ROWS, ("L", "F"), strict=True):
+        r = on_disk[name]
+        assert r["label"] == name and r["frame"] == frame and r["seeds"] == []
+        for key in COLUMNS:  # deterministic: one value per metric
+            s = r["metrics"][key]
+            assert len(s["values"]) == 1 and math.isfinite(s["mean"]), (name, key)
+        assert r["metrics"]["MPJPE"]["mean"] > 0
+        assert r["fitted_on"] == train  # the training actors only
+        assert r["fit_frames"] == 3 * 2 * 30  # every stored frame of 3 actors x 2 actions
+        assert r["config"]["model"] == {
+            "model": "mean_pose",
+            "frame": frame,
+            "num_joints": 15,
+            "up": "y",
+            "floor_height": 0.0,
+        }
+        assert r["config"]["data"]["window"] == on_disk["L"]["config"]["data"]["window"]
+    ratio = on_disk["mean pose (L)"]["first_stage_MPJPE_ratio"]
+    want = (
+        on_disk["initial"]["metrics"]["MPJPE"]["mean"]
+        / (on_disk["mean pose (L)"]["metrics"]["MPJPE"]["mean"])
+    )
+    assert ratio == pytest.approx(want)
+    md = (tmp / "out" / "results.md").read_text().splitlines()
+    head = next(ln for ln in md if ln.startswith("| Refinement Frame |"))
+    for name in MEAN_ROWS:  # a full row of the main table (and one in the body-part table)
+        row = next(ln for ln in md if ln.startswith(f"| {name} |"))
+        assert len(row.split("|")) == len(head.split("|")), row
+        assert sum(ln.startswith(f"| {name} |") for ln in md) == 2
+    assert f"first stage / mean pose (L): {ratio:.2f} (MPJPE)" in md
 
 
 def test_markdown_table_and_plot(ablation) -> None:
@@ -90,5 +129,5 @@ def test_rerun_reuses_data_cache_and_runs(ablation) -> None:
     tmp, doc, mod = ablation
     again = mod["run"]("tiny", tmp / "out", data=tmp / "data")
     assert again["meta"]["data"]["generated_actions"] == 0
-    for row in ROWS:  # finished runs are resumed, not retrained: identical numbers
+    for row in (*ROWS, *MEAN_ROWS):  # finished runs resumed, mean poses refitted: same numbers
         assert again[row]["metrics"]["MPJPE"]["values"] == doc[row]["metrics"]["MPJPE"]["values"]

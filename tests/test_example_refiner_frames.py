@@ -16,6 +16,7 @@ from egogeom_models.training import load_checkpoint
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "refiner_frames.py"
 COLUMNS = ("MPJPE", "PA-MPJPE", "3D-PCK", "Jitter", "NPP", "MPE", "FS")
+MEAN_ROWS = ("mean pose (L)", "mean pose (F)")
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +31,7 @@ def test_rows_finite_and_only_the_frame_differs(frames_run) -> None:
     tmp, doc, _ = frames_run
     on_disk = json.loads((tmp / "out" / "results.json").read_text())
     assert on_disk == json.loads(json.dumps(doc))
-    assert [k for k in on_disk if k != "meta"] == ["L", "M", "F"]
+    assert [k for k in on_disk if k != "meta"] == ["L", "M", "F", *MEAN_ROWS]
     for f in ("L", "M", "F"):
         r = on_disk[f]
         assert r["seeds"] == [0, 1]
@@ -56,6 +57,23 @@ def test_rows_finite_and_only_the_frame_differs(frames_run) -> None:
     assert "| Anchor frame | MPJPE (mm) | PA-MPJPE (mm)" in md
     for f in ("L", "M", "F"):
         assert f"\n| {f} | " in md
+
+
+def test_mean_pose_rows(frames_run) -> None:
+    tmp, doc, _ = frames_run
+    on_disk = json.loads((tmp / "out" / "results.json").read_text())
+    md = (tmp / "out" / "results.md").read_text().splitlines()
+    head = next(ln for ln in md if ln.startswith("| Anchor frame | MPJPE"))
+    for name, frame in zip(MEAN_ROWS, ("L", "F"), strict=True):
+        r = on_disk[name]
+        assert r["frame"] == frame and r["seeds"] == []
+        assert r["fitted_on"] == sorted(doc["meta"]["train_sequences"])
+        for key in COLUMNS:
+            s = r["metrics"][key]
+            assert len(s["values"]) == 1 and math.isfinite(s["mean"]), (name, key)
+        assert r["per_part"]["upper"]["mean"] > 0
+        line = next(ln for ln in md if ln.startswith(f"| {name} |"))
+        assert len(line.split("|")) == len(head.split("|"))
 
 
 def test_held_out_actors_never_trained_on(frames_run) -> None:

@@ -336,3 +336,13 @@ def test_registry_state_dict_and_loss(toy: Path) -> None:
     ref = (fresh.predict_camera(batch, out) - batch["joints_cam"][:, -1, 0]).square().mean()
     torch.testing.assert_close(loss, ref)
     assert parts["mpjpe_mm"] > 0
+
+
+def test_from_dataset_takes_J_from_the_joint_selection(toy: Path) -> None:
+    ds = FrameDataset(toy, sequences=list(TRAIN), joints="all", cameras=False)
+    m = MeanPose.from_dataset(ds, "F", floor_height=0.5)
+    assert m.config == MeanPoseConfig("F", 69, "y", 0.5) and m.mean_frame.shape == (69, 3)
+    ref = MeanPose(MeanPoseConfig("F", 69, "y", 0.5)).fit(ds)
+    assert torch.equal(m.mean_frame, ref.mean_frame)
+    with pytest.raises(ValueError, match="empty"):
+        MeanPose.from_dataset(FrameDataset(toy, sequences=[], cameras=False))

@@ -90,6 +90,22 @@ def joints_in_frame(
     return se3.transform_points(T_X_L, joints_left.to(T_X_L.dtype))
 
 
+def _frame_dataset(dataset: Any) -> FrameDataset:
+    """The :class:`FrameDataset` of ``dataset`` (itself or its ``.frames``), checked: at least
+    one action, view 0 the left camera."""
+    ds = dataset if isinstance(dataset, FrameDataset) else getattr(dataset, "frames", None)
+    if not isinstance(ds, FrameDataset):
+        raise TypeError(
+            f"MeanPose.fit: expected a FrameDataset (or a wrapper with .frames), "
+            f"got {type(dataset).__name__}"
+        )
+    if not ds.keys:
+        raise ValueError("MeanPose.fit: the training dataset has no action (empty split)")
+    if ds.views[0] != layout.VIEWS[0]:
+        raise ValueError(f"MeanPose.fit: view 0 must be the left camera, got {ds.views[0]!r}")
+    return ds
+
+
 def _finite(name: str, x: Tensor, where: str) -> None:
     if not bool(torch.isfinite(x).all()):
         raise ValueError(f"{name}: non-finite values in {where}")
@@ -128,6 +144,21 @@ class MeanPose(PoseModel):
         self.fitted_on: tuple[tuple[str, str], ...] = ()
 
     # ------------------------------------------------------------------------------ fitting
+    @classmethod
+    def from_dataset(
+        cls,
+        dataset: Any,
+        frame: Frame = "L",
+        up: Literal["y", "z"] = "y",
+        floor_height: float = 0.0,
+    ) -> MeanPose:
+        """A mean pose in ``frame`` with J from the dataset's joint selection, fitted on it
+        (:meth:`fit`)."""
+        ds = _frame_dataset(dataset)
+        meta = ds.reader.meta(ds.keys[0][0])
+        num_joints = len(resolve_joints(ds.joints, meta, ds.joint_names))
+        return cls(MeanPoseConfig(frame, num_joints, up, floor_height)).fit(ds)
+
     @property
     def fitted(self) -> bool:
         """Whether a mean has been fitted (or loaded)."""
@@ -209,18 +240,9 @@ class MeanPose(PoseModel):
             TypeError: not such a dataset. ValueError: no action or frame, view 0 not the left
                 camera, a joint count other than ``num_joints``, non-finite values.
         """
-        ds = dataset if isinstance(dataset, FrameDataset) else getattr(dataset, "frames", None)
-        if not isinstance(ds, FrameDataset):
-            raise TypeError(
-                f"MeanPose.fit: expected a FrameDataset (or a wrapper with .frames), "
-                f"got {type(dataset).__name__}"
-            )
+        ds = _frame_dataset(dataset)
         keys = list(ds.keys)
-        if not keys:
-            raise ValueError("MeanPose.fit: the training dataset has no action (empty split)")
         left = ds.views[0]
-        if left != layout.VIEWS[0]:
-            raise ValueError(f"MeanPose.fit: view 0 must be the left camera, got {left!r}")
 
         def chunks() -> Iterable[tuple[Tensor, Tensor, Tensor]]:
             for s, a in keys:
