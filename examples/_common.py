@@ -62,6 +62,8 @@ class DataPreset:
         folds: k of cross-training caching.
         seeds: default number of seeds of the trained rows.
         workers: generation processes.
+        jobs: training runs side by side (one process each, one thread each on the CPU
+            presets): the cross-training folds, the refiners, the learning curve's points.
     """
 
     synth: str
@@ -70,6 +72,7 @@ class DataPreset:
     folds: int
     seeds: int
     workers: int
+    jobs: int = 1
 
 
 PRESETS: dict[str, DataPreset] = {
@@ -198,18 +201,24 @@ def prepare(
     data: Path | None,
     stages: int,
     presets: Mapping[str, Any] = PRESETS,
+    data_preset: DataPreset | None = None,
+    data_name: str = "ablation",
 ) -> Setup:
     """Validates the arguments, generates or reuses the dataset (stage 1 of ``stages``) and
-    splits it by actor (stage 2)."""
+    splits it by actor (stage 2).
+
+    ``presets`` are the example's own (their names are the valid ``preset_name``s); the data
+    come from ``data_preset`` (default :data:`PRESETS` ``[preset_name]``, the shared dataset)
+    into ``--data`` or ``data/<data_name>-<preset>``."""
     if preset_name not in presets:
         raise ValueError(f"preset: expected one of {sorted(presets)}, got {preset_name!r}")
-    p = PRESETS[preset_name]
+    p = PRESETS[preset_name] if data_preset is None else data_preset
     n_seeds = p.seeds if seeds is None else int(seeds)
     if n_seeds < 1:
         raise ValueError(f"seeds: expected >= 1, got {n_seeds}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    data_root = Path(data) if data is not None else Path("data") / f"ablation-{preset_name}"
+    data_root = Path(data) if data is not None else Path("data") / f"{data_name}-{preset_name}"
     started = time.perf_counter()
 
     log(f"[1/{stages}] data: {data_root} (synthetic preset {p.synth!r} {dict(p.synth_overrides)})")
@@ -380,10 +389,12 @@ def main(
     presets: Mapping[str, Any] = PRESETS,
     seeds_help: str = "seeds (default 3; tiny: 2)",
     flags: Mapping[str, str] | None = None,
+    options: Mapping[str, tuple[Callable[[str], Any], str]] | None = None,
 ) -> dict[str, Any]:
-    """The examples' command line: ``--preset``, ``--out``, ``--seeds``, ``--data`` and the
-    example's own boolean ``flags`` (``{"--name": help}``, passed as ``name=True|False``); calls
-    ``run(preset, out, seeds, data, **flags)``."""
+    """The examples' command line: ``--preset``, ``--out``, ``--seeds``, ``--data``, the
+    example's own boolean ``flags`` (``{"--name": help}``, passed as ``name=True|False``) and
+    valued ``options`` (``{"--name": (type, help)}``, default ``None``); calls
+    ``run(preset, out, seeds, data, **flags, **options)``."""
     parser = argparse.ArgumentParser(
         description=doc, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -395,6 +406,49 @@ def main(
     )
     for flag, text in (flags or {}).items():
         parser.add_argument(flag, action="store_true", help=text)
+    for option, (kind, text) in (options or {}).items():
+        parser.add_argument(option, type=kind, default=None, help=text)
     args = vars(parser.parse_args(argv))
     fixed = [args.pop(k) for k in ("preset", "out", "seeds", "data")]
     return run(*fixed, **args)
+
+
+def count_windows(cfg: Any, sequences: Sequence[str]) -> int:
+    """Windows of ``sequences`` under ``cfg.data`` (window, undersample, stride): the items of
+    an epoch, without reading any image."""
+    from egogeom.io import FrameReader, num_windows
+
+    reader = FrameReader(cfg.data.root)
+    d = cfg.data
+    return sum(
+        num_windows(reader.n_frames(s, a), d.window, d.undersample, d.stride)
+        for s in sequences
+        for a in reader.actions(s)
+    )
+
+
+def run_parallel(fn: Callable[[Any], Any], jobs: Sequence[Any], n_jobs: int) -> list[Any]:
+    """``[fn(j) for j in jobs]``, ``n_jobs`` at a time in spawned processes (``fn`` and the
+    jobs picklable: a module-level function and plain configs); results in the order of
+    ``jobs``. A job's error is raised here after the running ones finish."""
+    if not isinstance(n_jobs, int) or isinstance(n_jobs, bool) or n_jobs < 1:
+        raise ValueError(f"jobs: expected a positive integer, got {n_jobs!r}")
+    if n_jobs == 1 or len(jobs) < 2:
+        return [fn(j) for j in jobs]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=n_jobs, mp_context=mp.get_context("spawn")) as pool:
+        return list(pool.map(fn, jobs))
+
+
+def train_and_evaluate(job: tuple[Any, Sequence[str], Sequence[str]]) -> tuple[Any, float]:
+    """``(cfg, train_sequences, test_sequences)`` -> (the test :class:`EvaluationResult`,
+    seconds): one resumable run, as :func:`run_parallel` hands it to a process."""
+    from egogeom_models.training import train
+
+    cfg, seen, test = job
+    res = train(cfg, train_sequences=list(seen), eval_sequences=list(test))
+    if res.eval is None:
+        raise RuntimeError(f"{cfg.out}: no test window in {list(test)}")
+    return res.eval, res.seconds
