@@ -197,6 +197,9 @@ class TrainConfig:
         num_threads: torch intra-op threads during the run (``None``: torch's default). The CPU
             presets use 1: on a small shared machine (2 cores) one thread per process measured
             13x faster per step than two (0.07 vs 0.92 s, cpu preset, busy machine).
+        channels_last: keep the model's 4-D weights in channels-last memory order (convolutions
+            then run channels-last); measured 0.74-0.85x the step time of the cpu presets'
+            first stage on one CPU thread. Numbers change only by float rounding.
     """
 
     model: ModelConfig = field(default_factory=EgoWholeBodyConfig)
@@ -215,6 +218,7 @@ class TrainConfig:
     folds: int = 3
     find_unused_parameters: bool = False
     num_threads: int | None = None
+    channels_last: bool = False
 
 
 @dataclass

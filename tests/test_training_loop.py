@@ -297,3 +297,16 @@ def test_killed_run_resumes_exactly(root: Path, tmp_path: Path) -> None:
     )
     steps = [r["global_step"] for r in read_jsonl(out / "log.jsonl") if r["kind"] == "train"]
     assert steps == list(range(1, n + 1))
+
+
+def test_channels_last_changes_only_float_rounding(image_root: Path, tmp_path: Path) -> None:
+    base = preset("tiny")
+    data = dataclasses.replace(base.data, root=image_root, test_actors=("actor02",))
+    cfg = dataclasses.replace(base, data=data, out=tmp_path / "plain", max_steps=3)
+    plain = train(cfg)
+    fast = train(dataclasses.replace(cfg, out=tmp_path / "cl", channels_last=True))
+    conv = next(m for m in fast.module.modules() if isinstance(m, torch.nn.Conv2d))
+    assert conv.weight.is_contiguous(memory_format=torch.channels_last)
+    np.testing.assert_allclose(
+        [h["loss"] for h in fast.history], [h["loss"] for h in plain.history], rtol=1e-4
+    )

@@ -235,6 +235,8 @@ def _train(
 
     seed_everything(cfg.seed)
     module = (model_factory or _default_factory(cfg))().to(device)
+    if getattr(cfg, "channels_last", False):
+        module = module.to(memory_format=torch.channels_last)
     needs = model_needs(module)
     train_ds = build_dataset(cfg.data, train_sequences, **needs)
 
