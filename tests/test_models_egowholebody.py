@@ -110,3 +110,27 @@ def test_upsampling_head_maps_at_stride_4(batch):
     assert torch.isfinite(out["joints_cam"]).all() and out["valid"].all()
     # near-flat maps start every joint near the image centre (pixel 31.5 of 64)
     torch.testing.assert_close(out["uv"], torch.full_like(out["uv"], 31.5), atol=1.0, rtol=0.0)
+
+
+def test_uv_error_counts_inside_joints_only():
+    from egogeom_models.models.egowholebody import uv_error
+
+    target = torch.tensor([[[10.0, 20.0], [-1.0, -1.0], [float("nan"), 3.0], [70.0, 5.0]]])
+    uv = torch.tensor([[[13.0, 24.0], [5.0, 5.0], [1.0, 1.0], [0.0, 0.0]]], requires_grad=True)
+    err = uv_error(uv, target, (64, 48))  # only joint 0 projects inside 64 x 48
+    assert torch.isclose(err, torch.tensor(25.0 / 64**2))
+    err.backward()
+    assert torch.count_nonzero(uv.grad[0, 1:]) == 0 and torch.count_nonzero(uv.grad[0, 0]) == 2
+    assert uv_error(uv, torch.full_like(target, -1.0), (64, 48)) == 0
+
+
+def test_uv_weight_adds_the_2d_term(batch):
+    torch.manual_seed(0)
+    plain = EgoWholeBody(EgoWholeBodyConfig(**SMALL))
+    torch.manual_seed(0)
+    with_uv = EgoWholeBody(EgoWholeBodyConfig(**SMALL, uv_weight=2.0))
+    assert "joints_2d" in with_uv.targets
+    l0, p0 = plain.loss(batch, plain(batch))
+    l1, p1 = with_uv.loss(batch, with_uv(batch))
+    assert p1["uv"] > 0 and "uv" not in p0
+    torch.testing.assert_close(l1, l0 + 2.0 * torch.tensor(p1["uv"]), rtol=1e-5, atol=1e-7)

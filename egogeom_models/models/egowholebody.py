@@ -14,7 +14,11 @@ the batch's own left camera (range depth by default, valid past 90 degrees):
   ``camera.unproject_depth``.
 
 Loss: L2 in camera coordinates against ``joints_cam`` of the left view (``loss="mse"``, the paper's
-squared error, or ``"l2"`` the mean joint distance).
+squared error, or ``"l2"`` the mean joint distance). ``uv_weight > 0`` adds a 2D term (beyond the
+paper): the mean squared soft-argmax pixel error ``|(uv - uv_gt) / W|^2`` against the projected
+ground truth ``joints_2d`` of the left view, over the joints that project inside the image. It
+supervises where each heatmap peaks directly, which a small network trained from scratch learns
+much more slowly from the 3D error alone.
 """
 
 from __future__ import annotations
@@ -23,16 +27,50 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any, ClassVar, Literal
 
+import torch
 from torch import Tensor
 
 from egogeom.keypoints import LearnableSoftArgmax, Unproject25D, integrate_depth
-from egogeom_models.base import PoseModel, joints_loss, left_camera, left_images, target_left_cam
+from egogeom_models.base import (
+    LEFT,
+    PoseModel,
+    joints_loss,
+    left_camera,
+    left_images,
+    target_left_cam,
+)
 from egogeom_models.nn.fisheye_vit import FisheyeViT, FisheyeViTConfig
 from egogeom_models.nn.heads import HeatmapDepthHead
 from egogeom_models.nn.trunk import ResNetTrunk, TrunkConfig
 from egogeom_models.registry import register
 
-__all__ = ["EgoWholeBodyConfig", "EgoWholeBody"]
+__all__ = ["EgoWholeBodyConfig", "EgoWholeBody", "uv_error"]
+
+
+def uv_error(uv: Tensor, target: Tensor, image_size: tuple[int, int]) -> Tensor:
+    """Mean squared pixel error in image-width units over the joints that project inside.
+
+    Args:
+        uv: ``(B, J, 2)`` predicted pixels.
+        target: ``(B, J, 2)`` projected ground truth (pixels; outside the image or non-finite
+            where the joint does not project).
+        image_size: ``(W, H)``.
+
+    Returns:
+        scalar ``mean |(uv - target) / W|^2`` over the inside joints (0 when there are none).
+    """
+    W, H = image_size
+    t = target.to(uv.dtype)
+    inside = (
+        torch.isfinite(t).all(-1)
+        & (t[..., 0] > -0.5)
+        & (t[..., 0] < W - 0.5)
+        & (t[..., 1] > -0.5)
+        & (t[..., 1] < H - 0.5)
+    )
+    t = torch.where(inside[..., None], t, uv.detach())  # no gradient from outside joints
+    sq = ((uv - t) / W).square().sum(-1)
+    return (sq * inside).sum() / inside.sum().clamp_min(1)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,6 +88,7 @@ class EgoWholeBodyConfig:
         depth_init: initial depth of the depth maps (metres).
         depth_kind: ``"range"`` (along the ray, any angle) or ``"z"`` (FRAME reference code).
         loss: ``"mse"`` or ``"l2"`` in the left camera frame.
+        uv_weight: weight of the 2D soft-argmax term (0: the paper's 3D loss only).
     """
 
     num_joints: int = 15
@@ -62,6 +101,7 @@ class EgoWholeBodyConfig:
     depth_init: float = 1.0
     depth_kind: Literal["range", "z"] = "range"
     loss: Literal["mse", "l2"] = "mse"
+    uv_weight: float = 0.0
 
 
 @register(EgoWholeBodyConfig, "egowholebody")
@@ -70,6 +110,7 @@ class EgoWholeBody(PoseModel):
     ``depth (B, J)``, ``valid (B, J)`` and the maps ``heatmaps``/``depthmaps (B, J, h, w)``."""
 
     inputs: ClassVar[frozenset[str]] = frozenset({"images", "cameras"})
+    targets: ClassVar[frozenset[str]] = frozenset({"joints_cam", "joints_2d"})
 
     def __init__(self, config: EgoWholeBodyConfig | None = None) -> None:
         super().__init__()
@@ -130,7 +171,13 @@ class EgoWholeBody(PoseModel):
     def loss(
         self, batch: Mapping[str, Any], out: Mapping[str, Tensor]
     ) -> tuple[Tensor, dict[str, float]]:
-        return joints_loss(out["joints_cam"], target_left_cam(batch), self.config.loss)
+        loss, parts = joints_loss(out["joints_cam"], target_left_cam(batch), self.config.loss)
+        if self.config.uv_weight > 0:
+            size = batch["images"].shape[-1], batch["images"].shape[-2]
+            uv_loss = uv_error(out["uv"], batch["joints_2d"][:, -1, LEFT], size)
+            loss = loss + self.config.uv_weight * uv_loss
+            parts = {**parts, "loss": float(loss.detach()), "uv": float(uv_loss.detach())}
+        return loss, parts
 
     def predict_camera(self, batch: Mapping[str, Any], out: Mapping[str, Tensor]) -> Tensor:
         return out["joints_cam"]
