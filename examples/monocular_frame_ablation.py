@@ -48,7 +48,7 @@ from egogeom_models.caching import cross_train_cache
 from egogeom_models.config import Experiment, experiment, to_dict
 from egogeom_models.data import ResumableSampler, build_dataset, jointset_name, make_loader
 from egogeom_models.models.refiner import RefinerConfig
-from egogeom_models.training import evaluate, train
+from egogeom_models.training import evaluate
 
 if (_HERE := str(Path(__file__).resolve().parent)) not in sys.path:
     sys.path.insert(0, _HERE)  # the examples' shared helpers, also when run with runpy
@@ -117,20 +117,15 @@ def evaluate_initial(r_cfg: Any, test_sequences: Sequence[str]) -> EvaluationRes
     return res
 
 
-def train_row(
-    r_cfg: Any, row: str, seed: int, test_sequences: Sequence[str]
-) -> tuple[EvaluationResult, float]:
-    """One refiner (row, seed) trained on the training actors' cache, evaluated on the test
-    actors; resumes a finished or interrupted run from its folder."""
+def row_config(r_cfg: Any, row: str, seed: int) -> Any:
+    """The run config of one refiner (row, seed): the row's frame and conditioning, its own
+    resumable run folder."""
     frame, condition = ROWS[row]
     model = dataclasses.replace(r_cfg.model, frame=frame, condition=condition)
     assert isinstance(model, RefinerConfig)
-    cfg = dataclasses.replace(
+    return dataclasses.replace(
         r_cfg, model=model, seed=seed, out=Path(r_cfg.out) / row / f"seed{seed}", resume=True
     )
-    res = train(cfg, eval_sequences=list(test_sequences))
-    assert res.eval is not None
-    return res.eval, res.seconds
 
 
 def plot_errors(results: Mapping[str, EvaluationResult], path: Path) -> None:
@@ -218,8 +213,10 @@ def run(
 
     # 3. cross-training caching of the first stage
     t0 = time.perf_counter()
-    common.log(f"[3/5] cross-training caching: k = {p.folds} folds + final model")
-    report = cross_train_cache(exp.backbone, k=p.folds)
+    common.log(
+        f"[3/5] cross-training caching: k = {p.folds} folds + final model, {p.jobs} at a time"
+    )
+    report = cross_train_cache(exp.backbone, k=p.folds, jobs=p.jobs)
     timings["cross-training caching"] = time.perf_counter() - t0
     for run_name, seen in report.trained_on.items():
         common.log(f"      {run_name}: trained on {len(seen)} sequences")
@@ -243,13 +240,15 @@ def run(
     common.log(f"[4/5] refiners {list(ROWS)} x seeds {seed_list}")
     row_seconds: dict[str, list[float]] = {}
     t0 = time.perf_counter()
+    keys = [(row, seed) for row in ROWS for seed in seed_list]
+    jobs = [(row_config(exp.refiner, r, k), setup.train_sequences, test_seqs) for r, k in keys]
+    done = common.run_parallel(common.train_and_evaluate, jobs, p.jobs)
     for row in ROWS:
         results[row], row_seconds[row] = [], []
-        for seed in seed_list:
-            res, sec = train_row(exp.refiner, row, seed, test_seqs)
-            results[row].append(res)
-            row_seconds[row].append(sec)
-            common.log(f"      {row:<2} seed {seed}: MPJPE {res['MPJPE']:.2f} mm ({sec:.1f} s)")
+    for (row, seed), (res, sec) in zip(keys, done, strict=True):
+        results[row].append(res)
+        row_seconds[row].append(sec)
+        common.log(f"      {row:<2} seed {seed}: MPJPE {res['MPJPE']:.2f} mm ({sec:.1f} s)")
     timings["refiners (train + test evaluation)"] = time.perf_counter() - t0
 
     # 5. tables and files
