@@ -249,24 +249,30 @@ def _paper() -> Experiment:
 
 
 def _cpu() -> Experiment:
-    data = DataConfig(image_size=(96, 96), image_cache_mb=256.0)
+    data = DataConfig(image_size=(96, 96), image_cache_mb=768.0)
     backbone = TrainConfig(
         model=EgoWholeBodyConfig(
             trunk=TrunkConfig(arch="resnet18", width=16, blocks=(1, 1, 1)), head_hidden=64
         ),
-        data=data,
-        optim=OptimConfig(lr=1e-3, weight_decay=1e-5, epochs=4, batch_size=16, eval_batch_size=64),
+        data=dataclasses.replace(data, photometric=0.5),
+        optim=OptimConfig(
+            lr=1e-3,
+            weight_decay=1e-5,
+            epochs=5,
+            batch_size=16,
+            eval_batch_size=64,
+            schedule="cosine",
+        ),
         out=Path("runs/cpu/backbone"),
         device="cpu",
-        folds=3,
+        folds=2,
         num_threads=1,
+        channels_last=True,
     )
     refiner = TrainConfig(
         model=RefinerConfig(hidden=(512, 512)),
         data=dataclasses.replace(data, image_size=None),
-        optim=OptimConfig(
-            lr=1e-3, weight_decay=1e-4, epochs=10, batch_size=64, eval_batch_size=512
-        ),
+        optim=OptimConfig(lr=1e-3, weight_decay=1e-4, epochs=3, batch_size=64, eval_batch_size=512),
         out=Path("runs/cpu/refiner"),
         device="cpu",
         log_every=50,

@@ -55,7 +55,8 @@ class CurvePreset:
     Attributes:
         data: the dataset (the demo's generator settings, more actors).
         counts: training-actor counts, ascending.
-        steps: optimizer steps of every run (the same at every count).
+        steps: optimizer steps of every run (the same at every count; 0: the first stage's
+            own epochs, so the steps grow with the data).
         seeds: default seeds per count.
         jobs: runs trained at the same time.
     """
@@ -81,9 +82,11 @@ def _curve(name: str, counts: tuple[int, ...], steps: int, seeds: int) -> CurveP
 PRESETS: dict[str, CurvePreset] = {
     # CI: 1 and 2 training actors, a few steps.
     "tiny": _curve("tiny", (1, 2), 12, 1),
-    # 2 cores: 10 to 80 actors, each run as many steps as the demo's final first stage.
-    "cpu": _curve("cpu", (10, 20, 40, 80), 0, 1),
-    "paper": _curve("paper", (5, 10, 20), 0, 1),
+    # 2 cores: 10 to 80 actors, every run about the steps of the demo's final first stage
+    # (5 epochs over ~18k frames of batch 16).
+    "cpu": _curve("cpu", (10, 20, 40, 80), 5700, 1),
+    # The paper preset: its first stage's own epochs at every count (steps = 0).
+    "paper": _curve("paper", (4, 8, 16), 0, 1),
 }
 
 
@@ -152,8 +155,12 @@ def render_markdown(rows: Mapping[int, Mapping[str, Any]], meta: Mapping[str, An
         f"# Learning curve of the first stage (preset `{meta['preset']}`)",
         "",
         f"Test actors {', '.join(meta['test_actors'])} ({meta['test_frames']} frames); "
-        f"{meta['steps']} optimizer steps per run at every count; first stage over "
-        f"{meta['seeds']} seed(s). MPJPE in mm.",
+        + (
+            f"{meta['steps']} optimizer steps per run at every count"
+            if meta["steps"]
+            else "the first stage's own epochs at every count"
+        )
+        + f"; first stage over {meta['seeds']} seed(s). MPJPE in mm.",
         "",
         f"| training actors | training frames | first stage | {ml} | {mf} | first stage / {ml} |",
         "|---:|---:|---:|---:|---:|---:|",
@@ -196,7 +203,7 @@ def run(
             f"learning curve: {len(train_actors)} training actors, the preset needs {max(p.counts)}"
         )
     base = base_config(preset_name, setup.data_root, out, setup.test_actors)
-    steps = p.steps or _demo_steps(preset_name, setup)
+    steps = p.steps
 
     # 3. runs: counts x seeds, `jobs` at a time
     t0 = time.perf_counter()
@@ -258,18 +265,6 @@ def run(
     common.log(md)
     common.log(f"wrote {out / 'results.md'}, {out / 'results.json'}, {out / 'learning_curve.png'}")
     return doc
-
-
-def _demo_steps(preset_name: str, setup: common.Setup) -> int:
-    """The optimizer steps of the demo's final first stage: its epochs over the windows of the
-    demo dataset's training actors (the demo's actor count minus its test actors)."""
-    demo = common.PRESETS[preset_name]
-    n_train = int(demo.synth_overrides["n_actors"]) - demo.n_test_actors
-    actors = sorted({actor_of(s) for s in setup.train_sequences})[:n_train]
-    seqs = [s for s in setup.train_sequences if actor_of(s) in set(actors)]
-    base = experiment(preset_name).backbone
-    base = dataclasses.replace(base, data=dataclasses.replace(base.data, root=setup.data_root))
-    return (common.count_windows(base, seqs) // base.optim.batch_size) * base.optim.epochs
 
 
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
