@@ -14,15 +14,22 @@ preset     first stage (backbone)                         refiner
 =========  =============================================  ====================================
 paper      ResNet-50 trunk, 256 x 256, AdamW lr 3e-5,     MLP 512-512, AdamW lr 3e-4,
            wd 1e-5, 6 epochs, batch 16                    wd 1e-4, 2 epochs, batch 16
-cpu        ResNet-18 trunk at width 16, 1 block per       the same MLP, lr 1e-3, 10 epochs,
-           stage, 96 x 96, lr 1e-3, 4 epochs, batch 16    batch 64 (seconds on 2 cores)
+cpu        ResNet-18 trunk at width 16, 1 block per       the same MLP, lr 1e-3, 3 epochs,
+           stage, 96 x 96, lr 1e-3 cosine, 5 epochs,      batch 64 (seconds on 2 cores)
+           batch 16, photometric 0.5, channels-last,
+           k = 2
 tiny       width-8 ResNet-18 trunk, 64 x 48, 2 epochs     MLP 64-64, 3 epochs (tests, CI)
 =========  =============================================  ====================================
 
 The ``cpu`` and ``tiny`` learning rates are larger than the paper's: their trunks start from
-random weights (no download), not ImageNet. The ``cpu`` refiner's 10 epochs were chosen on a
-validation actor (never a test actor) of a 6-actor synthetic set, where longer training
-overfitted the cache of 4 training actors.
+random weights (no download), not ImageNet. The ``cpu`` first stage was chosen on validation
+actors (never test actors) of a 48-actor, 96 px synthetic set (44 training actors, 4 validation
+actors, 4 epochs): the cosine schedule, the photometric augmentation, a x2 upsampling head,
+two more blocks at stride 16 with a 128-channel head, and a 2D term changed the validation
+MPJPE by less than the noise between epochs (241-246 mm against 354 mm for the mean pose),
+while the number of training actors moves it most (examples/learning_curve.py). So the preset
+spends its time on data (100 actors) and keeps the cheap trunk. The refiner's 3 epochs give
+about the optimizer steps its earlier 10 epochs had on a 6x smaller cache.
 
 A :class:`StereoExperiment` holds FRAME's three stages (paper Sec. 4-5): the stereo backbone
 (:class:`~egogeom_models.models.FrameBackboneConfig`, both views, cross-training cache
