@@ -24,11 +24,12 @@ tiny       width-8 ResNet-18 trunk, 64 x 48, 2 epochs     MLP 64-64, 3 epochs (t
 The ``cpu`` and ``tiny`` learning rates are larger than the paper's: their trunks start from
 random weights (no download), not ImageNet. The ``cpu`` first stage was chosen on validation
 actors (never test actors) of a 48-actor, 96 px synthetic set (44 training actors, 4 validation
-actors, 4 epochs): the cosine schedule, the photometric augmentation, a x2 upsampling head,
-two more blocks at stride 16 with a 128-channel head, and a 2D term changed the validation
-MPJPE by less than the noise between epochs (241-246 mm against 354 mm for the mean pose),
-while the number of training actors moves it most (examples/learning_curve.py). So the preset
-spends its time on data (100 actors) and keeps the cheap trunk. The refiner's 3 epochs give
+actors, mean pose 354 mm): after 4 epochs the plain preset gave 241 mm, a cosine schedule 246,
+photometric augmentation with a x2 upsampling head 244; after one epoch, two more blocks at
+stride 16 with a 128-channel head gave 272 against 273 (stopped there) and a 2D term
+(``uv_weight=1``) 314 (stopped). Recipes barely move it; the number of training actors does
+(examples/learning_curve.py). So the preset spends its time on data (100 actors), keeps the cheap
+trunk, and takes the cosine schedule and the augmentation for the longer run. The refiner's 3 epochs give
 about the optimizer steps its earlier 10 epochs had on a 6x smaller cache.
 
 A :class:`StereoExperiment` holds FRAME's three stages (paper Sec. 4-5): the stereo backbone
