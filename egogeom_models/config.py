@@ -28,9 +28,10 @@ actors, mean pose 354 mm): after 4 epochs the plain preset gave 241 mm, a cosine
 photometric augmentation with a x2 upsampling head 244; after one epoch, two more blocks at
 stride 16 with a 128-channel head gave 272 against 273 (stopped there) and a 2D term
 (``uv_weight=1``) 314 (stopped). Recipes barely move it; the number of training actors does
-(examples/learning_curve.py). So the preset spends its time on data (100 actors), keeps the cheap
-trunk, and takes the cosine schedule and the augmentation for the longer run. The refiner's 3 epochs give
-about the optimizer steps its earlier 10 epochs had on a 6x smaller cache.
+(examples/learning_curve.py). So the preset spends its time on data (100 actors), keeps the
+cheap trunk, and takes the cosine schedule and the augmentation for the longer run. The
+refiner's 3 epochs give about the optimizer steps its earlier 10 epochs had on a 6x smaller
+cache.
 
 A :class:`StereoExperiment` holds FRAME's three stages (paper Sec. 4-5): the stereo backbone
 (:class:`~egogeom_models.models.FrameBackboneConfig`, both views, cross-training cache
