@@ -11,10 +11,10 @@ stops being the limit.
 
 Stages (each timed):
 
-1. data: a synthetic dataset under ``--data`` (default ``data/curve-<preset>``) with the demo's
-   generator settings and ``max(counts) + n_test`` actors, generated once and reused;
-2. split: the last actors are the test actors, fixed by name; the first ``N`` of the others are
-   the training actors of point ``N`` (so the sets are nested: 10 of 20 of 40 of 80);
+1. data: the demo's synthetic dataset (``--data``, default ``data/ablation-<preset>``, shared
+   with the table examples), generated once and reused;
+2. split: the demo's test actors (the last ones, fixed by name); the first ``N`` of the training
+   actors are the training actors of point ``N`` (nested sets: 10 of 20 of 40 of 80);
 3. per count ``N`` and seed: the demo's first stage (the ``cpu`` preset's EgoWholeBody-style
    model and optimizer), trained on the first ``N`` training actors for the **same number of
    optimizer steps** at every ``N`` (so the points differ in the data only), evaluated on the
@@ -53,7 +53,7 @@ class CurvePreset:
     """One learning-curve preset.
 
     Attributes:
-        data: the dataset (the demo's generator settings, more actors).
+        data: the dataset (the demo's, :data:`_common.PRESETS`).
         counts: training-actor counts, ascending.
         steps: optimizer steps of every run (the same at every count; 0: the first stage's
             own epochs, so the steps grow with the data).
@@ -68,15 +68,9 @@ class CurvePreset:
     jobs: int
 
 
-def _with_actors(p: common.DataPreset, n_actors: int) -> common.DataPreset:
-    return dataclasses.replace(p, synth_overrides={**p.synth_overrides, "n_actors": n_actors})
-
-
 def _curve(name: str, counts: tuple[int, ...], steps: int, seeds: int) -> CurvePreset:
     data = common.PRESETS[name]
-    return CurvePreset(
-        _with_actors(data, max(counts) + data.n_test_actors), counts, steps, seeds, data.jobs
-    )
+    return CurvePreset(data, counts, steps, seeds, data.jobs)
 
 
 PRESETS: dict[str, CurvePreset] = {
@@ -86,7 +80,7 @@ PRESETS: dict[str, CurvePreset] = {
     # (5 epochs over ~18k frames of batch 16).
     "cpu": _curve("cpu", (10, 20, 40, 80), 5700, 1),
     # The paper preset: its first stage's own epochs at every count (steps = 0).
-    "paper": _curve("paper", (4, 8, 16), 0, 1),
+    "paper": _curve("paper", (4, 8, 18), 0, 1),
 }
 
 
@@ -193,7 +187,6 @@ def run(
         stages=3,
         presets=PRESETS,
         data_preset=p.data,
-        data_name="curve",
     )
     out, seed_list, timings = setup.out, setup.seed_list, setup.timings
     test_seqs = setup.test_sequences
