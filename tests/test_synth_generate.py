@@ -335,24 +335,39 @@ def test_images_show_the_body(dataset):
     spec = plan[0]
     kit = G.actor_kit(preset, SEED, spec.actor)
     arrays = G.action_arrays(preset, SEED, spec, G.action_motion(preset, SEED, spec), kit)
-    from egogeom.synth.generate import _renderer
+    from egogeom.synth.generate import _renderer, action_lighting
 
     ren = _renderer(preset, SEED, tuple(s for s in plan if s.sequence == spec.sequence))
-    scene = ren.prepare(kit.body.posed(arrays["T_world_link"][0]), kit.body.face_colour)
-    T = torch.from_numpy(arrays["poses"]["egocam_left"][0].astype(np.float64))
-    res = ren.render(scene, T, kit.rays["left"], vignetting=preset.vignetting)
-    body = res.body_face >= 0
+    posed = kit.shapes.posed(arrays["T_world_link"][0].numpy())
+    T = arrays["poses"]["egocam_left"][0].astype(np.float64)
+    light = action_lighting(preset, SEED, spec, ren.room)[0]
+    masks: list[np.ndarray] = []
+    (clean,) = ren.render(
+        posed,
+        kit.albedo,
+        [(T, kit.rays["left"], kit.head_hits["left"])],
+        light,
+        vignetting=preset.vignetting,
+        rigid=kit.rigid,
+        body_masks=masks,
+    )
+    body = masks[0]
+    circle = kit.rays["left"].mask
     assert body[24:].mean() > 3 * body[:24].mean()  # the body is below the horizon
-    assert body.mean() > 0.05 and (~body & res.mask).mean() > 0.2  # body and room both in view
-    assert not res.mask[0, 0] and (res.image[0, 0] == 0).all()  # black outside the circle
+    assert body.mean() > 0.05 and (~body & circle).mean() > 0.2  # body and room both in view
+    assert not circle[0, 0] and (clean[0, 0] == 0).all()  # black outside the circle
+    # the head's hits precomputed per actor (rigid with the headset) change nothing
+    (full,) = ren.render(
+        posed, kit.albedo, [(T, kit.rays["left"])], light, vignetting=preset.vignetting
+    )
+    assert np.abs(full.astype(int) - clean.astype(int)).max() <= 1
     # the stored JPEG is that frame (up to sensor noise and JPEG)
     from egogeom.io.reader import decode_jpeg
 
     jpg = decode_jpeg(
         layout.frame_path(layout.action_dir(dataset, spec.sequence, spec.name), "egocam_left", 0)
     ).astype(float)
-    clean = res.image.astype(float)
-    assert np.abs(jpg - clean)[res.mask].mean() < 8.0
+    assert np.abs(jpg - clean.astype(float))[circle].mean() < 8.0
 
 
 # ----------------------------------------------------------------------------- determinism etc.

@@ -33,7 +33,6 @@ from typing import Any, TypeVar
 
 import numpy as np
 import torch
-from scipy.optimize import least_squares
 from torch import Tensor
 
 from egogeom.cameras.base import CameraModel
@@ -249,6 +248,8 @@ def fit_samples(
                 )
                 cols.append(torch.zeros_like(res) if col is None else col)
         return torch.stack(cols, -1).detach().numpy()
+
+    from scipy.optimize import least_squares  # here: scipy.optimize takes ~2 s to import
 
     sol = least_squares(
         fun,

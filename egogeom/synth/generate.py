@@ -84,10 +84,10 @@ __all__ = [
 FPS = 30.0
 #: The configuration file written at the dataset root.
 MANIFEST = "synth.json"
-_FORMAT_VERSION = 1
+_FORMAT_VERSION = 2
 
 # SeedSequence tags of the random streams
-_PLAN, _ACTOR, _ROOM, _MOTION, _NOISE, _TRACK = range(6)
+_PLAN, _ACTOR, _ROOM, _MOTION, _NOISE, _TRACK, _LOOK, _LIGHT = range(8)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,6 +100,16 @@ class Preset:
     field of view; sensor ``noise_std`` (grey levels) and ``vignetting``; ``min_clearance`` (m):
     the least distance between a camera centre and the body a motion must keep (else it is drawn
     again).
+
+    Looks (per actor, see :mod:`egogeom.synth.appearance`): ``pattern_prob`` share of garments
+    with a pattern (stripes, checks, prints, dots; else plain); ``sleeve`` (min, max) share of
+    the arm the top covers (0 sleeveless, 1 long); ``trouser`` (min, max) share of the leg the
+    bottom covers (0.25 shorts, 1 full length); ``skin_tone`` (min, max) along the light (0) to
+    very dark (1) ramp; ``hair_styles``: bald/short/medium/long/bun (False: all short).
+    Light and camera (per action, smooth over its frames): ``light_jitter`` std of the light's
+    log intensity; ``exposure_jitter`` std of the log exposure (per action, half of it drifting
+    within the action); ``white_balance`` std of the log red and blue gains. Rooms (per
+    sequence, :func:`~egogeom.synth.scene.make_room`): ``furniture`` (min, max) pieces.
     """
 
     name: str
@@ -115,6 +125,15 @@ class Preset:
     noise_std: float = 2.0
     vignetting: float = 0.25
     min_clearance: float = 0.01
+    pattern_prob: float = 0.75
+    sleeve: tuple[float, float] = (0.0, 1.0)
+    trouser: tuple[float, float] = (0.25, 1.0)
+    skin_tone: tuple[float, float] = (0.0, 1.0)
+    hair_styles: bool = True
+    light_jitter: float = 0.15
+    exposure_jitter: float = 0.2
+    white_balance: float = 0.06
+    furniture: tuple[int, int] = (3, 9)
 
     def __post_init__(self) -> None:
         for name in ("n_actors", "sessions", "actions", "resolution"):
@@ -135,6 +154,24 @@ class Preset:
             )
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"Preset.jpeg_quality: expected 1..100, got {self.jpeg_quality}")
+        for name in ("sleeve", "trouser", "skin_tone"):
+            lo, hi = getattr(self, name)
+            if not 0.0 <= lo <= hi <= 1.0:
+                raise ValueError(
+                    f"Preset.{name}: expected (min, max) with 0 <= min <= max <= 1, got {(lo, hi)}"
+                )
+        for name in ("pattern_prob",):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"Preset.{name}: expected 0..1, got {getattr(self, name)!r}")
+        for name in ("light_jitter", "exposure_jitter", "white_balance"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0.0 <= v <= 1.0):
+                raise ValueError(f"Preset.{name}: expected a std in [0, 1], got {v!r}")
+        lo, hi = self.furniture
+        if not (isinstance(lo, int) and isinstance(hi, int) and 0 <= lo <= hi <= 20):
+            raise ValueError(
+                f"Preset.furniture: expected (min, max), 0 <= min <= max <= 20, got {(lo, hi)}"
+            )
 
     @property
     def n_sequences(self) -> int:
@@ -170,8 +207,8 @@ def get_preset(name: str | Preset, **overrides: Any) -> Preset:
             raise ValueError(f"preset: expected one of {', '.join(PRESETS)}, got {name!r}")
         base = PRESETS[name]
     changes = {k: v for k, v in overrides.items() if v is not None}
-    for k in ("frames", "clips"):
-        if k in changes and isinstance(changes[k], int):
+    for k in ("frames", "clips", "furniture", "sleeve", "trouser", "skin_tone"):
+        if k in changes and isinstance(changes[k], (int, float)):
             changes[k] = (changes[k], changes[k])
         elif k in changes:
             changes[k] = tuple(changes[k])
@@ -289,23 +326,79 @@ def _actor_parts(resolution: int, fov_deg: float, seed: int, actor: int) -> tupl
     return person, rig
 
 
+def look_options(preset: Preset) -> Any:
+    """The preset's :class:`~egogeom.synth.appearance.LookOptions`."""
+    from egogeom.synth.appearance import LookOptions
+
+    return LookOptions(
+        pattern_prob=preset.pattern_prob,
+        sleeve=preset.sleeve,
+        trouser=preset.trouser,
+        skin_tone=preset.skin_tone,
+        hair_styles=preset.hair_styles,
+    )
+
+
+def actor_outfit(preset: Preset, seed: int, actor: int) -> Any:
+    """The actor's :class:`~egogeom.synth.appearance.Outfit` (its own stream, (seed, actor))."""
+    from egogeom.synth.appearance import sample_outfit
+
+    return sample_outfit(_rng(seed, _LOOK, actor), look_options(preset))
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class ActorKit:
     """What rendering an actor needs, built once per process and actor.
 
-    ``own_links``: (69, L) bool, the body links whose surface wraps each joint (they never hide
-    it); ``joint_radius``: (69,) metres, how far in front of a joint its own limb's surface
-    starts; ``filled``: (69,) bool, the joints the humanoid has (False: fingers).
+    ``shapes``: the body's solids as rendered and ray-tested (collision shapes, fillers and the
+    outfit's hair pieces, :class:`~egogeom.synth.shapes.BodyShapes`); ``outfit``: its
+    :class:`~egogeom.synth.appearance.Outfit`; ``own_links``: (69, L) bool, the body links whose
+    surface wraps each joint (they never hide it); ``joint_radius``: (69,) metres, how far in
+    front of a joint its own limb's surface starts; ``filled``: (69,) bool, the joints the
+    humanoid has (False: fingers). ``rigid`` (P,) bool: the solids of the head (``neck`` link),
+    which move with the headset; ``head_hits`` (view -> :class:`~egogeom.synth.shapes.Hits`):
+    each camera's rays met with them once, in the camera frame. ``body`` (the tessellated
+    :class:`~egogeom.synth.body.Body` mesh) is built on first use only: the generator does not
+    need it.
     """
 
     actor: Any
     rig: Any
     fk: Any
-    body: Any
+    shapes: Any
+    outfit: Any
     rays: dict[str, Any]
     own_links: np.ndarray
     joint_radius: np.ndarray
     filled: np.ndarray
+    rigid: np.ndarray
+    head_hits: dict[str, Any]
+
+    @functools.cached_property
+    def body(self) -> Any:
+        from egogeom.synth.body import Body
+
+        return Body(self.actor)
+
+    @functools.cached_property
+    def _prims(self) -> dict[str, torch.Tensor]:
+        from egogeom.synth.body import _tensors
+
+        return _tensors(self.fk.model.all_primitives, torch.float64, torch.device("cpu"))
+
+    def signed_distance(self, points: torch.Tensor, T_world_link: torch.Tensor) -> torch.Tensor:
+        """Exact signed distance (m) of points (..., N, 3) to the body's shapes (as
+        :meth:`~egogeom.synth.body.Body.signed_distance`, without building the mesh)."""
+        from egogeom.synth.body import primitive_signed_distance
+
+        T = T_world_link.to(torch.float64)
+        return primitive_signed_distance(points.to(torch.float64), T, self._prims).min(-1).values
+
+    def albedo(self, prim: np.ndarray, link_point: np.ndarray, footprint: np.ndarray) -> np.ndarray:
+        """The outfit's colour at body hits (see :func:`~egogeom.synth.appearance.body_albedo`)."""
+        from egogeom.synth.appearance import body_albedo
+
+        return body_albedo(self.outfit, self.fk.model, self.shapes, prim, link_point, footprint)
 
 
 # joints on the surface of their link (top of the head, toe tips): a small radius
@@ -344,38 +437,62 @@ def joint_links(model: Any) -> tuple[list[int], list[int], np.ndarray]:
 
 
 @functools.lru_cache(maxsize=4)
-def _actor_kit(resolution: int, fov_deg: float, seed: int, actor: int) -> ActorKit:
+def _actor_kit(preset: Preset, seed: int, actor: int) -> ActorKit:
     from egogeom.skeleton import FRAME69
-    from egogeom.synth.body import Body
-    from egogeom.synth.humanoid import HumanoidFK
+    from egogeom.synth.appearance import hair_pieces
+    from egogeom.synth.humanoid import LINK_NAMES, HumanoidFK
     from egogeom.synth.joints import FILLED_JOINTS
     from egogeom.synth.render import camera_rays
+    from egogeom.synth.shapes import BodyShapes
     from egogeom.synth.visibility import own_links_from_tree
 
-    person, rig = _actor_parts(resolution, fov_deg, seed, actor)
+    person, rig = _actor_parts(preset.resolution, preset.fov_deg, seed, actor)
     fk = HumanoidFK(person, dtype=torch.float64)
-    body = Body(person)
-    links, link_parent, radius = joint_links(body.model)
+    outfit = actor_outfit(preset, seed, actor)
+    links, link_parent, radius = joint_links(fk.model)
+    shapes = BodyShapes.from_primitives(fk.model.all_primitives + hair_pieces(fk.model, outfit))
     rays = {
         "left": camera_rays(rig.camera_left, rig.max_angle),
         "right": camera_rays(rig.camera_right, rig.max_angle),
     }
     filled = np.asarray([n in FILLED_JOINTS for n in FRAME69.names])
+    neck = LINK_NAMES.index("neck")
+    rigid = shapes.link == neck
+    head_hits = {}
+    for v in ("left", "right"):
+        # the head in the camera frame: T_cam_neck = inv(T_neck_head @ T_head_cam)
+        T_neck_head = np.eye(4)
+        T_neck_head[:3, 3] = fk.model.head_centre
+        T_head_cam = (rig.T_head_left if v == "left" else rig.T_head_right).double().numpy()
+        T_cam_link = np.broadcast_to(np.eye(4), (len(LINK_NAMES), 4, 4)).copy()
+        T_cam_link[neck] = np.linalg.inv(T_neck_head @ T_head_cam)
+        head_hits[v] = shapes.posed(T_cam_link).intersect(np.zeros(3), rays[v].rays, skip=~rigid)
     return ActorKit(
         actor=person,
         rig=rig,
         fk=fk,
-        body=body,
+        shapes=shapes,
+        outfit=outfit,
         rays=rays,
         own_links=own_links_from_tree(links, link_parent),
         joint_radius=radius,
         filled=filled,
+        rigid=rigid,
+        head_hits=head_hits,
     )
 
 
 def actor_kit(preset: Preset, seed: int, actor: int) -> ActorKit:
     """The (cached) :class:`ActorKit` of ``actor``."""
-    return _actor_kit(preset.resolution, preset.fov_deg, seed, actor)
+    return _actor_kit(_kit_key(preset), seed, actor)
+
+
+def _kit_key(preset: Preset) -> Preset:
+    """The preset with the fields that do not change an actor's kit normalised (one cache
+    entry per actor whatever the dataset's size)."""
+    return dataclasses.replace(
+        preset, name="", n_actors=1, sessions=1, actions=1, frames=(2, 2), clips=(1, 1)
+    )
 
 
 # ---------------------------------------------------------------------------------------- motion
@@ -390,7 +507,15 @@ def camera_clearance(
     centres = torch.stack(
         [poses[c][:, :3, 3] for c in ("left", "right", "middle")], dim=1
     )  # (T, 3, 3)
-    return kit.body.signed_distance(centres, T_world_link).min(dim=-1).values
+    return kit.signed_distance(centres, T_world_link).min(dim=-1).values
+
+
+def _camera_points(kit: ActorKit) -> torch.Tensor:
+    """(3, 3) centres of L, R and M in the head frame."""
+    rig = kit.rig
+    return torch.stack(
+        [rig.T_head_left[:3, 3], rig.T_head_right[:3, 3], rig.T_head_device[:3, 3]]
+    ).double()
 
 
 def _motion(preset: Preset, seed: int, spec: ActionSpec, kit: ActorKit) -> tuple[Any, int, float]:
@@ -416,6 +541,8 @@ def _motion(preset: Preset, seed: int, spec: ActionSpec, kit: ActorKit) -> tuple
             fk=kit.fk,
             head_motion=attempt < _HEAD_MOTION_ATTEMPTS,
             dtype=torch.float64,
+            camera_clearance=preset.min_clearance + 0.005,
+            camera_points=_camera_points(kit),
         )
         if m.n_frames != spec.n_frames:  # pragma: no cover - make_motion cuts to the length asked
             raise RuntimeError(
@@ -474,7 +601,8 @@ def _room(preset: Preset, seed: int, specs: tuple[ActionSpec, ...]) -> Any:
     hi = np.ceil((hi + 0.4) * 100.0) / 100.0
     s = specs[0]
     room_seed = int(_rng(seed, _ROOM, s.actor, s.session).integers(2**62))
-    return make_room(room_seed, (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])))
+    area = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+    return make_room(room_seed, area, n_furniture=preset.furniture)
 
 
 def sequence_room(preset: Preset, seed: int, specs: Sequence[ActionSpec]) -> Any:
@@ -490,10 +618,13 @@ def sequence_room(preset: Preset, seed: int, specs: Sequence[ActionSpec]) -> Any
 
 
 # ---------------------------------------------------------------------------------------- arrays
-def _project(camera: Any, points_cam: np.ndarray) -> np.ndarray:
-    uv, _ = camera.project(torch.from_numpy(points_cam))
-    uv = uv.numpy()
-    return np.where(np.isfinite(uv), uv, -1.0)
+def _project(camera: Any, points_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels of camera-frame points (-1 where the model cannot project them) and whether the
+    model projects them validly."""
+    uv_t, valid = camera.project(torch.from_numpy(points_cam))
+    uv = uv_t.numpy()
+    ok = valid.numpy() & np.isfinite(uv).all(-1)
+    return np.where(np.isfinite(uv), uv, -1.0), ok
 
 
 def action_arrays(
@@ -502,8 +633,9 @@ def action_arrays(
     """Everything of an action except visibility, as stored (float32) plus float64 work copies.
 
     Returns a dict with ``joints_3d`` (T, 69, 3), ``poses`` / ``on_device_poses`` (cam -> (T, 4,
-    4)), ``joints_cam`` / ``joints_2d`` (view -> (T, 69, 3) / (T, 69, 2)), all float32, and
-    ``T_world_link`` (T, L, 4, 4) float64 for posing the body.
+    4)), ``joints_cam`` / ``joints_2d`` (view -> (T, 69, 3) / (T, 69, 2)), all float32,
+    ``in_view`` (view -> (T, 69) bool: validly projected into the image, within the lens's
+    ``max_angle``) and ``T_world_link`` (T, L, 4, 4) float64 for posing the body.
     """
     from egogeom.synth.tracking import track_poses
 
@@ -530,24 +662,62 @@ def action_arrays(
         "T_world_link": T_link,
     }
     j64 = out["joints_3d"].astype(np.float64)
+    out["in_view"] = {}
     for v, cam in (("egocam_left", rig.camera_left), ("egocam_right", rig.camera_right)):
         T = out["poses"][v].astype(np.float64)
         pc = np.einsum("nji,nkj->nki", T[:, :3, :3], j64 - T[:, None, :3, 3])  # R^T (p - t)
         out["joints_cam"][v] = pc.astype(np.float32)
-        out["joints_2d"][v] = _project(cam, pc).astype(np.float32)
+        uv, valid = _project(cam, pc)
+        out["joints_2d"][v] = uv.astype(np.float32)
+        # in view: validly projected, inside the image, within the lens's field of view
+        inside = cam.in_image(torch.from_numpy(uv)).numpy()
+        cos = pc[..., 2] / np.maximum(np.linalg.norm(pc, axis=-1), 1e-12)
+        out["in_view"][v] = valid & inside & (cos >= math.cos(rig.max_angle) - 1e-12)
     return out
 
 
 # ---------------------------------------------------------------------------------------- render
 @functools.lru_cache(maxsize=4)
 def _renderer(preset: Preset, seed: int, specs: tuple[ActionSpec, ...]) -> Any:
-    from egogeom.synth.render import Renderer
+    from egogeom.synth.render import ShapeRenderer
 
-    return Renderer(_room(preset, seed, specs))
+    return ShapeRenderer(_room(preset, seed, specs))
 
 
 def _sequence_specs(plan: Sequence[ActionSpec], spec: ActionSpec) -> tuple[ActionSpec, ...]:
     return tuple(s for s in plan if s.actor == spec.actor and s.session == spec.session)
+
+
+def action_lighting(preset: Preset, seed: int, spec: ActionSpec, room: Any) -> list[Any]:
+    """Per frame :class:`~egogeom.synth.render.Lighting` of an action: the room's light with a
+    smooth drift of its intensity (``light_jitter``), the exposure (``exposure_jitter``: an
+    offset per action plus a smooth drift) and the white balance (``white_balance``: red and
+    blue gains per action plus a small drift). From the action's own stream: independent of the
+    pose, the worker and the frame a resumed run starts at."""
+    from egogeom.synth.motion import smooth_noise
+    from egogeom.synth.render import Lighting
+
+    rng = _rng(seed, _LIGHT, spec.actor, spec.session, spec.slot)
+    n = spec.n_frames
+    drift = smooth_noise(rng, n, preset.fps, 1.5, dims=4).numpy()  # (n, 4)
+    exposure0 = rng.normal(0.0, preset.exposure_jitter)
+    wb0 = rng.normal(0.0, preset.white_balance, size=2)
+    out = []
+    for t in range(n):
+        log_i = preset.light_jitter * drift[t, 0]
+        log_e = exposure0 + 0.5 * preset.exposure_jitter * drift[t, 1]
+        wb = wb0 + 0.25 * preset.white_balance * drift[t, 2:4]
+        gain = math.exp(log_e) * np.exp(np.array([wb[0], 0.0, wb[1]]))
+        out.append(
+            Lighting(
+                position=room.light,
+                colour=np.asarray(room.light_colour) * room.light_intensity * math.exp(log_i),
+                ambient=np.asarray(room.ambient_colour) * room.ambient,
+                gain=gain,
+                falloff=room.falloff,
+            )
+        )
+    return out
 
 
 def generate_action(
@@ -569,11 +739,33 @@ def generate_action(
         return _generate_action(root, preset, seed, spec, sequence_specs)
 
 
+def action_masks(arrays: dict[str, Any], kit: ActorKit, renderer: Any) -> dict[str, np.ndarray]:
+    """Per view (T, 69) visibility of the action's joints (see
+    :func:`~egogeom.synth.visibility.shapes_visibility`); fingers are never visible."""
+    from egogeom.synth.visibility import shapes_visibility
+
+    posed = kit.shapes.posed(arrays["T_world_link"].numpy())
+    joints = arrays["joints_3d"].astype(np.float64)
+    masks = {}
+    for v in layout.VIEWS:
+        centres = arrays["poses"][v][:, :3, 3].astype(np.float64)
+        vis = shapes_visibility(
+            joints,
+            centres,
+            arrays["in_view"][v] & kit.filled[None],
+            posed,
+            renderer.scene,
+            kit.own_links,
+            kit.joint_radius,
+        )
+        masks[v] = vis & kit.filled[None]
+    return masks
+
+
 def _generate_action(
     root: Path, preset: Preset, seed: int, spec: ActionSpec, sequence_specs: Sequence[ActionSpec]
 ) -> int:
     from egogeom.io.writer import ActionWriter
-    from egogeom.synth.visibility import joint_visibility
 
     kit = actor_kit(preset, seed, spec.actor)
     specs = tuple(sorted(sequence_specs, key=lambda s: s.index))
@@ -583,41 +775,24 @@ def _generate_action(
     writer = ActionWriter(root, spec.sequence, spec.name, jpeg_quality=preset.jpeg_quality)
     start = writer.frames_written()
     n = spec.n_frames
-    J = arrays["joints_3d"].shape[1]
-    masks = {v: np.zeros((n, J), dtype=bool) for v in layout.VIEWS}
-    cams = {"egocam_left": kit.rig.camera_left, "egocam_right": kit.rig.camera_right}
-    rays = {"egocam_left": kit.rays["left"], "egocam_right": kit.rays["right"]}
-    joints = torch.from_numpy(arrays["joints_3d"].astype(np.float64))
-    poses64 = {v: torch.from_numpy(arrays["poses"][v].astype(np.float64)) for v in layout.VIEWS}
+    masks = action_masks(arrays, kit, renderer)
+    lighting = action_lighting(preset, seed, spec, renderer.room)
+    T_link = arrays["T_world_link"].numpy()
+    poses64 = {v: arrays["poses"][v].astype(np.float64) for v in layout.VIEWS}
+    views = {v: (kit.rays[v.split("_")[1]], kit.head_hits[v.split("_")[1]]) for v in layout.VIEWS}
     rendered = 0
-    for t in range(n):
-        scene = renderer.prepare(kit.body.posed(arrays["T_world_link"][t]), kit.body.face_colour)
-        for v in layout.VIEWS:
-            vis = joint_visibility(
-                joints[t],
-                poses64[v][t],
-                cams[v],
-                scene.rays,
-                kit.body.face_link,
-                kit.own_links,
-                kit.joint_radius,
-                kit.rig.max_angle,
-            )
-            masks[v][t] = vis.visible.cpu().numpy() & kit.filled
-        if t < start:  # frame staged by an interrupted run (same seed: same pixels)
-            continue
+    for t in range(start, n):  # frames before `start` were staged by an interrupted run
         noise = _rng(seed, _NOISE, spec.actor, spec.session, spec.slot, t)
-        images = [
-            renderer.render(
-                scene,
-                poses64[v][t],
-                rays[v],
-                vignetting=preset.vignetting,
-                noise_std=preset.noise_std,
-                rng=noise,
-            ).image
-            for v in layout.VIEWS
-        ]
+        images = renderer.render(
+            kit.shapes.posed(T_link[t]),
+            kit.albedo,
+            [(poses64[v][t], *views[v]) for v in layout.VIEWS],
+            lighting[t],
+            vignetting=preset.vignetting,
+            noise_std=preset.noise_std,
+            rng=noise,
+            rigid=kit.rigid,
+        )
         writer.write_frames(t, [images])
         rendered += 1
     writer.finish(
@@ -750,17 +925,60 @@ class GenerationReport:
 
 
 def _task(
-    args: tuple[str, Preset, int, ActionSpec, tuple[ActionSpec, ...]],
-) -> tuple[str, float, int]:
-    root, preset, seed, spec, seq_specs = args
-    t0 = time.perf_counter()
-    n = generate_action(root, preset, seed, spec, seq_specs)
-    return f"{spec.sequence}/{spec.name}", time.perf_counter() - t0, n
+    args: tuple[str, Preset, int, tuple[ActionSpec, ...], tuple[ActionSpec, ...]],
+) -> list[tuple[str, float, int]]:
+    """Renders actions of one sequence in a row (one worker keeps the actor's kit, the room
+    and the sequence's motions cached across them)."""
+    root, preset, seed, specs, seq_specs = args
+    out = []
+    for spec in specs:
+        t0 = time.perf_counter()
+        n = generate_action(root, preset, seed, spec, seq_specs)
+        out.append((f"{spec.sequence}/{spec.name}", time.perf_counter() - t0, n))
+    return out
+
+
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def _worker_init() -> None:
     torch.set_num_threads(1)
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    for k in _THREAD_VARS:
+        os.environ.setdefault(k, "1")
+    _keep_freed_memory()
+
+
+def _keep_freed_memory() -> None:
+    """glibc: keep freed large blocks for reuse instead of returning them to the system, so
+    that the renderer's per-frame arrays (hundreds of kB each) are not page-faulted in anew on
+    every allocation (a large share of the numpy time on a busy machine). No-op elsewhere."""
+    import ctypes
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 1 << 30)  # M_MMAP_THRESHOLD
+        libc.mallopt(-1, 1 << 30)  # M_TRIM_THRESHOLD
+    except (OSError, AttributeError):  # pragma: no cover - not glibc
+        pass
+
+
+@contextlib.contextmanager
+def _single_threaded_children() -> Iterator[None]:
+    """Spawned workers start with one BLAS / OpenMP thread (set before numpy loads there)."""
+    before = {k: os.environ.get(k) for k in _THREAD_VARS}
+    for k in _THREAD_VARS:
+        os.environ[k] = "1"
+    try:
+        yield
+    finally:
+        for k, v in before.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def generate_dataset(
@@ -795,7 +1013,14 @@ def generate_dataset(
         ensure_sequence_meta(root, cfg, seed, actor, session)
     todo = [s for s in mine if not layout.action_dir(root, s.sequence, s.name).is_dir()]
     report = GenerationReport(root, len(mine), len(mine) - len(todo), 0, 0, 0.0)
-    tasks = [(str(root), cfg, int(seed), s, _sequence_specs(plan, s)) for s in todo]
+    # one task per sequence (its actions in plan order), the longest first
+    groups: dict[tuple[int, int], list[ActionSpec]] = {}
+    for s in todo:
+        groups.setdefault((s.actor, s.session), []).append(s)
+    tasks = [
+        (str(root), cfg, int(seed), tuple(g), _sequence_specs(plan, g[0]))
+        for g in sorted(groups.values(), key=lambda g: (-sum(s.n_frames for s in g), g[0].index))
+    ]
     bar = None
     if progress and todo:
         from tqdm import tqdm
@@ -803,15 +1028,15 @@ def generate_dataset(
         bar = tqdm(total=len(todo), unit="action", desc=f"synth {cfg.name}", dynamic_ncols=True)
     t0 = time.perf_counter()
 
-    def record(result: tuple[str, float, int]) -> None:
-        key, dt, n = result
-        report.per_action[key] = (dt, n)
-        report.n_generated += 1
-        report.frames += n
-        if bar is not None:
-            el = time.perf_counter() - t0
-            bar.set_postfix(frames=report.frames, fps=f"{report.frames / max(el, 1e-9):.1f}")
-            bar.update(1)
+    def record(results: list[tuple[str, float, int]]) -> None:
+        for key, dt, n in results:
+            report.per_action[key] = (dt, n)
+            report.n_generated += 1
+            report.frames += n
+            if bar is not None:
+                el = time.perf_counter() - t0
+                bar.set_postfix(frames=report.frames, fps=f"{report.frames / max(el, 1e-9):.1f}")
+                bar.update(1)
 
     try:
         if workers == 1 or len(tasks) <= 1:
@@ -820,7 +1045,9 @@ def generate_dataset(
                     record(_task(task))
         else:
             ctx = mp.get_context("spawn")
-            with ctx.Pool(min(workers, len(tasks)), initializer=_worker_init) as pool:
+            with _single_threaded_children():
+                pool = ctx.Pool(min(workers, len(tasks)), initializer=_worker_init)
+            with pool:
                 for result in pool.imap_unordered(_task, tasks, chunksize=1):
                     record(result)
     finally:

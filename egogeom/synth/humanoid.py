@@ -911,12 +911,19 @@ class HeadPose:
 
 
 class HumanoidFK:
-    """Batched forward kinematics of one actor's humanoid with pytorch-kinematics.
+    """Batched forward kinematics of one actor's humanoid.
 
     ``link_transforms(motion)`` -> (T, L, 4, 4) ``T_world_link`` for :data:`LINK_NAMES`;
     ``joints(motion)`` -> (T, 69, 3) FRAME-69 joints and their (69,) filled mask;
     ``head(motion)`` -> :class:`HeadPose`; ``lowest_point(motion)`` -> (T,) height of the
     lowest point of the body geometry.
+
+    The transforms are composed directly from the clip's quaternions down the (fixed, 15-link)
+    tree: ``T_child = T_parent @ [R(q) | origin]`` for spherical joints, the twist about +z of
+    the stored quaternion for hinges, the identity for fixed joints; a few batched matrix
+    products per link instead of an URDF chain. :attr:`chain` (built on first use) is the same
+    body as a pytorch-kinematics chain of the converted URDF (:func:`humanoid_urdf`): the
+    reference this FK is tested against.
     """
 
     def __init__(
@@ -926,32 +933,52 @@ class HumanoidFK:
         dtype: torch.dtype = torch.float32,
         device: torch.device | str = "cpu",
     ) -> None:
-        pk = _require("pytorch_kinematics")
         self.actor = actor or Actor()
         self.model = humanoid_model(self.actor)
         self.dtype = dtype
         self.device = torch.device(device)
-        self.chain = pk.build_chain_from_urdf(humanoid_urdf(self.model)).to(
-            dtype=dtype, device=self.device
-        )
-        names = self.chain.get_joint_parameter_names()
-        # column of the FK input for each (clip joint, euler axis) pair
-        cols: list[int] = []
-        for j in JOINT_NAMES:
-            if j in SPHERICAL_JOINTS:
-                cols.extend(names.index(f"{j}_{a}") for a in "xyz")
-            else:
-                cols.append(names.index(j))
-        if len(cols) != len(names) or sorted(cols) != list(range(len(names))):
-            raise RuntimeError("humanoid URDF conversion lost a joint")  # pragma: no cover
-        self._perm = torch.tensor(np.argsort(cols), device=self.device)
-        self._frames = self.chain.get_frame_indices(*LINK_NAMES)
+        self._chain: Any = None
+        self._perm: Tensor | None = None
         self._prims = _primitive_tensors(self.model, dtype, self.device)
+        # the tree in LINK_NAMES order: parent link index, joint origin, clip joint index
+        spec = {j.child: j for j in self.model.joints}
+        self._tree: list[tuple[int, int, str]] = []  # (parent link, clip joint or -1, kind)
+        origins = []
+        for name in LINK_NAMES[1:]:
+            j = spec[name]
+            kind = j.kind if j.kind != "revolute" else "hinge"
+            clip_j = JOINT_NAMES.index(j.name) if j.name in JOINT_NAMES else -1
+            self._tree.append((LINK_NAMES.index(j.parent), clip_j, kind))
+            origins.append(j.origin)
+        self._origins = torch.tensor(origins, dtype=dtype, device=self.device)  # (L - 1, 3)
+
+    @property
+    def chain(self) -> Any:
+        """The pytorch-kinematics chain of :func:`humanoid_urdf` (built on first use)."""
+        if self._chain is None:
+            pk = _require("pytorch_kinematics")
+            self._chain = pk.build_chain_from_urdf(humanoid_urdf(self.model)).to(
+                dtype=self.dtype, device=self.device
+            )
+            names = self._chain.get_joint_parameter_names()
+            # column of the FK input for each (clip joint, euler axis) pair
+            cols: list[int] = []
+            for j in JOINT_NAMES:
+                if j in SPHERICAL_JOINTS:
+                    cols.extend(names.index(f"{j}_{a}") for a in "xyz")
+                else:
+                    cols.append(names.index(j))
+            if len(cols) != len(names) or sorted(cols) != list(range(len(names))):
+                raise RuntimeError("humanoid URDF conversion lost a joint")  # pragma: no cover
+            self._perm = torch.tensor(np.argsort(cols), device=self.device)
+        return self._chain
 
     # -- angles -----------------------------------------------------------------------------
 
     def joint_angles(self, motion: PoseSequence) -> Tensor:
-        """(T, D) pytorch-kinematics joint values (chain order) from the clip's quaternions."""
+        """(T, D) pytorch-kinematics joint values (:attr:`chain` order) from the quaternions."""
+        self.chain  # noqa: B018 - builds the chain and the column permutation
+        assert self._perm is not None
         q = motion.joint_rot.to(device=self.device)
         parts = []
         for i, j in enumerate(JOINT_NAMES):
@@ -969,10 +996,34 @@ class HumanoidFK:
         root_pos = motion.root_pos.to(device=self.device, dtype=self.dtype)
         if root_pos.ndim != 2 or root_pos.shape[-1] != 3:
             raise ValueError(f"motion.root_pos: expected shape (T, 3), got {tuple(root_pos.shape)}")
+        n = root_pos.shape[0]
+        q = motion.joint_rot.to(device=self.device, dtype=self.dtype)
+        # hinges: the twist about +z of the stored quaternion (what the URDF's revolute joint
+        # about +z turns by); spherical joints: the whole rotation
+        hinge = [i for i, j in enumerate(JOINT_NAMES) if j in HINGE_JOINTS]
+        q = q.clone()
+        q[:, hinge, 1:3] = 0.0
+        R_joint = _quat_to_matrix(q)  # (T, 12, 3, 3), normalised there
+        R = [_quat_to_matrix(motion.root_rot.to(device=self.device, dtype=self.dtype))]
+        p = [root_pos]
+        for k, (parent, clip_j, kind) in enumerate(self._tree):
+            Rp, pp = R[parent], p[parent]
+            p.append(pp + (Rp @ self._origins[k][:, None])[..., 0])
+            R.append(Rp if kind == "fixed" else Rp @ R_joint[:, clip_j])
+        out = torch.zeros(n, len(LINK_NAMES), 4, 4, dtype=self.dtype, device=self.device)
+        out[:, :, :3, :3] = torch.stack(R, dim=1)
+        out[:, :, :3, 3] = torch.stack(p, dim=1)
+        out[:, :, 3, 3] = 1.0
+        return out
+
+    def link_transforms_chain(self, motion: PoseSequence) -> Tensor:
+        """:meth:`link_transforms` through the pytorch-kinematics :attr:`chain` (the reference:
+        Euler angles of the quaternions into the converted URDF)."""
+        root_pos = motion.root_pos.to(device=self.device, dtype=self.dtype)
         th = self.joint_angles(motion)
-        T_base_link = self.chain.forward_kinematics_tensor(th)[self._frames].transpose(
-            0, 1
-        )  # (T, L, 4, 4)
+        T_base_link = self.chain.forward_kinematics_tensor(th)[
+            self.chain.get_frame_indices(*LINK_NAMES)
+        ].transpose(0, 1)  # (T, L, 4, 4)
         T_world_base = torch.zeros(root_pos.shape[0], 4, 4, dtype=self.dtype, device=self.device)
         T_world_base[:, :3, :3] = _quat_to_matrix(
             motion.root_rot.to(device=self.device, dtype=self.dtype)

@@ -699,19 +699,28 @@ def ground(clip: Clip, fk, **kwargs) -> tuple[Clip, Tensor]:
     return replace(clip, root_pos=pos), offset
 
 
-def head_clearance(clip: Clip, fk, offset: float = 0.0) -> Tensor:
+def head_clearance(clip: Clip, fk, offset: float = 0.0, points: Tensor | None = None) -> Tensor:
     """(T,) exact distance from the point ``offset`` m in front of the head sphere to the rest of
-    the body (every shape but the head), from :class:`~egogeom.synth.humanoid.HumanoidFK` ``fk``."""
+    the body (every shape but the head), from :class:`~egogeom.synth.humanoid.HumanoidFK` ``fk``.
+
+    ``points`` (K, 3): instead, points fixed in the head frame (axes of the ``neck`` link, origin
+    at the head centre; e.g. a headset's camera centres): the least distance of any of them.
+    """
     from egogeom.synth.body import _tensors, primitive_signed_distance
 
     T = fk.link_transforms(clip)
     head = fk.head(clip, T)
-    point = head.centre + (head.radius + offset) * head.forward
+    if points is None:
+        point = (head.centre + (head.radius + offset) * head.forward)[:, None]
+    else:
+        P = torch.as_tensor(points, dtype=T.dtype)
+        Th = head.T_world_head
+        point = (Th[:, None, :3, :3] @ P[None, :, :, None])[..., 0] + Th[:, None, :3, 3]
     prims = tuple(
         p for p in fk.model.all_primitives if not (p.link == "neck" and p.kind == "sphere")
     )
-    d = primitive_signed_distance(point[:, None], T, _tensors(prims, T.dtype, T.device))[:, 0]
-    return d.min(dim=-1).values
+    d = primitive_signed_distance(point, T, _tensors(prims, T.dtype, T.device))
+    return d.min(dim=-1).values.min(dim=-1).values
 
 
 def _leg_ratio(actor: Actor) -> float:
@@ -1108,6 +1117,7 @@ def make_motion(
     name: str | None = None,
     fk=None,
     camera_clearance: float = 0.04,
+    camera_points: Tensor | None = None,
     dtype: torch.dtype = torch.float32,
     plant: bool = True,
 ) -> Motion:
@@ -1119,11 +1129,15 @@ def make_motion(
     smooth wobble), mirrored with ``mirror_prob``; the whole motion is scaled to the actor's leg
     length, turned to a random heading, moved by up to ``translate_range`` metres on the floor,
     given head motion (:func:`add_head_motion`) and grounded (:func:`ground`) with the actor's
-    body. Where the added head rotation would bring a point ``camera_clearance`` metres in
-    front of the head sphere (where a headset camera sits) inside the body, it is damped there
-    (smoothly, toward the clip's own neck pose). With ``plant`` (default) every planted foot
-    is then put on the floor by leg IK (:func:`plant_feet`). Deterministic for a given ``rng``
-    seed/state. ``head_angles`` of the result holds the added angles after damping,
+    body. Where the head pose would bring a point ``camera_clearance`` metres in front of the
+    head sphere (where a headset camera sits) inside the body, the added rotation is damped
+    there (smoothly, toward the clip's own neck pose) and, if that is not enough, the head is
+    lifted (pitched up by up to 45 degrees; without ``head_motion`` only this);
+    ``camera_points`` (K, 3): the cameras' centres in the head frame to check instead of that
+    point (see :func:`head_clearance`). With ``plant``
+    (default) every planted foot is then put on the floor by leg IK (:func:`plant_feet`).
+    Deterministic for a given ``rng`` seed/state. ``head_angles`` of the result holds the added
+    angles after damping and lifting,
     ``contacts`` the (T, 2) right/left foot contacts (None without ``plant``).
     """
     from egogeom.synth.humanoid import HumanoidFK
@@ -1175,32 +1189,45 @@ def make_motion(
     xz = rng.uniform(-translate_range, translate_range, size=2)
     clip = translate(clip, torch.tensor([xz[0], 0.0, xz[1]], dtype=clip.root_pos.dtype) - start)
     fk = fk or HumanoidFK(actor, dtype=dtype)
+    base = clip
     if head_motion:
-        base = clip
-        clip, head = add_head_motion(base, rng)
-        # where the turned head would put a head camera into an arm (or the ground-near hands
-        # of a crawl), damp the added rotation there, smoothly: largest gain with clearance
-        gains = torch.linspace(1.0, 0.0, 5, dtype=torch.float64)
-        ok = torch.stack(
-            [
-                head_clearance(
-                    apply_head_angles(base, head, torch.full((base.n_frames,), float(g))), fk
-                )
-                > camera_clearance
-                for g in gains
-            ]
-        )
-        ok[-1] = True  # the clip's own head pose is accepted as recorded
-        first = ok.to(torch.int64).argmax(dim=0)
-        gain = gains[first]
-        half = max(1, int(round(0.3 * fps)))
-        pad = torch.cat([gain[:1].expand(half), gain, gain[-1:].expand(half)])
-        gain = -torch.nn.functional.max_pool1d(-pad[None, None], 2 * half + 1, stride=1)[0, 0]
-        gain = torch.minimum(_gauss_smooth(gain, 0.1 * fps), gain)
-        clip = apply_head_angles(base, head, gain)
-        head = head * gain[:, None].to(head.dtype)
+        _, drawn = add_head_motion(base, rng)
+        drawn = drawn.to(torch.float64)
     else:
-        head = torch.zeros(clip.n_frames, 3, dtype=clip.root_pos.dtype)
+        drawn = torch.zeros(base.n_frames, 3, dtype=torch.float64)
+    # where the head pose would put a head camera into an arm (or the ground-near hands of a
+    # crawl), make it safer there, smoothly: the drawn head motion damped (gain 1 .. 0), then
+    # the head lifted (pitch up, relative to the clip's own) by up to 45 degrees
+    ladder = [(g, 0.0) for g in (1.0, 0.75, 0.5, 0.25, 0.0)] + [
+        (0.0, math.radians(a)) for a in (10.0, 20.0, 30.0, 45.0)
+    ]
+    if not head_motion:
+        ladder = ladder[4:]
+    n = base.n_frames
+    level = torch.full((n,), len(ladder) - 1, dtype=torch.int64)
+    todo = torch.ones(n, dtype=torch.bool)
+    for k, (g, lift) in enumerate(ladder[:-1]):
+        added = drawn * g
+        added[:, 0] += lift
+        ok = (
+            head_clearance(apply_head_angles(base, added), fk, points=camera_points)
+            > camera_clearance
+        )
+        level = torch.where(todo & ok, torch.full_like(level, k), level)
+        todo &= ~ok
+        if not todo.any():
+            break
+    half = max(1, int(round(0.3 * fps)))
+    pad = torch.cat([level[:1].expand(half), level, level[-1:].expand(half)]).to(torch.float64)
+    level = torch.nn.functional.max_pool1d(pad[None, None], 2 * half + 1, stride=1)[0, 0].long()
+    gain_t = torch.tensor([g for g, _ in ladder], dtype=torch.float64)[level]
+    lift_t = torch.tensor([a for _, a in ladder], dtype=torch.float64)[level]
+    gain_t = torch.minimum(_gauss_smooth(gain_t, 0.1 * fps), gain_t)
+    lift_t = torch.maximum(_gauss_smooth(lift_t, 0.1 * fps), lift_t)
+    head = drawn * gain_t[:, None]
+    head[:, 0] += lift_t
+    clip = apply_head_angles(base, head)
+    head = head.to(clip.root_pos.dtype)
     clip, offset = ground(clip, fk)
     planted = None
     if plant:

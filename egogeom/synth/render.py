@@ -17,6 +17,7 @@ vignetting and Gaussian sensor noise. Output: ``uint8 (H, W, 3)``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -38,6 +39,8 @@ __all__ = [
     "RenderResult",
     "Renderer",
     "FrameScene",
+    "Lighting",
+    "ShapeRenderer",
     "ROOM",
     "BODY",
     "save_jpeg",
@@ -207,6 +210,27 @@ class CameraRays:
         m = np.zeros(self.width * self.height, dtype=bool)
         m[self.index] = True
         return m.reshape(self.height, self.width)
+
+    def vignette(self, strength: float) -> np.ndarray:
+        """(P,) float32 brightness factor ``1 - strength (angle / max angle)^2`` per ray."""
+        cache = self.__dict__.setdefault("_vignette", {})
+        if strength not in cache:
+            top = max(float(self.angle.max(initial=0.0)), 1e-9)
+            cache[strength] = (1.0 - strength * (self.angle / top) ** 2).astype(np.float32)
+        return cache[strength]
+
+    @property
+    def tile_size(self) -> int:
+        """Side (pixels) of the tiles the rays are culled in (about 24 tiles across)."""
+        return max(4, int(round(self.width / 24)))
+
+    @functools.cached_property
+    def tiles(self) -> Any:
+        """The rays grouped in :attr:`tile_size` pixel tiles (camera frame), see
+        :class:`~egogeom.synth.shapes.RayTiles`."""
+        from egogeom.synth.shapes import RayTiles
+
+        return RayTiles.pixel_tiles(self.rays, self.index, self.width, self.tile_size)
 
 
 def camera_rays(camera: CameraModel, max_angle: float = math.pi) -> CameraRays:
@@ -462,3 +486,194 @@ def save_jpeg(path: str | Path, image: np.ndarray, quality: int = 90) -> None:
     tmp = path.with_name(path.name + ".tmp")
     Image.fromarray(image).save(tmp, format="JPEG", quality=quality)
     tmp.replace(path)
+
+
+# ------------------------------------------------------------------------------------------------
+# The generator's renderer: analytic body solids (egogeom.synth.shapes) in a static room
+
+
+@dataclasses.dataclass(frozen=True)
+class Lighting:
+    """One frame's light and camera response.
+
+    ``position`` (3,) point light; ``colour`` (3,) its RGB strength (colour x intensity) at
+    ``reference`` metres; ``falloff`` (m): the strength goes as ``1 / (1 + (d / falloff)^2)``
+    normalised to 1 at ``reference`` (inf: no falloff); ``ambient`` (3,) RGB of the unshadowed
+    ambient light; ``gain`` (3,) exposure x white balance applied to the sensor's RGB.
+    """
+
+    position: np.ndarray
+    colour: np.ndarray = dataclasses.field(default_factory=lambda: np.full(3, 0.65))
+    ambient: np.ndarray = dataclasses.field(default_factory=lambda: np.full(3, 0.35))
+    gain: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3))
+    falloff: float = math.inf
+    reference: float = 2.0
+
+
+class ShapeRenderer:
+    """Renders posed :class:`~egogeom.synth.shapes.PosedShapes` in one static room.
+
+    The room's embree scene is built once (the room never moves); the body is met analytically
+    per ray batch, so nothing is rebuilt per frame. Both views of a frame go through one room
+    query, one material evaluation and one shadow query each. Shading: albedo x (ambient +
+    light x Lambert x shadow x falloff), x the frame's gain, vignetting, Gaussian sensor noise;
+    black outside the image circle. Shadows: a room point is shadowed where the segment to the
+    light meets a body solid or a room surface (the body's shadow on the floor and furniture,
+    furniture's shadows); a body point where it meets a room surface (no self-shadowing: the
+    body is Lambert-shaded, which halves the shadow work).
+    """
+
+    def __init__(self, room: Room) -> None:
+        require_embree()
+        self.room = room
+        self.scene = RayScene([room.mesh])
+        self.room_normals = np.asarray(room.mesh.face_normals, dtype=np.float64)
+
+    def render(
+        self,
+        body: Any,
+        albedo: Any,
+        views: Sequence[tuple[np.ndarray, CameraRays] | tuple[np.ndarray, CameraRays, Any]],
+        lighting: Lighting,
+        vignetting: float = 0.0,
+        noise_std: float = 0.0,
+        rng: np.random.Generator | None = None,
+        rigid: np.ndarray | None = None,
+        body_masks: list[np.ndarray] | None = None,
+    ) -> list[np.ndarray]:
+        """``(H, W, 3)`` uint8 images of the views.
+
+        Args:
+            body: the frame's :class:`~egogeom.synth.shapes.PosedShapes` (or None).
+            albedo: ``f(prim (N,), link_point (N, 3), footprint (N,)) -> (N, 3)`` the body's
+                colour at hits (e.g. :func:`~egogeom.synth.appearance.body_albedo`).
+            views: ``(T_world_cam (4, 4), CameraRays[, Hits])`` per view. The optional
+                :class:`~egogeom.synth.shapes.Hits` hold the view's rays' hits (camera frame)
+                on the ``rigid`` primitives: solids that move with the camera (the head under
+                a head-mounted camera), met once per actor instead of every frame.
+            lighting: the frame's :class:`Lighting`.
+            rigid: (P,) bool, the primitives of the precomputed hits (left out per frame).
+            body_masks: a list to append each view's ``(H, W)`` bool body pixels to.
+        """
+        from egogeom.synth.shapes import RayTiles
+
+        if noise_std > 0.0 and rng is None:
+            raise ValueError("render: noise_std > 0 needs an rng (np.random.Generator)")
+        sizes = [len(v[1].rays) for v in views]
+        bounds = np.cumsum([0, *sizes])
+        N = int(bounds[-1])
+        poses = [_as_pose("T_world_cam", v[0]) for v in views]
+        D = np.empty((N, 3))
+        O = np.empty((N, 3))
+        for k, (view, (R, t)) in enumerate(zip(views, poses, strict=True)):
+            np.matmul(view[1].rays, R.T, out=D[bounds[k] : bounds[k + 1]])
+            O[bounds[k] : bounds[k + 1]] = t
+        geom, face, dist = self.scene.first_hit(O, D)
+        on_body = np.zeros(N, dtype=bool)
+        prim = np.full(N, -1, dtype=np.int64)
+        normal = self.room_normals[np.where(geom >= 0, face, 0)]
+        link_point = np.zeros((N, 3))
+        if body is not None:
+            for k, (view, (R, t)) in enumerate(zip(views, poses, strict=True)):
+                lo, hi = int(bounds[k]), int(bounds[k + 1])
+                fixed = view[2] if len(view) > 2 else None
+                if fixed is not None:  # the rigid solids' hits, precomputed (camera frame)
+                    idx = np.flatnonzero(fixed.t < dist[lo:hi])
+                    j = lo + idx
+                    dist[j] = fixed.t[idx]
+                    normal[j] = fixed.normal[idx] @ R.T
+                    prim[j] = fixed.prim[idx]
+                    link_point[j] = fixed.link_point[idx]
+                    on_body[j] = True
+                hits = body.intersect(
+                    t,
+                    D[lo:hi],
+                    t_max=dist[lo:hi],
+                    tiles=view[1].tiles.rotated(R),
+                    skip=rigid if fixed is not None else None,
+                )
+                idx = np.flatnonzero(np.isfinite(hits.t))
+                j = lo + idx
+                on_body[j] = True
+                dist[j] = hits.t[idx]
+                normal[j] = hits.normal[idx]
+                prim[j] = hits.prim[idx]
+                link_point[j] = hits.link_point[idx]
+        on_room = (geom >= 0) & ~on_body
+        hit = on_room | on_body
+        dist = np.where(hit, dist, 0.0)
+        points = O + D * dist[:, None]
+        # two-sided room surfaces: the side facing the camera
+        facing = np.einsum("ij,ij->i", normal, D)
+        normal[facing > 0] *= -1.0
+        ang = np.concatenate([v[1].spacing for v in views])
+        foot = dist * ang / np.maximum(np.abs(facing), 0.2)
+        colour = np.zeros((N, 3), dtype=np.float32)
+        room_idx = np.flatnonzero(on_room)
+        body_idx = np.flatnonzero(on_body)
+        if len(room_idx):
+            colour[room_idx] = self.room.shade(points[room_idx], face[room_idx], foot[room_idx])
+        if len(body_idx):
+            colour[body_idx] = albedo(prim[body_idx], link_point[body_idx], foot[body_idx])
+
+        to_light = lighting.position - points
+        light_dist = np.sqrt(np.einsum("ij,ij->i", to_light, to_light))
+        to_light /= np.maximum(light_dist, 1e-9)[:, None]
+        lambert = np.einsum("ij,ij->i", normal, to_light)
+        lit = hit & (lambert > 0)
+        lit_idx = np.flatnonzero(lit)
+        shade = np.zeros(N, dtype=np.float32)
+        if len(lit_idx):
+            shadow = self.scene.occluded(
+                points[lit_idx] + normal[lit_idx] * _SURFACE_EPS,
+                to_light[lit_idx],
+                light_dist[lit_idx] - 2 * _SURFACE_EPS,
+            )
+            # the body's shadow on the room (the body itself gets Lambert shading only):
+            # segments from the light (one origin) to the room points, culled in pixel tiles
+            keep = np.zeros(N, dtype=bool)
+            keep[lit_idx[~shadow]] = True
+            keep &= on_room
+            if body is not None and keep.any():
+                sel = np.flatnonzero(keep)
+                u = -to_light[sel]
+                parts = []
+                for k, view in enumerate(views):
+                    lo, hi = int(bounds[k]), int(bounds[k + 1])
+                    m = keep[lo:hi]
+                    parts.append(view[1].tiles.subset(m, u[np.searchsorted(sel, lo) :][: m.sum()]))
+                blocked = body.blocked_from(
+                    lighting.position, u, light_dist[sel] - 1e-4, tiles=RayTiles.concat(parts)
+                )
+                shadow_full = np.zeros(N, dtype=bool)
+                shadow_full[lit_idx[shadow]] = True
+                shadow_full[sel[blocked]] = True
+            else:
+                shadow_full = np.zeros(N, dtype=bool)
+                shadow_full[lit_idx[shadow]] = True
+            lam = lambert[lit_idx]
+            lam[shadow_full[lit_idx]] *= _SHADOW
+            shade[lit_idx] = lam
+        if math.isfinite(lighting.falloff):
+            f0 = 1.0 + (lighting.reference / lighting.falloff) ** 2
+            shade *= (f0 / (1.0 + (light_dist / lighting.falloff) ** 2)).astype(np.float32)
+        amb = (lighting.ambient * 255.0 * lighting.gain).astype(np.float32)
+        lc = (lighting.colour * 255.0 * lighting.gain).astype(np.float32)
+        rgb = colour * (amb[None] + shade[:, None] * lc[None])
+        images = []
+        for k, view in enumerate(views):
+            rays = view[1]
+            c = rgb[bounds[k] : bounds[k + 1]]
+            if vignetting > 0.0:
+                c *= rays.vignette(vignetting)[:, None]
+            if noise_std > 0.0:
+                assert rng is not None
+                c += np.float32(noise_std) * rng.standard_normal(c.shape, dtype=np.float32)
+            image = np.zeros((rays.height * rays.width, 3), dtype=np.uint8)
+            image[rays.index] = np.clip(np.rint(c), 0, 255).astype(np.uint8)
+            images.append(image.reshape(rays.height, rays.width, 3))
+            if body_masks is not None:
+                m = np.zeros(rays.height * rays.width, dtype=bool)
+                m[rays.index] = on_body[bounds[k] : bounds[k + 1]]
+                body_masks.append(m.reshape(rays.height, rays.width))
+        return images

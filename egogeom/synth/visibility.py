@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import torch
@@ -36,7 +36,16 @@ from egogeom._checks import as_tensor, check_trailing
 from egogeom.cameras.base import CameraModel
 from egogeom.synth.render import BODY, RayScene
 
-__all__ = ["JointVisibility", "joint_visibility", "own_link_matrix", "own_links_from_tree"]
+if TYPE_CHECKING:
+    from egogeom.synth.shapes import PosedShapes
+
+__all__ = [
+    "JointVisibility",
+    "joint_visibility",
+    "own_link_matrix",
+    "own_links_from_tree",
+    "shapes_visibility",
+]
 
 
 class JointVisibility(NamedTuple):
@@ -148,3 +157,43 @@ def joint_visibility(
         occluded=occluded,
         visible=in_view & ~occluded,
     )
+
+
+def shapes_visibility(
+    joints_world: np.ndarray,
+    cam_centres: np.ndarray,
+    in_view: np.ndarray,
+    posed: PosedShapes,
+    room: RayScene | None,
+    own_links: np.ndarray,
+    joint_radius: np.ndarray,
+) -> np.ndarray:
+    """The rule of this module for a whole action at once, against analytic body solids.
+
+    joints_world (T, J, 3) float64; cam_centres (T, 3) one camera's centres; in_view (T, J)
+    bool (rule 1, e.g. from the stored projections); posed: the body posed for the T frames
+    (:meth:`~egogeom.synth.shapes.BodyShapes.posed`); room: the static room's scene (always
+    occludes) or None; own_links (J, L); joint_radius (J,). Returns visible (T, J) bool: in view
+    and no foreign solid nor room surface on the segment from the camera to ``distance(joint) -
+    radius(joint)``.
+    """
+    from egogeom.synth.shapes import segments_blocked
+
+    T, J = in_view.shape
+    frame, joint = np.nonzero(in_view)
+    if len(frame) == 0:
+        return np.zeros((T, J), dtype=bool)
+    origin = cam_centres[frame]
+    d = joints_world[frame, joint] - origin
+    dist = np.linalg.norm(d, axis=-1)
+    d /= np.maximum(dist, 1e-12)[:, None]
+    limit = np.maximum(dist - np.broadcast_to(joint_radius, (J,))[joint], 0.0)
+    ignore = own_links[joint][:, posed.shapes.link]  # (N, P): the joint's own links' solids
+    blocked = segments_blocked(posed, frame, origin, d, limit, ignore=ignore)
+    if room is not None:
+        todo = np.flatnonzero(~blocked & (limit > 0))
+        if len(todo):
+            blocked[todo] = room.occluded(origin[todo], d[todo], limit[todo])
+    out = np.zeros((T, J), dtype=bool)
+    out[frame, joint] = ~blocked
+    return out

@@ -1,0 +1,182 @@
+"""Synthetic data generation speed: whole datasets (frames/s) and the per-frame stages.
+
+1. **Dataset**: ``generate_dataset`` on a dataset of many short actions (default 8 actors x 1
+   session x 2 actions x 60-110 frames, 96 px, 2 workers), wall-clock frames/s from start to
+   end (spawning the workers, every actor's setup, motions, rooms, rendering, JPEG, npz), and
+   the CPU seconds of all processes.
+2. **Stages** (one process, one action): per-actor setup, the motion draw, per-action arrays
+   and visibility, then per stereo frame the renderer (analytic body solids in the static room's
+   embree scene, both views) and the JPEG encoding; next to it, on the same frames, the
+   tessellated-mesh renderer the generator used before (a new embree scene with the posed
+   ~6k-face body per frame, each view rendered on its own, visibility by repeated ray casts per
+   frame and view).
+
+    python benchmarks/bench_synth.py [--actors 8] [--actions 2] [--frames 60:110]
+        [--resolution 96] [--workers 2] [--no-dataset] [--no-stages]
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import resource
+import tempfile
+import time
+
+import numpy as np
+import torch
+
+
+def _frames(text: str) -> tuple[int, int]:
+    lo, _, hi = text.partition(":")
+    return int(lo), int(hi or lo)
+
+
+def bench_dataset(args: argparse.Namespace) -> None:
+    from egogeom.synth.generate import generate_dataset
+
+    cfg = dict(
+        n_actors=args.actors,
+        sessions=1,
+        actions=args.actions,
+        frames=_frames(args.frames),
+        resolution=args.resolution,
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        c0 = time.process_time()
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        rep = generate_dataset(
+            f"{tmp}/d", "tiny", args.seed, workers=args.workers, progress=False, **cfg
+        )
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = time.process_time() - c0 + (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    print(
+        f"dataset: {args.actors} actors x {args.actions} actions x {args.frames} frames at "
+        f"{args.resolution} px, {args.workers} workers: {rep.frames} stereo frames in "
+        f"{rep.seconds:.1f} s = {rep.frames_per_second:.1f} frames/s "
+        f"({cpu:.0f} CPU-s, {rep.frames / max(cpu, 1e-9):.1f} frames per CPU-second)"
+    )
+
+
+def bench_stages(args: argparse.Namespace) -> None:
+    from PIL import Image
+
+    from egogeom.io import layout
+    from egogeom.synth import generate as G
+    from egogeom.synth.render import Renderer
+    from egogeom.synth.visibility import joint_visibility
+
+    torch.set_num_threads(1)
+    preset = G.get_preset(
+        "tiny", n_actors=2, sessions=1, actions=2, frames=(90, 90), resolution=args.resolution
+    )
+    plan = G.plan_dataset(preset, args.seed)
+    spec = plan[0]
+    t0 = time.perf_counter()
+    kit = G.actor_kit(preset, args.seed, spec.actor)
+    t_kit = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    motion = G.action_motion(preset, args.seed, spec)
+    t_motion = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ren = G._renderer(preset, args.seed, G._sequence_specs(plan, spec))
+    t_room = time.perf_counter() - t0 - 0.0
+    t0 = time.perf_counter()
+    arrays = G.action_arrays(preset, args.seed, spec, motion, kit)
+    t_arrays = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    G.action_masks(arrays, kit, ren)
+    t_masks = time.perf_counter() - t0
+    light = G.action_lighting(preset, args.seed, spec, ren.room)
+    T_link = arrays["T_world_link"].numpy()
+    poses = {v: arrays["poses"][v].astype(np.float64) for v in layout.VIEWS}
+    n = spec.n_frames
+
+    images = []
+    t0 = time.perf_counter()
+    for t in range(n):
+        rng = np.random.default_rng(t)
+        views = [
+            (poses[v][t], kit.rays[v.split("_")[1]], kit.head_hits[v.split("_")[1]])
+            for v in layout.VIEWS
+        ]
+        images.append(
+            ren.render(
+                kit.shapes.posed(T_link[t]),
+                kit.albedo,
+                views,
+                light[t],
+                vignetting=preset.vignetting,
+                noise_std=preset.noise_std,
+                rng=rng,
+                rigid=kit.rigid,
+            )
+        )
+    t_render = (time.perf_counter() - t0) / n
+    t0 = time.perf_counter()
+    for pair in images:
+        for im in pair:
+            Image.fromarray(im).save(io.BytesIO(), format="JPEG", quality=preset.jpeg_quality)
+    t_jpeg = (time.perf_counter() - t0) / n
+
+    # the tessellated mesh, rebuilt into embree per frame (the previous renderer)
+    old = Renderer(ren.room)
+    body = kit.body
+    joints = torch.from_numpy(arrays["joints_3d"].astype(np.float64))
+    cams = {"egocam_left": kit.rig.camera_left, "egocam_right": kit.rig.camera_right}
+    m = min(n, 30)
+    t0 = time.perf_counter()
+    for t in range(m):
+        scene = old.prepare(body.posed(T_link[t]), body.face_colour)
+        for v in layout.VIEWS:
+            T = torch.from_numpy(poses[v][t])
+            joint_visibility(
+                joints[t],
+                T,
+                cams[v],
+                scene.rays,
+                body.face_link,
+                kit.own_links,
+                kit.joint_radius,
+                kit.rig.max_angle,
+            )
+            old.render(
+                scene,
+                T,
+                kit.rays[v.split("_")[1]],
+                vignetting=preset.vignetting,
+                noise_std=preset.noise_std,
+                rng=np.random.default_rng(t),
+            )
+    t_mesh = (time.perf_counter() - t0) / m
+    print(f"stages ({args.resolution} px, one process, ms):")
+    print(f"  per actor   kit (FK, solids, rays, head hits)   {1e3 * t_kit:8.1f}")
+    print(f"  per action  motion draw(s)                      {1e3 * t_motion:8.1f}")
+    print(f"  per seq.    room (+ the sequence's motions)     {1e3 * t_room:8.1f}")
+    print(f"  per action  arrays (FK, poses, projections)     {1e3 * t_arrays:8.1f}")
+    print(f"  per action  visibility (all frames, both views) {1e3 * t_masks:8.1f}")
+    print(f"  per frame   render both views                   {1e3 * t_render:8.1f}")
+    print(f"  per frame   JPEG both views                     {1e3 * t_jpeg:8.1f}")
+    print(f"  per frame   mesh renderer + visibility (before) {1e3 * t_mesh:8.1f}")
+    print(f"  render speed-up per frame: {t_mesh / t_render:.2f}x")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--actors", type=int, default=8)
+    ap.add_argument("--actions", type=int, default=2)
+    ap.add_argument("--frames", default="60:110")
+    ap.add_argument("--resolution", type=int, default=96)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--no-dataset", action="store_true")
+    ap.add_argument("--no-stages", action="store_true")
+    args = ap.parse_args()
+    if not args.no_stages:
+        bench_stages(args)
+    if not args.no_dataset:
+        bench_dataset(args)
+
+
+if __name__ == "__main__":
+    main()
