@@ -15,7 +15,7 @@ preset     first stage (backbone)                         refiner
 paper      ResNet-50 trunk, 256 x 256, AdamW lr 3e-5,     MLP 512-512, AdamW lr 3e-4,
            wd 1e-5, 6 epochs, batch 16                    wd 1e-4, 2 epochs, batch 16
 cpu        ResNet-18 trunk at width 16, 1 block per       the same MLP, lr 1e-3, 3 epochs,
-           stage, 96 x 96, lr 1e-3 cosine, 5 epochs,      batch 64 (seconds on 2 cores)
+           stage, 96 x 96, lr 1e-3 cosine, 6 epochs,      batch 64 (seconds on 2 cores)
            batch 16, photometric 0.5, channels-last,
            k = 2
 tiny       width-8 ResNet-18 trunk, 64 x 48, 2 epochs     MLP 64-64, 3 epochs (tests, CI)
@@ -28,9 +28,9 @@ actors, mean pose 354 mm): after 4 epochs the plain preset gave 241 mm, a cosine
 photometric augmentation with a x2 upsampling head 244; after one epoch, two more blocks at
 stride 16 with a 128-channel head gave 272 against 273 (stopped there) and a 2D term
 (``uv_weight=1``) 314 (stopped). Recipes barely move it; the number of training actors does
-(examples/learning_curve.py). So the preset spends its time on data (100 actors), keeps the
+(examples/learning_curve.py). So the preset spends its time on data (60 actors), keeps the
 cheap trunk, and takes the cosine schedule and the augmentation for the longer run. The
-refiner's 3 epochs give about the optimizer steps its earlier 10 epochs had on a 6x smaller
+refiner's 3 epochs give about the optimizer steps its earlier 10 epochs had on a 3x smaller
 cache.
 
 A :class:`StereoExperiment` holds FRAME's three stages (paper Sec. 4-5): the stereo backbone
@@ -267,7 +267,7 @@ def _cpu() -> Experiment:
         optim=OptimConfig(
             lr=1e-3,
             weight_decay=1e-5,
-            epochs=5,
+            epochs=6,
             batch_size=16,
             eval_batch_size=64,
             schedule="cosine",

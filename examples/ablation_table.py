@@ -11,7 +11,8 @@ Stages (each timed):
 
 1. data: the monocular example's synthetic dataset (same generator preset and overrides, same
    default folder ``data/ablation-<preset>``: generated once, reused by both examples);
-2. split: the last two actors are the test actors, fixed by name; nothing is tuned on them;
+2. split: the last actors (the preset's ``n_test_actors``: 7 on ``cpu``) are the test actors,
+   fixed by name; nothing is tuned on them;
 3. first stages, one per backbone the rows need, each trained once (seed 0) on every training
    actor: the monocular EgoWholeBody-style model ("w/o stereo"), the stereo backbone with
    independent heads and a fixed soft-argmax temperature, with the shared head (SH), and with SH

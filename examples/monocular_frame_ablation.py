@@ -13,7 +13,8 @@ Stages (each timed):
 
 1. data: a synthetic dataset under ``--data`` (default ``data/ablation-<preset>``), generated or
    reused (the generator resumes an interrupted run and refuses a folder of another config);
-2. split: the last two actors are the test actors, fixed by name; nothing is tuned on them;
+2. split: the last actors (the preset's ``n_test_actors``: 7 on ``cpu``) are the test actors,
+   fixed by name; nothing is tuned on them;
 3. cross-training caching of the first stage (k folds by actor + a final model on all training
    actors that predicts the test actors): every cached prediction comes from a model that never
    saw that frame's sequence;

@@ -14,7 +14,8 @@ Stages (each timed):
 
 1. data: the monocular example's synthetic dataset (same generator preset and overrides, same
    default folder ``data/ablation-<preset>``: generated once, reused by every example);
-2. split: the last two actors are the test actors, fixed by name; nothing is tuned on them;
+2. split: the last actors (the preset's ``n_test_actors``: 7 on ``cpu``) are the test actors,
+   fixed by name; nothing is tuned on them;
 3. for each frame and seed: one model trained on the training actors (both views), evaluated on
    the test actors with :class:`egogeom.metrics.Evaluator` (world frame, all seven metrics),
    beside the no-image rows ``mean pose (L)`` / ``mean pose (F)`` (the training actors' mean
