@@ -512,3 +512,21 @@ def test_camera_clearance_and_motion_draw():
     for k in inside:
         inside[k][:, :3, 3] = kit.fk.head(m, T).centre
     assert float(G.camera_clearance(kit, T, inside).max()) < 0
+
+
+def test_cached_kits_change_no_byte(dataset, tmp_path):
+    """An action made in a fresh process (shard 3/4: only the last action, nothing cached)
+    equals the same action made by the session's process after the other three (its actor's
+    kit, the room, the sequence's motions and the renderer cached across actions)."""
+    out = tmp_path / "alone"
+    proc = _run_cli(out, "--shard", "3/4")
+    log = proc.communicate(timeout=600)[0].decode()
+    assert proc.returncode == 0, log
+    plan = G.plan_dataset(_preset(), SEED)
+    last = plan[3]
+    folder = Path(last.sequence) / "actions" / last.name
+    fa = _files(dataset / folder)
+    fb = _files(out / folder)
+    assert sorted(fa) == sorted(fb) and len(fb) > 2 * 16
+    different = [k for k in fb if not filecmp.cmp(fa[k], fb[k], shallow=False)]
+    assert not different, different[:3]

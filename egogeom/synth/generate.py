@@ -110,6 +110,10 @@ class Preset:
     log intensity; ``exposure_jitter`` std of the log exposure (per action, half of it drifting
     within the action); ``white_balance`` std of the log red and blue gains. Rooms (per
     sequence, :func:`~egogeom.synth.scene.make_room`): ``furniture`` (min, max) pieces.
+    Motion (per action, :func:`~egogeom.synth.motion.make_motion`): ``splice_prob`` share of
+    actions of upright clips whose spine, head and arms come from another upright clip;
+    ``perturb_deg`` std of smooth per-joint angle changes; ``turn_deg`` std (degrees per
+    second) of the heading's smooth change along the action (curved walks, turns).
     """
 
     name: str
@@ -134,6 +138,9 @@ class Preset:
     exposure_jitter: float = 0.2
     white_balance: float = 0.06
     furniture: tuple[int, int] = (3, 9)
+    splice_prob: float = 0.6
+    perturb_deg: float = 8.0
+    turn_deg: float = 25.0
 
     def __post_init__(self) -> None:
         for name in ("n_actors", "sessions", "actions", "resolution"):
@@ -160,7 +167,11 @@ class Preset:
                 raise ValueError(
                     f"Preset.{name}: expected (min, max) with 0 <= min <= max <= 1, got {(lo, hi)}"
                 )
-        for name in ("pattern_prob",):
+        if not 0.0 <= self.perturb_deg <= 30.0:
+            raise ValueError(f"Preset.perturb_deg: expected 0..30, got {self.perturb_deg!r}")
+        if not 0.0 <= self.turn_deg <= 180.0:
+            raise ValueError(f"Preset.turn_deg: expected 0..180, got {self.turn_deg!r}")
+        for name in ("pattern_prob", "splice_prob"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"Preset.{name}: expected 0..1, got {getattr(self, name)!r}")
         for name in ("light_jitter", "exposure_jitter", "white_balance"):
@@ -244,6 +255,7 @@ class ActionSpec:
     name: str
     clips: tuple[str, ...]
     n_frames: int
+    upper: str | None = None
 
 
 def plan_dataset(preset: Preset, seed: int) -> list[ActionSpec]:
@@ -251,10 +263,12 @@ def plan_dataset(preset: Preset, seed: int) -> list[ActionSpec]:
 
     Each action's first clip walks through shuffled rounds of the 15 clips (so every clip is used
     about equally often); further clips (``preset.clips``) and the length (``preset.frames``) are
-    drawn at random. Folder names: ``<slot>_<clip>-<clip>``. Depends on ``seed`` and the preset's
-    size fields only (not on the resolution or the shard).
+    drawn at random. An action of upright clips gets, with ``preset.splice_prob``, the upper
+    body of another upright clip (``upper``). Folder names: ``<slot>_<clip>-<clip>[+<upper>]``.
+    Depends on ``seed``, the preset's size fields and ``splice_prob`` only (not on the
+    resolution or the shard).
     """
-    from egogeom.synth.motion import CLIP_NAMES
+    from egogeom.synth.motion import CLIP_NAMES, UPRIGHT_CLIPS
 
     rng = _rng(seed, _PLAN)
     order: list[str] = []
@@ -271,6 +285,13 @@ def plan_dataset(preset: Preset, seed: int) -> list[ActionSpec]:
                     CLIP_NAMES[int(k)] for k in rng.integers(len(CLIP_NAMES), size=n_clips - 1)
                 ]
                 n = int(rng.integers(preset.frames[0], preset.frames[1] + 1))
+                upper = None
+                if preset.splice_prob > 0 and all(c in UPRIGHT_CLIPS for c in clips):
+                    donors = [c for c in UPRIGHT_CLIPS if c != clips[0]]
+                    pick = int(rng.integers(len(donors)))
+                    if rng.random() < preset.splice_prob:
+                        upper = donors[pick]
+                name = f"{slot:02d}_{'-'.join(clips)}" + (f"+{upper}" if upper else "")
                 specs.append(
                     ActionSpec(
                         index=i,
@@ -278,9 +299,10 @@ def plan_dataset(preset: Preset, seed: int) -> list[ActionSpec]:
                         session=s,
                         slot=slot,
                         sequence=sequence_name(a, s),
-                        name=f"{slot:02d}_{'-'.join(clips)}",
+                        name=name,
                         clips=tuple(clips),
                         n_frames=n,
+                        upper=upper,
                     )
                 )
                 i += 1
@@ -543,6 +565,9 @@ def _motion(preset: Preset, seed: int, spec: ActionSpec, kit: ActorKit) -> tuple
             dtype=torch.float64,
             camera_clearance=preset.min_clearance + 0.005,
             camera_points=_camera_points(kit),
+            upper=spec.upper,
+            perturb_deg=preset.perturb_deg,
+            turn_deg=preset.turn_deg,
         )
         if m.n_frames != spec.n_frames:  # pragma: no cover - make_motion cuts to the length asked
             raise RuntimeError(

@@ -66,6 +66,13 @@ __all__ = [
     "quat_from_axis_angle",
     "quat_rotate",
     "HEAD_LIMITS_DEG",
+    "UPPER_JOINTS",
+    "LOWER_JOINTS",
+    "UPRIGHT_CLIPS",
+    "HINGE_LIMITS_DEG",
+    "splice",
+    "perturb_joints",
+    "curve_path",
 ]
 
 #: The 15 DeepMimic humanoid clips of ``pybullet_data/data/motions`` (``humanoid3d_<name>.txt``).
@@ -635,6 +642,155 @@ def apply_head_angles(clip: Clip, added: Tensor, gain: Tensor | None = None) -> 
 
 
 # ----------------------------------------------------------------------------------------------
+# More motion from the same clips: splicing, joint perturbations, curved paths
+
+#: Joints above the spine split (the chest joint and everything it carries).
+UPPER_JOINTS: tuple[str, ...] = (
+    "chest",
+    "neck",
+    "right_shoulder",
+    "right_elbow",
+    "left_shoulder",
+    "left_elbow",
+)
+#: Joints below it (with the root trajectory): the legs.
+LOWER_JOINTS: tuple[str, ...] = tuple(j for j in JOINT_NAMES if j not in UPPER_JOINTS)
+#: Clips with an upright, roughly level pelvis: the ones whose halves splice plausibly.
+UPRIGHT_CLIPS: tuple[str, ...] = (
+    "walk",
+    "run",
+    "jump",
+    "kick",
+    "punch",
+    "spin",
+    "spinkick",
+    "dance_a",
+    "dance_b",
+)
+#: Hinge limits (degrees) the perturbations keep: knees bend negative, elbows positive.
+HINGE_LIMITS_DEG = {
+    "right_knee": (-150.0, 0.0),
+    "left_knee": (-150.0, 0.0),
+    "right_elbow": (0.0, 150.0),
+    "left_elbow": (0.0, 150.0),
+}
+
+
+def splice(lower: Clip, upper: Clip) -> Clip:
+    """The root trajectory and legs of ``lower`` with the spine, head and arms of ``upper``.
+
+    The split is at the chest joint (:data:`UPPER_JOINTS` from ``upper``, relative to their
+    parents as stored, so the upper body keeps its own motion relative to the pelvis). ``upper``
+    is looped (blended over 0.3 s at each loop) or cut to ``lower``'s length; both need one fps.
+    """
+    if abs(lower.fps - upper.fps) > 1e-9:
+        raise ValueError(f"splice: expected one fps, got {lower.fps} and {upper.fps}")
+    n = lower.n_frames
+    if upper.n_frames < n:
+        upper = repeat(upper, (n - 1) / upper.fps + 0.5, blend_seconds=0.3)
+    if upper.n_frames < n:  # pragma: no cover - repeat covers the length asked
+        raise RuntimeError("splice: the upper clip is too short")
+    idx = [JOINT_NAMES.index(j) for j in UPPER_JOINTS]
+    jr = lower.joint_rot.clone()
+    up = upper.joint_rot[:n, idx].to(jr.dtype)
+    # each joint in the hemisphere of the lower clip's own (continuity for later blending)
+    up = torch.where((up * jr[:, idx]).sum(-1, keepdim=True) < 0, -up, up)
+    jr[:, idx] = _continuous(up)
+    return replace(lower, joint_rot=jr, name=f"{lower.name}~{upper.name}")
+
+
+def _hinge_quat(angle: Tensor) -> Tensor:
+    z = torch.zeros_like(angle)
+    return torch.stack([torch.cos(0.5 * angle), z, z, torch.sin(0.5 * angle)], dim=-1)
+
+
+def perturb_joints(
+    clip: Clip,
+    rng: np.random.Generator,
+    std_deg: float = 8.0,
+    *,
+    timescale: float = 0.7,
+    max_deg: float | None = None,
+    joints: Sequence[str] | None = None,
+    weight: Tensor | None = None,
+) -> tuple[Clip, Tensor]:
+    """Smooth random changes of joint angles: another style of the same motion.
+
+    Every joint of ``joints`` (default: all but the neck, which :func:`add_head_motion` owns)
+    gets a rotation ``exp(noise)`` composed onto its own (in its parent's frame): ``noise`` is
+    unit-variance low-pass noise of correlation time ``timescale`` s times ``std_deg``, softly
+    held within ``max_deg`` (default 2.5 std) per axis. Hinges (knees, elbows) get the noise on
+    their angle and stay inside :data:`HINGE_LIMITS_DEG` (and never leave a clip's own range
+    further than that). ``weight`` (T, 12): a factor on each joint's noise per frame (e.g. 0
+    for a leg whose foot is planted, so that it does not slide). Returns the clip and the
+    (T, J, 3) radians added (hinges: on z).
+    """
+    names = [j for j in JOINT_NAMES if j != "neck"] if joints is None else list(joints)
+    lim = math.radians(2.5 * std_deg if max_deg is None else max_deg)
+    n = clip.n_frames
+    noise = smooth_noise(rng, n, clip.fps, timescale, dims=3 * len(names))
+    noise = noise.reshape(n, len(names), 3) * math.radians(std_deg)
+    if lim > 0:
+        noise = _soft_clip(noise, -lim, lim, 0.15 * lim)
+    if weight is not None:
+        w = torch.as_tensor(weight, dtype=torch.float64)
+        noise = noise * w[:, [JOINT_NAMES.index(j) for j in names], None]
+    jr = clip.joint_rot.clone().to(torch.float64)
+    added = torch.zeros(n, len(JOINT_NAMES), 3, dtype=torch.float64)
+    for k, name in enumerate(names):
+        i = JOINT_NAMES.index(name)
+        if name in HINGE_LIMITS_DEG:
+            lo, hi = (math.radians(v) for v in HINGE_LIMITS_DEG[name])
+            own = 2.0 * torch.atan2(jr[:, i, 3], jr[:, i, 0])
+            own = torch.atan2(torch.sin(own), torch.cos(own))
+            # within the limits (a frame where the clip itself exceeds one keeps its own angle
+            # as that bound)
+            lo_t = torch.clamp(own, max=lo)
+            hi_t = torch.clamp(own, min=hi)
+            new = torch.maximum(torch.minimum(own + noise[:, k, 2], hi_t), lo_t)
+            added[:, i, 2] = new - own
+            jr[:, i] = _hinge_quat(new)
+        else:
+            v = noise[:, k]
+            ang = v.norm(dim=-1)
+            axis = v / ang.clamp_min(1e-12)[:, None]
+            dq = quat_from_axis_angle(axis, ang)
+            jr[:, i] = quat_mul(jr[:, i], dq)
+            added[:, i] = v
+    return replace(clip, joint_rot=_continuous(jr).to(clip.joint_rot.dtype)), added
+
+
+def curve_path(clip: Clip, rate: Tensor, pivot: Tensor | None = None) -> Clip:
+    """Turns the clip's path as it goes: ``rate`` (T,) radians per second of extra heading.
+
+    The heading at frame t changes by the integral of ``rate`` up to t. Each frame's extra turn
+    ``rate[t] / fps`` is made about ``pivot[t]`` (T, 3), a point of the original clip (default:
+    the root; the motion generator passes the ankle of the stiller foot, so a planted foot
+    stays where it is while the body turns over it): a straight walk becomes a curve, a clip in
+    place turns on the spot; speeds, heights and the body's own motion are kept. The first
+    frame is unchanged.
+    """
+    rate = torch.as_tensor(rate, dtype=torch.float64)
+    n = clip.n_frames
+    if rate.shape != (n,):
+        raise ValueError(f"rate: expected shape ({n},), got {tuple(rate.shape)}")
+    pos = clip.root_pos.to(torch.float64)
+    piv = pos if pivot is None else torch.as_tensor(pivot, dtype=torch.float64)
+    d = torch.cat([torch.zeros(1, dtype=torch.float64), rate[1:] / clip.fps])  # (T,) increments
+    yaw = torch.cumsum(d, 0)
+    # G_t(x) = R(yaw_t) x + o_t with o_t = o_{t-1} + R(yaw_{t-1}) (I - R(d_t)) pivot_t
+    flat = piv * torch.tensor([1.0, 0.0, 1.0], dtype=torch.float64)
+    step = flat - quat_rotate(_yaw_quat(d), flat)
+    prev = torch.cat([torch.zeros(1, dtype=torch.float64), yaw[:-1]])
+    o = torch.cumsum(quat_rotate(_yaw_quat(prev), step), 0)
+    q = _yaw_quat(yaw)
+    new_pos = quat_rotate(q, pos) + o
+    rot = quat_mul(q, clip.root_rot.to(torch.float64))
+    dt = clip.root_pos.dtype
+    return replace(clip, root_pos=new_pos.to(dt), root_rot=_continuous(rot).to(dt))
+
+
+# ----------------------------------------------------------------------------------------------
 # Grounding and whole motions
 
 
@@ -1101,6 +1257,40 @@ def plant_feet(
     )
 
 
+def _swing_weight(clip: Clip, fk) -> Tensor:
+    """(T, 12) 1 for every joint, except a leg's (hip, knee, ankle) while its foot is near the
+    floor (0 within 0.2 s of that), smoothly: perturbing a leg never slides a planted foot."""
+    T = fk.link_transforms(clip).to(torch.float64)
+    w = torch.ones(clip.n_frames, len(JOINT_NAMES), dtype=torch.float64)
+    if clip.n_frames < 2:
+        return w
+    heights = fk.foot_heights(T)
+    for k, side in enumerate(("right", "left")):
+        # the leg moves freely where its foot is over 15 cm up, not at all under 5 cm
+        swing = _smoothstep((heights[:, k] - 0.05) / 0.1)
+        swing = -torch.nn.functional.max_pool1d(
+            -torch.cat([swing[:1].expand(6), swing, swing[-1:].expand(6)])[None, None], 13, 1
+        )[0, 0]
+        for j in ("hip", "knee", "ankle"):
+            w[:, JOINT_NAMES.index(f"{side}_{j}")] = _gauss_smooth(swing, 2.0)
+    return w
+
+
+def _still_foot(clip: Clip, fk) -> Tensor:
+    """(T, 3) per frame the ankle of the foot that moves least (the stance foot while walking)."""
+    from egogeom.synth.humanoid import LINK_NAMES
+
+    T = fk.link_transforms(clip).to(torch.float64)
+    ank = T[:, [LINK_NAMES.index("right_ankle"), LINK_NAMES.index("left_ankle")], :3, 3]
+    if clip.n_frames < 2:
+        return ank[:, 0]
+    v = torch.empty(ank.shape[:2], dtype=torch.float64)
+    v[1:] = (ank[1:] - ank[:-1]).norm(dim=-1)
+    v[0] = v[1]
+    which = v.argmin(dim=-1)
+    return ank[torch.arange(clip.n_frames), which]
+
+
 def make_motion(
     rng: np.random.Generator | int,
     actor: Actor | None = None,
@@ -1118,6 +1308,9 @@ def make_motion(
     fk=None,
     camera_clearance: float = 0.04,
     camera_points: Tensor | None = None,
+    upper: str | None = None,
+    perturb_deg: float = 0.0,
+    turn_deg: float = 0.0,
     dtype: torch.dtype = torch.float32,
     plant: bool = True,
 ) -> Motion:
@@ -1134,7 +1327,11 @@ def make_motion(
     there (smoothly, toward the clip's own neck pose) and, if that is not enough, the head is
     lifted (pitched up by up to 45 degrees; without ``head_motion`` only this);
     ``camera_points`` (K, 3): the cameras' centres in the head frame to check instead of that
-    point (see :func:`head_clearance`). With ``plant``
+    point (see :func:`head_clearance`). ``upper``: a clip whose spine, head and arms replace
+    the motion's (:func:`splice`; time-warped and mirrored like the others); ``perturb_deg``:
+    std of smooth per-joint angle changes (:func:`perturb_joints`, 0: none); ``turn_deg``: std
+    (degrees per second) of a smooth change of heading along the action (:func:`curve_path`,
+    0: none). With ``plant``
     (default) every planted foot is then put on the floor by leg IK (:func:`plant_feet`).
     Deterministic for a given ``rng`` seed/state. ``head_angles`` of the result holds the added
     angles after damping and lifting,
@@ -1183,7 +1380,18 @@ def make_motion(
     clip = concatenate(parts, blend_seconds)
     if seconds is not None:
         clip = clip.slice(0, min(clip.n_frames, int(round(seconds * fps)) + 1))
+    if upper is not None:
+        if upper not in CLIP_NAMES:
+            raise ValueError(f"upper: expected a name from CLIP_NAMES, got {upper!r}")
+        clip = splice(clip, one(upper))
+    if perturb_deg > 0:
+        clip, _ = perturb_joints(
+            clip, rng, perturb_deg, weight=_swing_weight(clip, fk or HumanoidFK(actor, dtype=dtype))
+        )
     clip = scale_root(clip, _leg_ratio(actor))
+    if turn_deg > 0:
+        rate = math.radians(turn_deg) * smooth_noise(rng, clip.n_frames, fps, 1.5)[:, 0]
+        clip = curve_path(clip, rate, pivot=_still_foot(clip, fk or HumanoidFK(actor, dtype=dtype)))
     clip = set_heading(clip, float(rng.uniform(-math.pi, math.pi)))
     start = clip.root_pos[0] * torch.tensor([1.0, 0.0, 1.0], dtype=clip.root_pos.dtype)
     xz = rng.uniform(-translate_range, translate_range, size=2)
