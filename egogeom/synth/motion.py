@@ -686,10 +686,10 @@ def splice(lower: Clip, upper: Clip) -> Clip:
     if abs(lower.fps - upper.fps) > 1e-9:
         raise ValueError(f"splice: expected one fps, got {lower.fps} and {upper.fps}")
     n = lower.n_frames
-    if upper.n_frames < n:
-        upper = repeat(upper, (n - 1) / upper.fps + 0.5, blend_seconds=0.3)
-    if upper.n_frames < n:  # pragma: no cover - repeat covers the length asked
-        raise RuntimeError("splice: the upper clip is too short")
+    once = upper
+    blend = 0.3 if once.n_frames > 2 * 0.3 * once.fps + 2 else 0.0
+    while upper.n_frames < n:
+        upper = concatenate([upper, once], blend)
     idx = [JOINT_NAMES.index(j) for j in UPPER_JOINTS]
     jr = lower.joint_rot.clone()
     up = upper.joint_rot[:n, idx].to(jr.dtype)
