@@ -56,6 +56,12 @@ def test_splice_keeps_lower_body_of_a_and_upper_of_b():
         b,
     )
     assert long.n_frames == 3 * a.n_frames
+    # a time-warped donor much shorter than the motion is looped until it covers it
+    from egogeom.synth.motion import concatenate, time_warp
+
+    walks = concatenate([a] * 6, 0.3)
+    for name in ("jump", "kick", "spin"):
+        assert splice(walks, time_warp(load_clip(name, dtype=F64), 1.15)).n_frames == walks.n_frames
     # the chest split: the FK of the spliced clip has A's legs and B's arms (relative to pelvis)
     fk = HumanoidFK(dtype=F64)
     Ts, Ta, Tb = fk.link_transforms(s), fk.link_transforms(a), fk.link_transforms(b)

@@ -298,7 +298,9 @@ def wave_noise(p: np.ndarray, salt: int) -> np.ndarray:
     plane waves of random directions, wavelengths and phases (from ``salt``), summed. Cheaper
     than lattice noise and as good for prints, carpet and concrete."""
     k, phase = _waves(int(salt), p.shape[1])
-    return 0.5 + 0.125 * np.sin(p @ k.T + phase).sum(axis=-1)
+    # float32: numpy's vectorised sin (the pattern needs no more precision)
+    arg = p.astype(np.float32) @ k.T.astype(np.float32) + phase.astype(np.float32)
+    return 0.5 + 0.125 * np.sin(arg).sum(axis=-1, dtype=np.float64)
 
 
 def filtered(sharp: np.ndarray, mean: float, width: np.ndarray, feature: float) -> np.ndarray:
