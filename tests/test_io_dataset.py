@@ -197,3 +197,21 @@ def test_pickled_dataset_starts_with_empty_caches(root):
     clone = pickle.loads(pickle.dumps(ds))
     assert clone._prepared == {} and clone.reader._actions == {} and len(clone) == len(ds)
     torch.testing.assert_close(clone[0]["joints_world"], a["joints_world"])
+
+
+def test_default_cache_holds_every_action_so_epochs_read_no_file_again(root, monkeypatch):
+    import egogeom.io.reader as reader_module
+
+    ds = FrameDataset(root, window=2)
+    assert ds.reader.cache_size == len(ds.keys) >= 4
+    order = np.random.default_rng(0).permutation(len(ds))
+    for i in order:
+        ds[int(i)]
+    calls = []
+    real = reader_module.np.load
+    monkeypatch.setattr(reader_module.np, "load", lambda *a, **k: calls.append(a) or real(*a, **k))
+    for i in order[::-1]:  # a second, shuffled epoch
+        ds[int(i)]
+    assert calls == []
+    small = FrameDataset(root, window=2, cache_size=1)
+    assert small.reader.cache_size == 1

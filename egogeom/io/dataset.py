@@ -72,7 +72,10 @@ class FrameDataset(Dataset):
         joint_names: names of the stored joints when the index tree holds indices only.
         calib_size: ``(W, H)`` of the stored images, used only when neither the intrinsics JSON
             nor a JPEG tells it.
-        cache_size: actions whose arrays stay cached per worker (LRU).
+        cache_size: actions whose arrays stay cached per worker (LRU). ``None`` (default): all
+            of this dataset's actions -- their arrays are small (a few hundred KB per action of
+            the synthetic data) and a shuffled epoch visits every action again and again, so a
+            smaller LRU re-reads the npz files for nearly every item.
         image_cache_mb: budget per worker for decoded frames (LRU), so that overlapping windows
             decode each JPEG once; 0 (default) decodes every time.
         decoder: JPEG decoder, ``"auto"``, ``"pil"`` or ``"torchvision"``.
@@ -105,7 +108,7 @@ class FrameDataset(Dataset):
         dtype: torch.dtype = torch.float32,
         joint_names: Sequence[str] | None = None,
         calib_size: tuple[int, int] | None = None,
-        cache_size: int = 64,
+        cache_size: int | None = None,
         image_cache_mb: float = 0.0,
         decoder: Decoder = "auto",
         cameras: bool = True,
@@ -127,7 +130,7 @@ class FrameDataset(Dataset):
             root,
             self.views,
             image_size=calib_size,
-            cache_size=cache_size,
+            cache_size=64 if cache_size is None else cache_size,
             image_cache_mb=image_cache_mb,
         )
         self.joints, self.joint_names = joints, joint_names
@@ -148,6 +151,8 @@ class FrameDataset(Dataset):
                 if pairs is None or a in pairs or (s, a) in pairs:
                     keys.append((s, a))
         self.keys = keys
+        if cache_size is None:
+            self.reader.cache_size = max(len(keys), 1)
         counts = [
             num_windows(self.reader.n_frames(s, a), self.window, self.undersample, self.stride)
             for s, a in keys
