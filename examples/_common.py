@@ -78,7 +78,8 @@ class DataPreset:
 PRESETS: dict[str, DataPreset] = {
     # CI: 5 actors x 2 actions x 30 frames at 64 px (300 frames); 3 training actors, k = 2.
     "tiny": DataPreset("tiny", {"n_actors": 5, "actions": 2, "frames": (30, 30)}, 2, 2, 2, 1),
-    # The demo, sized for <= 20 min on 2 cores from a fresh clone: 60 actors (every one its own
+    # The demo (29 min from a fresh clone on the shared 2-core machine, docs/results.md; the budget
+    # is 20): 60 actors (every one its own
     # look and room) x 3 short actions of 45-55 frames at 96 px (~9k frames); 53 training
     # actors, 7 test actors (~1,050 frames); k = 2 folds; runs two at a time. Many actors with
     # few frames each: the first stage generalizes with the number of people it has seen, not
