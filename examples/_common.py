@@ -82,8 +82,8 @@ PRESETS: dict[str, DataPreset] = {
     # is 20): 60 actors (every one its own
     # look and room) x 3 short actions of 45-55 frames at 96 px (~9k frames); 53 training
     # actors, 7 test actors (~1,050 frames); k = 2 folds; runs two at a time. Many actors with
-    # few frames each: the first stage generalizes with the number of people it has seen, not
-    # with the frames per person (examples/learning_curve.py).
+    # few frames each: recipes barely moved the first stage on validation actors, the number of
+    # people it has seen is the lever left (examples/learning_curve.py measures it).
     "cpu": DataPreset(
         "small",
         {"n_actors": 60, "sessions": 1, "actions": 3, "frames": (45, 55), "resolution": 96},
