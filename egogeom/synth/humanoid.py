@@ -52,7 +52,7 @@ __all__ = [
     "PoseSequence",
 ]
 
-#: The URDF is authored at 4x scale (DESIGN §8).
+#: The URDF is authored at 4x scale (its humanoid is loaded at 0.25).
 URDF_SCALE = 0.25
 
 #: Links whose world transforms :meth:`HumanoidFK.link_transforms` returns, in this order.

@@ -269,7 +269,7 @@ def default_rig(
     down: float = 0.04,
     dtype: torch.dtype = torch.float64,
 ) -> HeadsetRig:
-    """The surrogate Quest-like rig of DESIGN section 9.
+    """The surrogate Quest-like rig of the frame study (L 4 cm left of M, 40° down, 10° out).
 
     Args:
         resolution: square size, or (width, height).

@@ -15,7 +15,7 @@ cross-training) and the **tracked** device pose:
   fusion is the plain left view or average.
 
 ``condition=True`` also feeds the 12 numbers of the relative pose of the other frame
-(``T_L_F`` in L, ``T_M_F`` in M, ``T_F_L`` in F; see DESIGN section 9).
+(``T_L_F`` in L, ``T_M_F`` in M, ``T_F_L`` in F).
 
 The loss compares, in the output frame, with the ground-truth left-camera joints mapped by the same
 tracked transform; :meth:`Fusion.predict_camera` maps back to L. Ground-truth poses are never read.
