@@ -26,7 +26,6 @@ from typing import Any, ClassVar
 import torch
 from torch import Tensor, nn
 
-from egogeom import se3
 from egogeom._checks import check_trailing
 
 __all__ = [
@@ -41,7 +40,6 @@ __all__ = [
     "left_images",
     "normalize_images",
     "target_left_cam",
-    "tracked_T_world_left",
 ]
 
 #: Index of the left camera on the view axis V (``FrameDataset(views=("left", "right"))``).
@@ -135,16 +133,6 @@ def left_images(batch: Mapping[str, Any], dtype: torch.dtype = torch.float32) ->
     if imgs.ndim != 6:
         raise ValueError(f"images: expected shape (B, T, V, 3, H, W), got {tuple(imgs.shape)}")
     return normalize_images(imgs[:, -1, LEFT], dtype)
-
-
-def tracked_T_world_left(batch: Mapping[str, Any]) -> Tensor:
-    """``(B, 4, 4)`` tracked pose of the left camera at the last frame:
-    ``T_world_middle_tracked[:, -1] @ T_middle_cam[:, LEFT]`` (on-device, never ground truth)."""
-    T_wm = last_frame(batch["T_world_middle_tracked"], "T_world_middle_tracked")
-    T_mc = batch["T_middle_cam"]
-    check_trailing("T_world_middle_tracked", T_wm, (4, 4))
-    check_trailing("T_middle_cam", T_mc, (None, 4, 4))
-    return se3.compose(T_wm, T_mc[:, LEFT].to(T_wm.dtype))
 
 
 def target_left_cam(batch: Mapping[str, Any]) -> Tensor:

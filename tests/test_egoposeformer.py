@@ -24,7 +24,6 @@ from egogeom_models.models.egoposeformer import (
     EgoPoseFormer,
     EgoPoseFormerConfig,
     egoposeformer_config,
-    frame_to_views,
 )
 from egogeom_models.nn.fpn import FPNConfig, LightFPN
 from egogeom_models.nn.trunk import TrunkConfig
@@ -259,8 +258,6 @@ def test_frames_follow_from_the_rig_and_tracked_pose(batch):
     ref = se3.inverse(T_wm[:, None] @ T_mc) @ T_wf[:, None]
     # (toy poses were stored in float32: rigid to ~1e-8 only)
     torch.testing.assert_close(out["T_cam_frame"], ref, atol=1e-7, rtol=0)
-    eye = torch.eye(4, dtype=DT).expand(4, 4, 4)
-    torch.testing.assert_close(frame_to_views(eye, T_mc)[:, 0], eye, atol=1e-12, rtol=0)
 
 
 def _moved(batch, G):

@@ -542,38 +542,38 @@ def test_egorig_dict_round_trip():
     assert plain.cameras is None and plain.up == "y"
 
 
-def test_egorig_from_frame_dataset(tmp_path):
-    seq = tmp_path / "actor01_seq1"
-    (seq / "meta" / "transforms").mkdir(parents=True)
-    (seq / "meta" / "intrinsics").mkdir(parents=True)
+def test_egorig_from_meta_takes_the_device_frame_as_m(tmp_path):
+    from egogeom.io import read_sequence_meta
+    from egogeom.io.writer import write_sequence_meta
+
     T_dc = _rig_extrinsics()
-    for i, side in enumerate(("left", "right")):
-        np.savez(
-            seq / "meta" / "transforms" / f"egocam_{side}_to_egocam_middle.npz",
-            rotations=T_dc[i, :3, :3].numpy().astype(np.float32),
-            translations=T_dc[i, :3, 3].numpy().astype(np.float32),
-        )
-        K = [
-            [300.0 / 640, 0.0, 320.0 / 640],
-            [0.0, 300.0 / 480, 240.0 / 480],
-            [0.0, 0.0, 1.0],
-        ]  # normalized
-        (seq / "meta" / "intrinsics" / f"egocam_{side}.json").write_text(
-            json.dumps({"K": K, "d": [0.01, -0.002, 0.0, 0.0]})
-        )
-    rig = frames.EgoRig.from_frame_dataset(seq, dtype=D64)
-    assert rig.cameras is None
-    assert torch.allclose(rig.T_device_left, T_dc[0], atol=1e-6)
-    rig = frames.EgoRig.from_frame_dataset(seq, image_size=(640, 480), dtype=D64, offset=-0.75)
-    assert isinstance(rig.cameras[0], KannalaBrandt)
-    assert (
-        abs(float(rig.cameras[0].fx) - 300.0) < 1e-9
-        and abs(float(rig.cameras[0].cy) - 240.0) < 1e-9
+    # an asymmetric rig: M (the device frame) is not the cameras' midpoint
+    T_dc[1, :3, 3] += torch.tensor([0.0, 0.0, 0.01], dtype=D64)
+    cam = KannalaBrandt.from_K_d(
+        torch.tensor([[300.0, 0, 320], [0, 300, 240], [0, 0, 1]], dtype=D64),
+        torch.tensor([0.01, -0.002, 0.0, 0.0], dtype=D64),
+        640,
+        480,
     )
-    assert rig.offset == -0.75
-    (seq / "meta" / "transforms" / "egocam_right_to_egocam_middle.npz").unlink()
-    with pytest.raises(FileNotFoundError, match="egocam_right_to_egocam_middle.npz"):
-        frames.EgoRig.from_frame_dataset(seq)
+    write_sequence_meta(tmp_path, "actor01_seq1", (cam, cam), (T_dc[0], T_dc[1]), [[None, 0]])
+    meta = read_sequence_meta(tmp_path, "actor01_seq1")
+    rig = frames.EgoRig.from_meta(meta, dtype=D64, offset=-0.75)
+    assert rig.device_is_middle and rig.offset == -0.75
+    assert isinstance(rig.cameras[0], KannalaBrandt)
+    assert abs(float(rig.cameras[0].fx) - 300.0) < 1e-9
+    assert torch.allclose(rig.T_device_left, T_dc[0], atol=1e-6)
+    T_wd = _trajectory(2, 3, 5)
+    # what the models call M and F: the tracked device pose and its floor frame
+    torch.testing.assert_close(rig.T_world_middle(T_wd), T_wd)
+    torch.testing.assert_close(rig.T_world_floor(T_wd), frames.floor_frame(T_wd, offset=-0.75))
+    midpoint = dataclasses.replace(rig, device_is_middle=False)
+    assert (midpoint.T_world_middle(T_wd) - T_wd).abs().max() > 1e-3
+    back = frames.EgoRig.from_dict(rig.to_dict(), dtype=D64)
+    assert back.device_is_middle
+    no_cams = frames.EgoRig.from_meta(meta, cameras=False)
+    assert no_cams.cameras is None
+    with pytest.raises(ValueError, match="T_middle_cam lacks"):
+        frames.EgoRig.from_meta(dataclasses.replace(meta, T_middle_cam={}))
 
 
 def test_worked_example_in_docs():

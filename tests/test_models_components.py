@@ -16,7 +16,6 @@ from egogeom_models.base import (
     check_batch,
     joints_loss,
     normalize_images,
-    tracked_T_world_left,
 )
 from egogeom_models.models import EgoWholeBody, EgoWholeBodyConfig, Refiner, RefinerConfig
 from egogeom_models.nn import (
@@ -211,12 +210,6 @@ def test_base_helpers():
                 "T_middle_cam": torch.eye(4).expand(1, 2, 4, 4),
             }
         )
-    T = torch.eye(4).repeat(2, 3, 1, 1)
-    T[:, -1, 1, 3] = 1.5
-    rig = torch.eye(4).repeat(2, 2, 1, 1)
-    rig[:, 0, 0, 3] = -0.04
-    Twl = tracked_T_world_left({"T_world_middle_tracked": T, "T_middle_cam": rig})
-    torch.testing.assert_close(Twl[:, :3, 3], torch.tensor([[-0.04, 1.5, 0.0]] * 2))
     assert issubclass(Refiner, PoseModel) and issubclass(EgoWholeBody, PoseModel)
     with pytest.raises(TypeError):
         PoseModel()  # abstract

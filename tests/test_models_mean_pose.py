@@ -13,12 +13,13 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from egogeom import frames, se3
+from egogeom.frames import T_frame_left
 from egogeom.io import FrameDataset, FrameReader, collate, layout
 from egogeom.io.toy import toy_action, toy_rig, write_toy_dataset
 from egogeom.io.writer import write_action, write_sequence_meta
 from egogeom.skeleton import FRAME69
 from egogeom_models.data import ResumableSampler, make_loader
-from egogeom_models.models import MeanPose, MeanPoseConfig, frame_from_left
+from egogeom_models.models import MeanPose, MeanPoseConfig
 from egogeom_models.models.mean_pose import joints_in_frame
 from egogeom_models.registry import build_model, config_from_dict, config_to_dict
 from egogeom_models.training import evaluate
@@ -232,7 +233,7 @@ def test_F_equals_L_when_F_sits_at_a_fixed_rigid_offset_of_L(seed, height) -> No
         return se3.from_Rt(se3.exp_so3(aa), t)
 
     T_wm, test = level(30), level(6)
-    T_FL, _ = frame_from_left("F", T_wm, T_ml.expand(30, 4, 4))
+    T_FL, _ = T_frame_left("F", T_wm, T_ml.expand(30, 4, 4))
     torch.testing.assert_close(T_FL, T_FL[:1].expand_as(T_FL), atol=1e-12, rtol=0)  # fixed
     L = _fit_predict("L", (joints, T_wm, T_ml), test)
     F = _fit_predict("F", (joints, T_wm, T_ml), test)

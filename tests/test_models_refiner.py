@@ -9,8 +9,8 @@ import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
-from egogeom import frames, se3
-from egogeom_models.models import Refiner, RefinerConfig, frame_from_left
+from egogeom import se3
+from egogeom_models.models import Refiner, RefinerConfig
 
 J = 15
 DT = torch.float64
@@ -164,27 +164,6 @@ def test_refiner_reads_tracked_poses_never_ground_truth():
     tr_moved = {**batch, "T_world_middle_tracked": G @ batch["T_world_middle_tracked"]}
     assert (_predict(m, tr_moved) - ref).abs().max() > 1e-4
     assert m.inputs == {"initial_cam", "T_world_middle_tracked", "T_middle_cam"}
-
-
-def test_frame_transforms():
-    batch = _batch(3)
-    T_wm = batch["T_world_middle_tracked"][:, -1]
-    T_ml = batch["T_middle_cam"][:, 0]
-    T_wl = T_wm @ T_ml
-    T_FL, cond_F = frame_from_left("F", T_wm, T_ml)
-    T_wf = frames.floor_frame(T_wm)
-    torch.testing.assert_close(T_FL, se3.inverse(T_wf) @ T_wl)
-    torch.testing.assert_close(cond_F, T_FL)
-    # y of the camera in F is its height above the floor (floor at y = 0, up = y)
-    torch.testing.assert_close(T_FL[:, 1, 3], T_wl[:, 1, 3])
-    T_LL, cond_L = frame_from_left("L", T_wm, T_ml)
-    torch.testing.assert_close(T_LL, torch.eye(4, dtype=DT).expand(3, 4, 4))
-    torch.testing.assert_close(cond_L, se3.inverse(T_FL))
-    T_ML, cond_M = frame_from_left("M", T_wm, T_ml)
-    torch.testing.assert_close(T_ML, T_ml)
-    torch.testing.assert_close(cond_M, se3.inverse(se3.inverse(T_wf) @ T_wm))
-    with pytest.raises(ValueError, match="frame"):
-        frame_from_left("R", T_wm, T_ml)  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("frame", ["L", "M", "F"])

@@ -6,7 +6,7 @@ from egogeom_models.models.egowholebody import EgoWholeBody, EgoWholeBodyConfig
 from egogeom_models.models.frame_backbone import FrameBackbone, FrameBackboneConfig
 from egogeom_models.models.fusion import Fusion, FusionConfig
 from egogeom_models.models.mean_pose import MeanPose, MeanPoseConfig
-from egogeom_models.models.refiner import Refiner, RefinerConfig, frame_from_left
+from egogeom_models.models.refiner import Refiner, RefinerConfig
 from egogeom_models.models.stf import STF, STFConfig
 from egogeom_models.models.streaming import FRAME, FrameConfig, StreamingFRAME
 from egogeom_models.models.unrealego import UnrealEgo, UnrealEgoConfig, unrealego_config
@@ -24,7 +24,6 @@ __all__ = [
     "EgoWholeBodyConfig",
     "Refiner",
     "RefinerConfig",
-    "frame_from_left",
     "FrameBackbone",
     "FrameBackboneConfig",
     "Fusion",

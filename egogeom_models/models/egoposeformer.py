@@ -19,7 +19,7 @@ Pipeline on the window's last stereo frame (``images (B, T, V, 3, H, W)``, ``cam
 Frames (``frame``, beyond the original, which works in the camera frame L): the space X where the
 anchors and the offsets live, and from which each view's projection follows,
 ``T_cam_X[v] = inv(T_middle_cam[v]) @ T_middle_cam[L] @ inv(T_X_L)``, with ``T_X_L`` from
-:func:`~egogeom_models.models.refiner.frame_from_left`: identity for ``"L"``, the rig's
+:func:`egogeom.frames.T_frame_left`: identity for ``"L"``, the rig's
 ``T_middle_cam[L]`` for ``"M"``, and for ``"F"`` the floor frame of the **tracked** device pose
 ``T_world_middle_tracked`` (:func:`egogeom.frames.floor_frame`). Ground-truth poses are never read.
 
@@ -42,16 +42,10 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from egogeom import se3
-from egogeom_models.base import (
-    LEFT,
-    PoseModel,
-    joints_loss,
-    last_frame,
-    normalize_images,
-    target_left_cam,
-)
+from egogeom.frames import RigFrame, T_frame_left, check_rig_frame, frame_to_views
+from egogeom_models.base import LEFT, joints_loss, normalize_images
 from egogeom_models.models.deformable import DeformableStereoAttention
-from egogeom_models.models.refiner import Frame, frame_from_left
+from egogeom_models.models.in_frame import InFrameModel, target_in_frame, tracked_rig
 from egogeom_models.nn.fpn import FPNConfig, LightFPN
 from egogeom_models.nn.trunk import TrunkConfig
 from egogeom_models.registry import register
@@ -61,7 +55,6 @@ __all__ = [
     "EgoPoseFormer",
     "RefinerLayer",
     "egoposeformer_config",
-    "frame_to_views",
 ]
 
 VIEWS = 2
@@ -93,7 +86,7 @@ class EgoPoseFormerConfig:
     """
 
     num_joints: int = 15
-    frame: Frame = "L"
+    frame: RigFrame = "L"
     fpn: FPNConfig = dataclasses.field(default_factory=FPNConfig)
     pool: int = 4
     proposal_hidden: tuple[int, ...] = (512,)
@@ -146,17 +139,6 @@ def egoposeformer_config(preset: str = "paper", **changes: Any) -> EgoPoseFormer
     return dataclasses.replace(cfg, **changes)
 
 
-def frame_to_views(T_X_L: Tensor, T_middle_cam: Tensor) -> Tensor:
-    """``(B, V, 4, 4)`` transforms from frame X to each view's camera.
-
-    Args:
-        T_X_L: ``(B, 4, 4)`` from the left camera L to X.
-        T_middle_cam: ``(B, V, 4, 4)`` rig extrinsics (view ``LEFT`` is L).
-    """
-    T_cam_L = se3.compose(se3.inverse(T_middle_cam), T_middle_cam[:, LEFT : LEFT + 1])
-    return se3.compose(T_cam_L, se3.inverse(T_X_L)[:, None])
-
-
 class RefinerLayer(nn.Module):
     """One refiner layer: deformable stereo cross-attention, self-attention over joints, FFN,
     offset head. ``forward(query, anchors, features, cameras, T_cam_X) -> (query, anchors,
@@ -196,7 +178,7 @@ class RefinerLayer(nn.Module):
 
 
 @register(EgoPoseFormerConfig, "egoposeformer")
-class EgoPoseFormer(PoseModel):
+class EgoPoseFormer(InFrameModel):
     """See the module docstring. ``forward`` returns ``joints_frame (B, J, 3)`` (last layer, in X),
     ``layers_frame (B, 1 + layers, J, 3)`` (proposal then each layer, in X), ``proposal_cam
     (B, J, 3)`` (in L), ``T_frame_L (B, 4, 4)``, ``T_cam_frame (B, V, 4, 4)`` and the last layer's
@@ -209,8 +191,7 @@ class EgoPoseFormer(PoseModel):
     def __init__(self, config: EgoPoseFormerConfig | None = None) -> None:
         super().__init__()
         cfg = config or EgoPoseFormerConfig()
-        if cfg.frame not in ("L", "M", "F"):
-            raise ValueError(f"frame: expected 'L', 'M' or 'F', got {cfg.frame!r}")
+        check_rig_frame("frame", cfg.frame)
         if cfg.loss not in ("mse", "l2"):
             raise ValueError(f"loss: expected 'mse' or 'l2', got {cfg.loss!r}")
         sizes = (cfg.num_joints, cfg.pool, cfg.dim, cfg.layers, cfg.heads, cfg.points, cfg.ffn)
@@ -249,13 +230,12 @@ class EgoPoseFormer(PoseModel):
     def frames(self, batch: Mapping[str, Any], dtype: torch.dtype) -> tuple[Tensor, Tensor]:
         """``T_frame_L (B, 4, 4)`` and ``T_cam_frame (B, V, 4, 4)`` from tracked poses and rig."""
         cfg = self.config
-        T_wm = last_frame(batch["T_world_middle_tracked"], "T_world_middle_tracked").to(dtype)
-        T_mc = batch["T_middle_cam"].to(dtype)
+        T_wm, T_mc = tracked_rig(batch, dtype)
         if T_mc.ndim != 4 or T_mc.shape[1:] != (VIEWS, 4, 4):
             raise ValueError(
                 f"T_middle_cam: expected shape (B, {VIEWS}, 4, 4), got {tuple(T_mc.shape)}"
             )
-        T_X_L, _ = frame_from_left(cfg.frame, T_wm, T_mc[:, LEFT], cfg.up, cfg.floor_height)
+        T_X_L, _ = T_frame_left(cfg.frame, T_wm, T_mc[:, LEFT], cfg.up, cfg.floor_height)
         return T_X_L, frame_to_views(T_X_L, T_mc)
 
     def refine(
@@ -315,7 +295,7 @@ class EgoPoseFormer(PoseModel):
     def layer_losses(self, batch: Mapping[str, Any], out: Mapping[str, Tensor]) -> Tensor:
         """``(1 + layers,)`` unweighted losses of the proposal and of every refiner layer (in X)."""
         layers = out["layers_frame"]
-        target = se3.transform_points(out["T_frame_L"], target_left_cam(batch).to(layers.dtype))
+        target = target_in_frame(batch, out["T_frame_L"]).to(layers.dtype)
         diff = layers - target[:, None]
         if self.config.loss == "mse":
             return diff.square().mean((0, 2, 3))
@@ -330,7 +310,7 @@ class EgoPoseFormer(PoseModel):
         w = torch.ones_like(per)
         w[0] = self.config.proposal_weight
         total = (w * per).sum()
-        target = se3.transform_points(out["T_frame_L"], target_left_cam(batch).to(per.dtype))
+        target = target_in_frame(batch, out["T_frame_L"]).to(per.dtype)
         _, final = joints_loss(out["joints_frame"], target, self.config.loss)
         parts = {"loss": float(total.detach()), "mpjpe_mm": final["mpjpe_mm"]}
         vals = per.detach().tolist()
@@ -338,6 +318,3 @@ class EgoPoseFormer(PoseModel):
         for i, v in enumerate(vals[1:], 1):
             parts[f"loss_layer{i}"] = v
         return total, parts
-
-    def predict_camera(self, batch: Mapping[str, Any], out: Mapping[str, Tensor]) -> Tensor:
-        return se3.transform_points(se3.inverse(out["T_frame_L"]), out["joints_frame"])

@@ -8,7 +8,7 @@ cross-training) and the **tracked** device pose:
 * ``frame``: where the views are expressed and merged, and where the output lives:
   ``"LR"`` (no alignment: each view stays in its own camera frame, the output is in L),
   ``"L"``, ``"M"`` (fixed rig extrinsics) or ``"F"`` (floor frame of the tracked pose,
-  :func:`egogeom_models.models.refiner.frame_from_left`);
+  :func:`egogeom.frames.T_frame_left`);
 * ``merge``: ``"avg"`` (mean of the aligned views, no parameters), ``"mlp"`` (an MLP over the
   flattened views predicts a residual over the left view in the output frame) or ``"mlp_avg"``
   (the same MLP, residual over the average). The MLP's last layer starts at zero, so an untrained
@@ -37,8 +37,9 @@ import torch
 from torch import Tensor, nn
 
 from egogeom import se3
-from egogeom_models.base import LEFT, PoseModel, joints_loss, last_frame, target_left_cam
-from egogeom_models.models.refiner import frame_from_left
+from egogeom.frames import RIG_FRAMES, T_frame_left
+from egogeom_models.base import LEFT, last_frame
+from egogeom_models.models.in_frame import InFrameModel, tracked_rig
 from egogeom_models.nn.mlp import mlp, mlp_dtype
 from egogeom_models.registry import register
 
@@ -153,7 +154,7 @@ def _check(cfg: FusionConfig) -> None:
     for n, allowed in (
         ("views", ("left", "stereo")),
         ("merge", ("avg", "mlp", "mlp_avg")),
-        ("frame", ("LR", "L", "M", "F")),
+        ("frame", ("LR", *RIG_FRAMES)),
         ("loss", ("mse", "l2")),
     ):
         if getattr(cfg, n) not in allowed:
@@ -192,7 +193,7 @@ def fusion_views(
     """
     out = "L" if frame == "LR" else frame
     T_ml = T_middle_cams[:, LEFT]
-    T_out_L, T_cond = frame_from_left(out, T_world_middle, T_ml, up, floor_height)
+    T_out_L, T_cond = T_frame_left(out, T_world_middle, T_ml, up, floor_height)
     if frame == "LR":
         return points_cam, T_out_L, T_cond
     # T_out_cam = T_out_L @ T_L_M @ T_M_cam for every view.
@@ -201,7 +202,7 @@ def fusion_views(
 
 
 @register(FusionConfig, "fusion")
-class Fusion(PoseModel):
+class Fusion(InFrameModel):
     """See the module docstring. ``forward`` returns ``joints_frame (B, J, 3)`` in the output
     frame, ``views_frame (B, V', J, 3)`` the (aligned) inputs and ``T_frame_L (B, 4, 4)``."""
 
@@ -235,8 +236,7 @@ class Fusion(PoseModel):
                 f"got {tuple(batch['initial_views'].shape)}"
             )
         dtype = mlp_dtype(self.mlp) if self.mlp is not None else self._anchor.dtype
-        T_wm = last_frame(batch["T_world_middle_tracked"], "T_world_middle_tracked").to(dtype)
-        T_mc = batch["T_middle_cam"].to(dtype)
+        T_wm, T_mc = tracked_rig(batch, dtype)
         views, T_frame_L, T_cond = fusion_views(
             cfg.frame, pts.to(dtype), T_wm, T_mc[:, : pts.shape[1]], cfg.up, cfg.floor_height
         )
@@ -250,13 +250,3 @@ class Fusion(PoseModel):
                 feats = torch.cat([feats, T_cond[:, :3, :].flatten(1)], 1)
             y = base + self.mlp(feats).view_as(base)
         return {"joints_frame": y, "views_frame": views, "T_frame_L": T_frame_L}
-
-    def loss(
-        self, batch: Mapping[str, Any], out: Mapping[str, Tensor]
-    ) -> tuple[Tensor, dict[str, float]]:
-        y = out["joints_frame"]
-        target = se3.transform_points(out["T_frame_L"], target_left_cam(batch).to(y.dtype))
-        return joints_loss(y, target, self.config.loss)
-
-    def predict_camera(self, batch: Mapping[str, Any], out: Mapping[str, Tensor]) -> Tensor:
-        return se3.transform_points(se3.inverse(out["T_frame_L"]), out["joints_frame"])

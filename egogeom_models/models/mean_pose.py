@@ -7,7 +7,7 @@ A :class:`MeanPose` in frame ``X`` (``"L"``, ``"M"`` or ``"F"``, the frames of
 
     mu_X = (1 / N) * sum_n T_X_L(n) p_L(n)                      (J, 3),
 
-with ``T_X_L`` from :func:`~egogeom_models.models.refiner.frame_from_left`: the identity for L,
+with ``T_X_L`` from :func:`egogeom.frames.T_frame_left`: the identity for L,
 the rig's ``T_middle_cam[left]`` for M, and
 ``inv(floor_frame(T_world_middle_tracked)) @ T_world_middle_tracked @ T_middle_cam[left]`` for F.
 For a test window it predicts that constant in X for the last frame ``t`` and maps it back to L
@@ -39,15 +39,14 @@ from torch import Tensor
 
 from egogeom import frames, se3
 from egogeom._checks import check_trailing
+from egogeom.frames import RigFrame, T_frame_left, check_rig_frame
 from egogeom.io import FrameDataset, layout
 from egogeom.io.reader import resolve_joints
-from egogeom_models.base import LEFT, PoseModel, joints_loss, last_frame, target_left_cam
-from egogeom_models.models.refiner import frame_from_left
+from egogeom_models.base import LEFT, joints_loss, last_frame, target_left_cam
+from egogeom_models.models.in_frame import InFrameModel
 from egogeom_models.registry import register
 
 __all__ = ["MeanPoseConfig", "MeanPose", "joints_in_frame"]
-
-Frame = Literal["L", "M", "F"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,14 +59,14 @@ class MeanPoseConfig:
         up, floor_height: define F (:func:`egogeom.frames.floor_frame`), as the learners' F.
     """
 
-    frame: Frame = "L"
+    frame: RigFrame = "L"
     num_joints: int = 15
     up: Literal["y", "z"] = "y"
     floor_height: float = 0.0
 
 
 def joints_in_frame(
-    frame: Frame,
+    frame: RigFrame,
     joints_left: Tensor,
     T_world_middle: Tensor,
     T_middle_left: Tensor,
@@ -86,7 +85,7 @@ def joints_in_frame(
     Returns:
         ``(..., J, 3)`` the joints in X (the dtype of ``T_world_middle``).
     """
-    T_X_L, _ = frame_from_left(frame, T_world_middle, T_middle_left, up, floor_height)
+    T_X_L, _ = T_frame_left(frame, T_world_middle, T_middle_left, up, floor_height)
     return se3.transform_points(T_X_L, joints_left.to(T_X_L.dtype))
 
 
@@ -112,7 +111,7 @@ def _finite(name: str, x: Tensor, where: str) -> None:
 
 
 @register(MeanPoseConfig, "mean_pose")
-class MeanPose(PoseModel):
+class MeanPose(InFrameModel):
     """The training mean of the joints in frame X, predicted for every frame (module docstring).
 
     Buffers (saved in the state dict): ``mean_frame (J, 3)`` float64, ``mu_X`` in metres;
@@ -131,8 +130,7 @@ class MeanPose(PoseModel):
     def __init__(self, config: MeanPoseConfig | None = None) -> None:
         super().__init__()
         cfg = config or MeanPoseConfig()
-        if cfg.frame not in ("L", "M", "F"):
-            raise ValueError(f"frame: expected 'L', 'M' or 'F', got {cfg.frame!r}")
+        check_rig_frame("frame", cfg.frame)
         if not isinstance(cfg.num_joints, int) or cfg.num_joints < 1:
             raise ValueError(f"num_joints: expected a positive integer, got {cfg.num_joints!r}")
         frames.resolve_up(cfg.up)
@@ -148,7 +146,7 @@ class MeanPose(PoseModel):
     def from_dataset(
         cls,
         dataset: Any,
-        frame: Frame = "L",
+        frame: RigFrame = "L",
         up: Literal["y", "z"] = "y",
         floor_height: float = 0.0,
     ) -> MeanPose:
@@ -277,7 +275,7 @@ class MeanPose(PoseModel):
             )
         T_wm = T_wm.to(dev, dt)
         T_ml = T_mc[:, LEFT].to(dev, dt)
-        T_frame_L, _ = frame_from_left(cfg.frame, T_wm, T_ml, cfg.up, cfg.floor_height)
+        T_frame_L, _ = T_frame_left(cfg.frame, T_wm, T_ml, cfg.up, cfg.floor_height)
         B = T_wm.shape[0]
         joints = self.mean_frame.expand(B, cfg.num_joints, 3)
         return {"joints_frame": joints, "T_frame_L": T_frame_L}
@@ -288,7 +286,3 @@ class MeanPose(PoseModel):
         """The squared error in L (equal to the one in X: rigid maps keep distances); nothing
         to train."""
         return joints_loss(self.predict_camera(batch, out), target_left_cam(batch), "mse")
-
-    def predict_camera(self, batch: Mapping[str, Any], out: Mapping[str, Tensor]) -> Tensor:
-        """``(B, J, 3)`` float64: ``inv(T_X_L(t)) mu_X`` of each window's last frame ``t``."""
-        return se3.transform_points(se3.inverse(out["T_frame_L"]), out["joints_frame"])

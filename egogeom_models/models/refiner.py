@@ -7,12 +7,13 @@ is rototranslated into the frame ``frame``:
 * ``"M"``: the rig's middle frame, ``T_M_L = T_middle_cam[left]`` (fixed rig extrinsics);
 * ``"F"``: the floor frame of the **tracked** middle pose,
   ``T_F_L = inv(floor_frame(T_world_middle_tracked)) @ T_world_middle_tracked @ T_middle_cam[left]``
-  (:func:`egogeom.frames.floor_frame`); ground-truth poses are never read.
+  (:func:`egogeom.frames.T_frame_left`); ground-truth poses are never read.
 
 An MLP maps the flattened joints (plus, with ``condition=True``, 12 numbers of a relative pose) to
 a residual: ``refined = initial + MLP(...)`` in that frame (the last layer starts at zero, so an
 untrained refiner returns its input). The loss compares with the ground-truth left-camera joints
-mapped by the same tracked transform; :meth:`Refiner.predict_camera` maps back to L.
+mapped by the same tracked transform, and the prediction maps back to L
+(:class:`~egogeom_models.models.in_frame.InFrameModel`).
 
 Conditioning (rows ``L+`` / ``F+``, beyond the paper): the top three rows of
 ``T_L_F`` in L (where the floor and gravity are, seen from the camera), ``T_F_L`` in F (the
@@ -33,20 +34,14 @@ from typing import Any, ClassVar, Literal
 import torch
 from torch import Tensor
 
-from egogeom import frames, se3
-from egogeom_models.base import (
-    LEFT,
-    PoseModel,
-    joints_loss,
-    last_frame,
-    target_left_cam,
-)
+from egogeom import se3
+from egogeom.frames import RigFrame, T_frame_left, check_rig_frame
+from egogeom_models.base import LEFT, last_frame
+from egogeom_models.models.in_frame import InFrameModel, tracked_rig
 from egogeom_models.nn.mlp import mlp, mlp_dtype
 from egogeom_models.registry import register
 
-__all__ = ["RefinerConfig", "Refiner", "frame_from_left"]
-
-Frame = Literal["L", "M", "F"]
+__all__ = ["RefinerConfig", "Refiner"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,7 +60,7 @@ class RefinerConfig:
         up: world up axis of the floor frame; floor_height: the floor along up.
     """
 
-    frame: Frame = "F"
+    frame: RigFrame = "F"
     condition: bool = False
     num_joints: int = 15
     hidden: tuple[int, ...] = (512, 512)
@@ -76,43 +71,8 @@ class RefinerConfig:
     floor_height: float = 0.0
 
 
-def frame_from_left(
-    frame: Frame,
-    T_world_middle: Tensor,
-    T_middle_left: Tensor,
-    up: str = "y",
-    floor_height: float = 0.0,
-) -> tuple[Tensor, Tensor]:
-    """``(T_frame_L, T_other)``: the transform from L to ``frame`` and the conditioning pose.
-
-    Args:
-        frame: ``"L"``, ``"M"`` or ``"F"``.
-        T_world_middle: ``(..., 4, 4)`` tracked pose of M.
-        T_middle_left: ``(..., 4, 4)`` the rig's ``T_middle_cam`` of the left camera.
-        up, floor_height: define F (:func:`egogeom.frames.floor_frame`).
-
-    Returns:
-        ``T_frame_L (..., 4, 4)`` and the conditioning pose ``(..., 4, 4)``: ``T_L_F`` for L,
-        ``T_M_F`` for M, ``T_F_L`` for F.
-    """
-    T_world_left = se3.compose(T_world_middle, T_middle_left.to(T_world_middle.dtype))
-    T_world_floor = frames.floor_frame(T_world_middle, up, floor_height, check=False)
-    T_floor_left = se3.compose(se3.inverse(T_world_floor), T_world_left)
-    if frame == "L":
-        eye = torch.eye(4, dtype=T_world_left.dtype, device=T_world_left.device)
-        return eye.expand_as(T_world_left), se3.inverse(T_floor_left)
-    if frame == "M":
-        T_floor_middle = se3.compose(se3.inverse(T_world_floor), T_world_middle)
-        return T_middle_left.to(T_world_left.dtype).expand_as(T_world_left), se3.inverse(
-            T_floor_middle
-        )
-    if frame == "F":
-        return T_floor_left, T_floor_left
-    raise ValueError(f"frame: expected 'L', 'M' or 'F', got {frame!r}")
-
-
 @register(RefinerConfig, "refiner")
-class Refiner(PoseModel):
+class Refiner(InFrameModel):
     """MLP refinement of ``initial_cam`` in the frame of :class:`RefinerConfig` (see module doc).
 
     Outputs of ``forward``: ``joints_frame (B, J, 3)`` refined joints in the frame,
@@ -126,8 +86,7 @@ class Refiner(PoseModel):
     def __init__(self, config: RefinerConfig | None = None) -> None:
         super().__init__()
         cfg = config or RefinerConfig()
-        if cfg.frame not in ("L", "M", "F"):
-            raise ValueError(f"frame: expected 'L', 'M' or 'F', got {cfg.frame!r}")
+        check_rig_frame("frame", cfg.frame)
         if cfg.loss not in ("mse", "l2"):
             raise ValueError(f"loss: expected 'mse' or 'l2', got {cfg.loss!r}")
         if cfg.num_joints < 1 or any(h < 1 for h in cfg.hidden):
@@ -148,9 +107,8 @@ class Refiner(PoseModel):
                 f"got {tuple(batch['initial_cam'].shape)}"
             )
         dtype = mlp_dtype(self.mlp)
-        T_wm = last_frame(batch["T_world_middle_tracked"], "T_world_middle_tracked").to(dtype)
-        T_ml = batch["T_middle_cam"][:, LEFT].to(dtype)
-        T_frame_L, T_cond = frame_from_left(cfg.frame, T_wm, T_ml, cfg.up, cfg.floor_height)
+        T_wm, T_mc = tracked_rig(batch, dtype)
+        T_frame_L, T_cond = T_frame_left(cfg.frame, T_wm, T_mc[:, LEFT], cfg.up, cfg.floor_height)
         x = se3.transform_points(T_frame_L, initial.to(dtype))
         feats = x.flatten(1)
         if cfg.condition:
@@ -158,14 +116,3 @@ class Refiner(PoseModel):
         delta = self.mlp(feats).view_as(x)
         y = x + delta if cfg.residual else delta
         return {"joints_frame": y, "initial_frame": x, "T_frame_L": T_frame_L}
-
-    def loss(
-        self, batch: Mapping[str, Any], out: Mapping[str, Tensor]
-    ) -> tuple[Tensor, dict[str, float]]:
-        target = se3.transform_points(
-            out["T_frame_L"], target_left_cam(batch).to(out["joints_frame"].dtype)
-        )
-        return joints_loss(out["joints_frame"], target, self.config.loss)
-
-    def predict_camera(self, batch: Mapping[str, Any], out: Mapping[str, Tensor]) -> Tensor:
-        return se3.transform_points(se3.inverse(out["T_frame_L"]), out["joints_frame"])
