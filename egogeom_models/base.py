@@ -40,6 +40,7 @@ __all__ = [
     "left_images",
     "normalize_images",
     "target_left_cam",
+    "projected_joints",
 ]
 
 #: Index of the left camera on the view axis V (``FrameDataset(views=("left", "right"))``).
@@ -141,6 +142,28 @@ def target_left_cam(batch: Mapping[str, Any]) -> Tensor:
     if gt.ndim != 5:
         raise ValueError(f"joints_cam: expected shape (B, T, V, J, 3), got {tuple(gt.shape)}")
     return gt[:, -1, LEFT]
+
+
+def projected_joints(batch: Mapping[str, Any]) -> Tensor:
+    """``(B, V, J, 2)`` the last frame's ground-truth joints projected by the batch's cameras.
+
+    The 2D targets of heatmap and soft-argmax losses: ``cameras (B, V)`` (resized with the
+    images) project ``joints_cam (B, T, V, J, 3)``, so the targets agree exactly with the camera
+    a model unprojects through. NaN where the camera cannot project a joint (past its field of
+    view); stored ``joints_2d`` holds a (0, 0) placeholder there, which must never be a target.
+    Joints outside the image rectangle keep their (outside) pixels.
+    """
+    gt = batch["joints_cam"]
+    if gt.ndim != 5:
+        raise ValueError(f"joints_cam: expected shape (B, T, V, J, 3), got {tuple(gt.shape)}")
+    cams = batch["cameras"]
+    if tuple(cams.batch_shape) != tuple(gt.shape[:1]) + tuple(gt.shape[2:3]):
+        raise ValueError(
+            f"cameras: expected batch shape (B, V) = {(gt.shape[0], gt.shape[2])}, "
+            f"got {tuple(cams.batch_shape)}"
+        )
+    uv, ok = cams.project(gt[:, -1].to(cams.dtype))
+    return torch.where(ok[..., None], uv, torch.full_like(uv, float("nan")))
 
 
 def joints_loss(pred: Tensor, target: Tensor, kind: str = "mse") -> tuple[Tensor, dict[str, float]]:

@@ -306,3 +306,17 @@ def test_errors(batch):
         build_model(egoglass_config("tiny"))({"images": batch["images"][:, :, :1]})
     with pytest.raises(KeyError, match="images"):
         m({})
+
+
+@pytest.mark.parametrize("name", ["egoglass", "unrealego"])
+def test_heatmap_targets_skip_joints_the_camera_cannot_project(name, batch):
+    m = build_model(CONFIGS[name]("tiny"))
+    b = dict(batch)
+    gt = b["joints_cam"].clone()
+    gt[:, -1, :, 2] = torch.tensor([0.0, 0.0, -1.0])  # behind both lenses
+    b["joints_cam"] = gt
+    b["joints_2d"] = torch.zeros_like(b["joints_2d"])  # the stored placeholder
+    like = torch.zeros(1)
+    maps = m.heatmap_targets(b, like)
+    assert maps[:, :, 2].abs().max() == 0  # no Gaussian at the (0, 0) corner
+    assert maps[:, :, 0].amax((-1, -2)).min() > 0.3  # joints that project keep theirs

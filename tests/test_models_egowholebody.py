@@ -129,8 +129,34 @@ def test_uv_weight_adds_the_2d_term(batch):
     plain = EgoWholeBody(EgoWholeBodyConfig(**SMALL))
     torch.manual_seed(0)
     with_uv = EgoWholeBody(EgoWholeBodyConfig(**SMALL, uv_weight=2.0))
-    assert "joints_2d" in with_uv.targets
+    assert "cameras" in with_uv.targets
     l0, p0 = plain.loss(batch, plain(batch))
     l1, p1 = with_uv.loss(batch, with_uv(batch))
     assert p1["uv"] > 0 and "uv" not in p0
     torch.testing.assert_close(l1, l0 + 2.0 * torch.tensor(p1["uv"]), rtol=1e-5, atol=1e-7)
+
+
+def test_2d_targets_are_the_cameras_projection_never_the_stored_placeholder(batch):
+    from egogeom_models.base import projected_joints
+
+    b = dict(batch)
+    gt = b["joints_cam"].clone()
+    gt[:, -1, 0, 3] = torch.tensor([0.0, 0.0, -1.0])  # straight behind the left lens
+    b["joints_cam"] = gt
+    stored = b["joints_2d"].clone()
+    stored[:, -1, 0, 3] = 0.0  # what a FRAME file holds for a joint that does not project
+    b["joints_2d"] = stored
+    uv = projected_joints(b)
+    assert uv.shape == gt[:, -1, ..., :2].shape
+    assert torch.isnan(uv[:, 0, 3]).all()
+    ok = torch.isfinite(uv).all(-1)
+    want, _ = b["cameras"].project(gt[:, -1])
+    torch.testing.assert_close(uv[ok], want[ok])
+    # the uv term ignores the joint that does not project, whatever its stored pixels
+    torch.manual_seed(0)
+    m = EgoWholeBody(EgoWholeBodyConfig(**SMALL, uv_weight=1.0))
+    out = m(b)
+    _, parts = m.loss(b, out)
+    b2 = {**b, "joints_2d": torch.full_like(stored, 5.0)}
+    _, parts2 = m.loss(b2, out)
+    assert parts["uv"] == parts2["uv"]

@@ -15,8 +15,9 @@ the batch's own left camera (range depth by default, valid past 90 degrees):
 
 Loss: L2 in camera coordinates against ``joints_cam`` of the left view (``loss="mse"``, the paper's
 squared error, or ``"l2"`` the mean joint distance). ``uv_weight > 0`` adds a 2D term (beyond the
-paper): the mean squared soft-argmax pixel error ``|(uv - uv_gt) / W|^2`` against the projected
-ground truth ``joints_2d`` of the left view, over the joints that project inside the image. It
+paper): the mean squared soft-argmax pixel error ``|(uv - uv_gt) / W|^2`` against the ground truth
+projected by the batch's left camera (:func:`~egogeom_models.base.projected_joints`), over the
+joints that project inside the image. It
 supervises where each heatmap peaks directly, which a small network trained from scratch learns
 much more slowly from the 3D error alone.
 """
@@ -37,6 +38,7 @@ from egogeom_models.base import (
     joints_loss,
     left_camera,
     left_images,
+    projected_joints,
     target_left_cam,
 )
 from egogeom_models.nn.fisheye_vit import FisheyeViT, FisheyeViTConfig
@@ -110,7 +112,7 @@ class EgoWholeBody(PoseModel):
     ``depth (B, J)``, ``valid (B, J)`` and the maps ``heatmaps``/``depthmaps (B, J, h, w)``."""
 
     inputs: ClassVar[frozenset[str]] = frozenset({"images", "cameras"})
-    targets: ClassVar[frozenset[str]] = frozenset({"joints_cam", "joints_2d"})
+    targets: ClassVar[frozenset[str]] = frozenset({"joints_cam", "cameras"})
 
     def __init__(self, config: EgoWholeBodyConfig | None = None) -> None:
         super().__init__()
@@ -174,7 +176,7 @@ class EgoWholeBody(PoseModel):
         loss, parts = joints_loss(out["joints_cam"], target_left_cam(batch), self.config.loss)
         if self.config.uv_weight > 0:
             size = batch["images"].shape[-1], batch["images"].shape[-2]
-            uv_loss = uv_error(out["uv"], batch["joints_2d"][:, -1, LEFT], size)
+            uv_loss = uv_error(out["uv"], projected_joints(batch)[:, LEFT], size)
             loss = loss + self.config.uv_weight * uv_loss
             parts = {**parts, "loss": float(loss.detach()), "uv": float(uv_loss.detach())}
         return loss, parts

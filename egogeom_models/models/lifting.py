@@ -18,8 +18,9 @@ against the lifter's input.
 UnrealEgo baselines: a heatmap network (given by the subclass) + this autoencoder, and the
 two-stage training of their papers as the config switch ``stage``:
 
-* ``"heatmap"`` (stage 1): only the heatmap network trains, MSE to Gaussian targets made from
-  ``joints_2d`` (:func:`~egogeom_models.models.heatmap2d.gaussian_heatmaps`); the lifter is
+* ``"heatmap"`` (stage 1): only the heatmap network trains, MSE to Gaussian targets at the
+  ground truth projected by the batch's cameras
+  (:func:`~egogeom_models.models.heatmap2d.gaussian_heatmaps`); the lifter is
   frozen (its outputs still exist, so evaluation runs);
 * ``"lifting"`` (stage 2): the heatmap network is frozen (no gradients, kept in eval mode so its
   BatchNorm statistics stay those of stage 1) and the lifter trains on its predicted heatmaps;
@@ -40,7 +41,7 @@ import torch
 from torch import Tensor, nn
 
 from egogeom.skeleton import get_joint_set
-from egogeom_models.base import PoseModel, normalize_images, target_left_cam
+from egogeom_models.base import PoseModel, normalize_images, projected_joints, target_left_cam
 from egogeom_models.models.heatmap2d import gaussian_heatmaps, heatmap_mse
 from egogeom_models.nn.trunk import TrunkConfig
 
@@ -283,7 +284,7 @@ class TwoStageLifter(PoseModel):
     """
 
     inputs: ClassVar[frozenset[str]] = frozenset({"images"})
-    targets: ClassVar[frozenset[str]] = frozenset({"joints_cam", "joints_2d"})
+    targets: ClassVar[frozenset[str]] = frozenset({"joints_cam", "cameras"})
     views: ClassVar[int] = 2
     config: HeatmapLiftingConfig
 
@@ -356,8 +357,10 @@ class TwoStageLifter(PoseModel):
         return {"heatmaps": maps, "joints_cam": lo.joints, "recon": lo.recon, "latent": lo.latent}
 
     def heatmap_targets(self, batch: Mapping[str, Any], like: Tensor) -> Tensor:
-        """``(B, V, J, h, w)`` Gaussian targets from the last frame's ``joints_2d``."""
-        uv = batch["joints_2d"][:, -1].to(like.dtype)  # (B, V, J, 2) pixels
+        """``(B, V, J, h, w)`` Gaussian targets at the last frame's projected ground truth
+        (:func:`~egogeom_models.base.projected_joints`; all-zero maps where a joint does not
+        project)."""
+        uv = projected_joints(batch).to(like.dtype)  # (B, V, J, 2) pixels
         W, H = batch["images"].shape[-1], batch["images"].shape[-2]
         return gaussian_heatmaps(uv, self.config.heatmap_size, (W, H), self.config.sigma)
 
