@@ -37,6 +37,7 @@ __all__ = [
     "pixels_to_cells",
     "soft_argmax",
     "unproject_25d",
+    "unproject_cells",
 ]
 
 
@@ -272,6 +273,50 @@ def unproject_25d(
     # A non-positive range/z puts the joint behind the camera or at its centre.
     valid = (valid & (depth > 0)).expand(batch)
     return Keypoints25D(points, uv.expand(*batch, 2), depth.expand(batch), valid)
+
+
+def unproject_cells(
+    camera: CameraModel,
+    heatmaps: Tensor,
+    depthmaps: Tensor,
+    centres: Tensor,
+    beta: float | Tensor = 1.0,
+    *,
+    depth_kind: DepthKind = "range",
+) -> Keypoints25D:
+    """2.5D maps over cells with arbitrary pixel centres to 3D joints in the camera frame.
+
+    For token models whose cells are not a regular image grid (e.g. tangent-plane patches of a
+    fisheye ViT): the joint's pixel is the probability-weighted mean of the cells' centre pixels,
+    ``uv = sum_c p_c centre_c``, its depth ``sum_c p_c depth_c``, then ``camera.unproject_depth``.
+
+    Args:
+        camera: any :class:`~egogeom.cameras.CameraModel`, batch broadcasting with ``...``.
+        heatmaps: ``(..., J, h, w)`` raw logits over the cells (row-major, like ``centres``).
+        depthmaps: ``(..., J, h, w)`` per-cell depths.
+        centres: ``(h * w, 2)`` or ``(h, w, 2)`` pixel centre of every cell.
+        beta: scalar or ``(J,)`` softmax temperature (see :func:`soft_argmax`).
+        depth_kind: ``"range"`` or ``"z"`` (see :func:`unproject_25d`).
+
+    Returns:
+        :class:`Keypoints25D` (``valid`` also requires a positive depth).
+    """
+    if not isinstance(camera, CameraModel):
+        raise TypeError(f"camera: expected an egogeom CameraModel, got {type(camera).__name__}")
+    _check_maps("heatmaps", heatmaps)
+    _check_like("depthmaps", depthmaps, "heatmaps", heatmaps)
+    h, w = heatmaps.shape[-2:]
+    c = as_tensor("centres", centres)
+    if c.shape not in ((h * w, 2), (h, w, 2)):
+        raise ValueError(
+            f"centres: expected shape ({h * w}, 2) or ({h}, {w}, 2) for {h} x {w} maps, "
+            f"got {tuple(c.shape)}"
+        )
+    _, probs = soft_argmax(heatmaps, beta)
+    uv = probs.flatten(-2) @ c.reshape(h * w, 2).to(probs.dtype)  # (..., J, 2)
+    depth = integrate_depth(depthmaps, probs)
+    points, valid = camera.unproject_depth(uv, depth, kind=depth_kind)
+    return Keypoints25D(points, uv, depth, valid & (depth > 0))
 
 
 # ---------------------------------------------------------------------------------- modules

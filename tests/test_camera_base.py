@@ -133,3 +133,22 @@ def test_batch_ops_carry_derived_caches_equal_to_recomputed():
     assert cast._table.dtype == torch.float32 and cast.theta_max.dtype == torch.float32
     with pytest.raises(ValueError, match="dtype"):
         KannalaBrandt.stack([cams[0], cast[1]])
+
+
+def test_map_tensors_applies_to_parameters_and_derived_tensors():
+    from egogeom.cameras import KannalaBrandt
+
+    kb = KannalaBrandt.from_K_d(
+        torch.tensor([[60.0, 0, 64], [0, 60, 64], [0, 0, 1]], dtype=torch.float64),
+        torch.tensor([0.02, -0.004, 0.0, 0.0], dtype=torch.float64),
+        128,
+        128,
+    )
+    half = kb.map_tensors(lambda t: t.to(torch.float32))
+    assert half.dtype == torch.float32 and type(half) is KannalaBrandt
+    for n, t in half.params().items():
+        assert t.dtype == torch.float32, n
+    for n in half.derived:
+        assert getattr(half, n).dtype == torch.float32, n
+    pts = torch.tensor([[0.3, -0.2, 1.0], [1.0, 0.0, -0.1]], dtype=torch.float64)
+    torch.testing.assert_close(half.project(pts.float())[0], kb.project(pts)[0].float())

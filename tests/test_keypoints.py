@@ -18,6 +18,7 @@ from egogeom.keypoints import (
     pixels_to_cells,
     soft_argmax,
     unproject_25d,
+    unproject_cells,
 )
 
 F64 = torch.float64
@@ -535,3 +536,51 @@ def test_docs_usage_example_runs():
     ns: dict = {}
     exec(code[0], ns)  # noqa: S102 - our own documentation
     assert ns["out"].points.shape == (8, 2, 15, 3) and ns["out_z"].valid.shape == (8, 2, 15)
+
+
+# ------------------------------------------------------------------------------ unproject_cells
+def test_unproject_cells_on_the_regular_grid_equals_unproject_25d():
+    torch.manual_seed(0)
+    cam = kb_camera((2,))
+    heat = torch.randn(2, 3, 4, 4, dtype=F64) * 3
+    depth = 0.5 + torch.rand(2, 3, 4, 4, dtype=F64)
+    gy, gx = torch.meshgrid(torch.arange(4.0), torch.arange(4.0), indexing="ij")
+    cells = torch.stack([gx, gy], -1).to(F64)  # (4, 4, 2) cell coordinates, row-major
+    centres = cells_to_pixels(cells, (4, 4), (cam.width, cam.height))
+    a = unproject_cells(cam, heat, depth, centres, 2.0)
+    b = unproject_25d(cam, heat, depth, 2.0)
+    for x, y in zip(a, b, strict=True):
+        torch.testing.assert_close(x, y, atol=1e-12, rtol=0)
+    flat = unproject_cells(cam, heat, depth, centres.reshape(16, 2), 2.0)
+    torch.testing.assert_close(flat.points, a.points)
+
+
+@given(st.integers(0, 5), st.floats(0.2, 4.0))
+def test_unproject_cells_peaked_map_returns_that_cells_ray_at_its_depth(cell, d):
+    cam = kb_camera()
+    centres = torch.tensor(
+        [[10.0, 20.0], [128.0, 128.0], [200.0, 40.0], [30.0, 230.0], [250.0, 250.0], [90.0, 5.0]],
+        dtype=F64,
+    )
+    heat = torch.full((1, 1, 6), -1e4, dtype=F64)
+    heat[..., cell] = 0.0
+    kp = unproject_cells(cam, heat, torch.full((1, 1, 6), d, dtype=F64), centres)
+    torch.testing.assert_close(kp.uv[0], centres[cell])  # J = 1, one 1 x 6 map
+    ray, ok = cam.unproject(centres[cell][None])
+    assert bool(kp.valid[0]) == bool(ok[0])
+    if ok[0]:
+        torch.testing.assert_close(kp.points[0], d * ray[0], atol=1e-9, rtol=0)
+
+
+def test_unproject_cells_gradients_and_errors():
+    cam = kb_camera()
+    centres = torch.tensor([[60.0, 70.0], [140.0, 120.0], [180.0, 200.0]], dtype=F64)
+    heat = torch.randn(2, 1, 3, dtype=F64, requires_grad=True)
+    depth = (1.0 + torch.rand(2, 1, 3, dtype=F64)).requires_grad_()
+    assert torch.autograd.gradcheck(
+        lambda h, z: unproject_cells(cam, h, z, centres).points, (heat, depth)
+    )
+    with pytest.raises(ValueError, match="centres: expected shape"):
+        unproject_cells(cam, heat, depth, centres[:2])
+    with pytest.raises(TypeError, match="camera"):
+        unproject_cells("cam", heat, depth, centres)  # type: ignore[arg-type]

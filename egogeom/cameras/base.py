@@ -188,6 +188,15 @@ class CameraModel(ABC):
             object.__setattr__(new, n, op(getattr(self, n), k))
         return new
 
+    def map_tensors(self: C, fn: Callable[[Tensor], Tensor]) -> C:
+        """A copy with ``fn`` applied to every parameter and derived tensor.
+
+        For element-wise moves and casts that keep every shape, e.g. the ``fn`` that
+        ``nn.Module._apply`` passes when a module holding a camera is moved (nothing is
+        re-validated; use :meth:`replace` to change values).
+        """
+        return self._rebuilt(lambda t, _: fn(t))
+
     def to(self: C, *args: Any, **kwargs: Any) -> C:
         """Moves/casts every parameter, with the arguments of ``Tensor.to``."""
         out = self._rebuilt(lambda t, _: t.to(*args, **kwargs))

@@ -31,7 +31,7 @@ from typing import Any, ClassVar, Literal
 import torch
 from torch import Tensor
 
-from egogeom.keypoints import LearnableSoftArgmax, Unproject25D, integrate_depth
+from egogeom.keypoints import LearnableSoftArgmax, Unproject25D, unproject_cells
 from egogeom_models.base import (
     LEFT,
     PoseModel,
@@ -155,12 +155,12 @@ class EgoWholeBody(PoseModel):
         else:
             vo = self.vit(images, cam)
             heat, depth = vo.heatmaps, vo.depthmaps
-            _, probs = self.soft_argmax(heat)  # (B, J, g, g)
-            centres = vo.grid.centre_uv.to(probs.dtype)  # (N, 2) row-major like the token grid
-            uv = probs.flatten(-2) @ centres  # (B, J, 2) expected token-centre pixel
-            d = integrate_depth(depth, probs)
-            points, ok = cam.unproject_depth(uv, d, kind=self.config.depth_kind)
-            valid = ok & (d > 0)
+            beta = self.soft_argmax.beta.to(heat.dtype)
+            # token-centre pixels, row-major like the token grid
+            kp = unproject_cells(
+                cam, heat, depth, vo.grid.centre_uv, beta, depth_kind=self.config.depth_kind
+            )
+            points, uv, d, valid = kp.points, kp.uv, kp.depth, kp.valid
         return {
             "joints_cam": points,
             "uv": uv,

@@ -176,7 +176,7 @@ class StreamingFRAME(nn.Module):
 
     def _apply(self, fn: Any, recurse: bool = True) -> StreamingFRAME:
         super()._apply(fn, recurse)
-        self.cameras = self.cameras._rebuilt(lambda t, _: fn(t))
+        self.cameras = self.cameras.map_tensors(fn)
         return self
 
     @torch.no_grad()
