@@ -35,6 +35,7 @@ __all__ = [
     "cells_to_pixels",
     "integrate_depth",
     "pixels_to_cells",
+    "pixels_to_grid",
     "soft_argmax",
     "unproject_25d",
     "unproject_cells",
@@ -202,6 +203,19 @@ def pixels_to_cells(
     (w, h), (W, H) = _size2("feature_size", feature_size), _size2("image_size", image_size)
     stride = uv.new_tensor([W / w, H / h])
     return (uv + 0.5) / stride - 0.5
+
+
+def pixels_to_grid(uv: Tensor, width: int, height: int) -> Tensor:
+    """``(..., 2)`` pixels -> ``torch.nn.functional.grid_sample`` coordinates.
+
+    With ``align_corners=False`` the image spans ``[-1, 1]`` edge to edge, so pixel centres
+    (integers, the convention of every egogeom camera) map to ``2 (u + 0.5) / W - 1``.
+    """
+    check_floating("uv", uv)
+    if uv.ndim < 1 or uv.shape[-1] != 2:
+        raise ValueError(f"uv: expected shape (..., 2), got {tuple(uv.shape)}")
+    size = uv.new_tensor([width, height])
+    return (uv + 0.5) / size * 2.0 - 1.0
 
 
 def integrate_depth(depthmaps: Tensor, probs: Tensor) -> Tensor:

@@ -22,6 +22,7 @@ from kornia.geometry import conversions as _kc
 from torch import Tensor
 
 from egogeom._checks import as_tensor, check_finite, check_floating, check_trailing
+from egogeom._numeric import safe_norm
 
 __all__ = [
     "compose",
@@ -305,15 +306,6 @@ def log_so3(R: Tensor) -> Tensor:
     return matrix_to_axis_angle(R)
 
 
-def _safe_norm(v: Tensor, dim: int = -1, keepdim: bool = False) -> Tensor:
-    """Euclidean norm with a zero (not NaN) gradient at the zero vector ("double where")."""
-    sq = (v * v).sum(dim, keepdim=keepdim)
-    pos = sq > 0
-    return torch.where(
-        pos, torch.sqrt(torch.where(pos, sq, torch.ones_like(sq))), torch.zeros_like(sq)
-    )
-
-
 def geodesic_angle(R1: Tensor, R2: Tensor) -> Tensor:
     """``(...)`` angle in [0, pi] of the relative rotation ``R1^T R2`` (radians).
 
@@ -325,7 +317,7 @@ def geodesic_angle(R1: Tensor, R2: Tensor) -> Tensor:
     skew = torch.stack(
         [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
     )
-    s = 0.5 * _safe_norm(skew)
+    s = 0.5 * safe_norm(skew)
     c = 0.5 * (R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0)
     return torch.atan2(s, c)
 
@@ -362,7 +354,7 @@ def quaternion_average(q: Tensor, weights: Tensor | None = None) -> Tensor:
     check_floating("q", q)
     check_trailing("q", q, (None, 4))
     w = _normalize_weights("weights", weights, q, -2)
-    qn = q / _safe_norm(q, keepdim=True).clamp_min(torch.finfo(q.dtype).tiny)
+    qn = q / safe_norm(q, keepdim=True).clamp_min(torch.finfo(q.dtype).tiny)
     A = torch.einsum("...n,...ni,...nj->...ij", w, qn, qn)
     _, vecs = torch.linalg.eigh(A)
     top = vecs[..., :, -1]
@@ -416,19 +408,19 @@ def slerp(q0: Tensor, q1: Tensor, t: Tensor | float) -> Tensor:
     q1 = q1.to(q0.dtype)
     t = as_tensor("t", t, dtype=q0.dtype, device=q0.device)[..., None]
     tiny = torch.finfo(q0.dtype).tiny
-    q0 = q0 / _safe_norm(q0, keepdim=True).clamp_min(tiny)
-    q1 = q1 / _safe_norm(q1, keepdim=True).clamp_min(tiny)
+    q0 = q0 / safe_norm(q0, keepdim=True).clamp_min(tiny)
+    q1 = q1 / safe_norm(q1, keepdim=True).clamp_min(tiny)
     dot = (q0 * q1).sum(-1, keepdim=True)
     q1 = torch.where(dot < 0, -q1, q1)
     # Half-angle between the quaternions, accurate at both ends (no acos).
-    theta = 2.0 * torch.atan2(_safe_norm(q0 - q1, keepdim=True), _safe_norm(q0 + q1, keepdim=True))
+    theta = 2.0 * torch.atan2(safe_norm(q0 - q1, keepdim=True), safe_norm(q0 + q1, keepdim=True))
     small = theta < (1e-3 if q0.dtype == torch.float64 else 3e-2)
     th = torch.where(small, torch.ones_like(theta), theta)
     sin_th = torch.sin(th)
     a = torch.where(small, 1.0 - t, torch.sin((1.0 - t) * th) / sin_th)
     b = torch.where(small, t, torch.sin(t * th) / sin_th)
     out = a * q0 + b * q1
-    return out / _safe_norm(out, keepdim=True).clamp_min(tiny)
+    return out / safe_norm(out, keepdim=True).clamp_min(tiny)
 
 
 def interpolate_rotations(R0: Tensor, R1: Tensor, t: Tensor | float) -> Tensor:

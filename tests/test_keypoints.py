@@ -584,3 +584,17 @@ def test_unproject_cells_gradients_and_errors():
         unproject_cells(cam, heat, depth, centres[:2])
     with pytest.raises(TypeError, match="camera"):
         unproject_cells("cam", heat, depth, centres)  # type: ignore[arg-type]
+
+
+@given(st.integers(1, 9), st.integers(1, 7), st.data())
+def test_pixels_to_grid_reads_pixel_centres_exactly(W, H, data):
+    from egogeom.keypoints import pixels_to_grid
+
+    img = torch.arange(W * H, dtype=F64).reshape(1, 1, H, W)
+    u, v = data.draw(st.integers(0, W - 1)), data.draw(st.integers(0, H - 1))
+    g = pixels_to_grid(torch.tensor([[[[float(u), float(v)]]]], dtype=F64), W, H)
+    out = torch.nn.functional.grid_sample(img, g, mode="bilinear", align_corners=False)
+    assert abs(float(out) - float(img[0, 0, v, u])) < 1e-12  # grid_sample rounds back to pixels
+    # the image edges map to -1 and +1
+    edges = pixels_to_grid(torch.tensor([[-0.5, -0.5], [W - 0.5, H - 0.5]], dtype=F64), W, H)
+    torch.testing.assert_close(edges, torch.tensor([[-1.0, -1.0], [1.0, 1.0]], dtype=F64))

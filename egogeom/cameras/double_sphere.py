@@ -38,12 +38,11 @@ import dataclasses
 import torch
 from torch import Tensor
 
+from egogeom._numeric import safe_norm, safe_sqrt
 from egogeom.cameras.base import CameraModel, FocalIntrinsics, register_model
 from egogeom.cameras.ucm import (
     _angle_of_cos,
     _check_focal_alpha,
-    _safe_norm,
-    _safe_sqrt,
     _ucm_w,
     _unified_mz,
     _unit,
@@ -94,11 +93,11 @@ class DoubleSphere(FocalIntrinsics, CameraModel):
         fx, fy, cx, cy, xi, alpha = (
             p[..., None] for p in (self.fx, self.fy, self.cx, self.cy, self.xi, self.alpha)
         )
-        d1 = _safe_norm(points)
+        d1 = safe_norm(points)
         valid = z > -_ds_w2(xi, alpha) * d1  # false at the origin
         zs = xi * d1 + z
         d2sq = x * x + y * y + zs * zs
-        d2 = _safe_sqrt(d2sq, d2sq > 0)
+        d2 = safe_sqrt(d2sq, d2sq > 0)
         den = alpha * d2 + (1 - alpha) * zs
         valid = valid & (den > 0)
         den = torch.where(valid, den, torch.ones_like(den))
@@ -116,8 +115,8 @@ class DoubleSphere(FocalIntrinsics, CameraModel):
         q = mz * mz + (1 - xi * xi) * r2
         qok = q > 0
         valid = valid & qok
-        k = (mz * xi + _safe_sqrt(q, qok)) / (mz * mz + r2).clamp_min(torch.finfo(uv.dtype).tiny)
+        k = (mz * xi + safe_sqrt(q, qok)) / (mz * mz + r2).clamp_min(torch.finfo(uv.dtype).tiny)
         rays = torch.stack([k * mx, k * my, k * mz - xi], -1)
-        rays_n = _safe_norm(rays)
+        rays_n = safe_norm(rays)
         valid = valid & torch.isfinite(rays).all(-1) & (rays[..., 2] > -_ds_w2(xi, alpha) * rays_n)
         return _unit(rays, valid), valid

@@ -27,8 +27,9 @@ import dataclasses
 import torch
 from torch import Tensor
 
+from egogeom._numeric import safe_sqrt
 from egogeom.cameras.base import CameraModel, FocalIntrinsics, register_model
-from egogeom.cameras.ucm import _check_focal_alpha, _safe_sqrt, _ucm_w, _unified_mz, _unit
+from egogeom.cameras.ucm import _check_focal_alpha, _ucm_w, _unified_mz, _unit
 
 __all__ = ["EUCM"]
 
@@ -60,7 +61,7 @@ class EUCM(FocalIntrinsics, CameraModel):
     def theta_max(self) -> Tensor:
         w = _ucm_w(self.alpha)
         s2 = 1 - w * w
-        return torch.atan2(_safe_sqrt(s2, s2 > 0), -w * torch.sqrt(self.beta))
+        return torch.atan2(safe_sqrt(s2, s2 > 0), -w * torch.sqrt(self.beta))
 
     def _project(self, points: Tensor) -> tuple[Tensor, Tensor]:
         x, y, z = points.unbind(-1)
@@ -68,7 +69,7 @@ class EUCM(FocalIntrinsics, CameraModel):
             p[..., None] for p in (self.fx, self.fy, self.cx, self.cy, self.alpha, self.beta)
         )
         d2 = beta * (x * x + y * y) + z * z
-        d = _safe_sqrt(d2, d2 > 0)
+        d = safe_sqrt(d2, d2 > 0)
         valid = z > -_ucm_w(alpha) * d  # false at the origin
         den = alpha * d + (1 - alpha) * z
         den = torch.where(valid, den, torch.ones_like(den))

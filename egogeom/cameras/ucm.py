@@ -29,25 +29,15 @@ import dataclasses
 import torch
 from torch import Tensor
 
+from egogeom._numeric import safe_norm, safe_sqrt
 from egogeom.cameras.base import CameraModel, FocalIntrinsics, register_model
 
 __all__ = ["UCM"]
 
 
-def _safe_sqrt(x: Tensor, ok: Tensor) -> Tensor:
-    """sqrt(x) where ``ok`` (x > 0 there), 0 elsewhere, with finite gradients everywhere."""
-    return torch.where(ok, torch.sqrt(torch.where(ok, x, torch.ones_like(x))), torch.zeros_like(x))
-
-
-def _safe_norm(v: Tensor) -> Tensor:
-    """``(..., )`` Euclidean norm over the last dim; 0 (with zero gradient) at the origin."""
-    sq = (v * v).sum(-1)
-    return _safe_sqrt(sq, sq > 0)
-
-
 def _unit(v: Tensor, ok: Tensor) -> Tensor:
     """Normalises ``v`` (..., 3) where ``ok``; the placeholder ray (0, 0, 1) elsewhere."""
-    n = _safe_norm(v)
+    n = safe_norm(v)
     good = ok & (n > 0)
     out = v / torch.where(good, n, torch.ones_like(n))[..., None]
     axis = torch.zeros_like(v)
@@ -63,7 +53,7 @@ def _unified_mz(alpha: Tensor, r2: Tensor) -> tuple[Tensor, Tensor]:
     """
     arg = 1 - (2 * alpha - 1) * r2
     valid = arg > 0
-    den = alpha * _safe_sqrt(arg, valid) + 1 - alpha  # >= 1 - alpha > 0, or = s > 0 at alpha = 1
+    den = alpha * safe_sqrt(arg, valid) + 1 - alpha  # >= 1 - alpha > 0, or = s > 0 at alpha = 1
     return (1 - alpha * alpha * r2) / torch.where(valid, den, torch.ones_like(den)), valid
 
 
@@ -75,7 +65,7 @@ def _ucm_w(alpha: Tensor) -> Tensor:
 def _angle_of_cos(c: Tensor) -> Tensor:
     """arccos(c) as atan2(sqrt(1 - c^2), c): finite gradients at c = +-1 (acos' is infinite)."""
     s2 = 1 - c * c
-    return torch.atan2(_safe_sqrt(s2, s2 > 0), c)
+    return torch.atan2(safe_sqrt(s2, s2 > 0), c)
 
 
 def _check_focal_alpha(name: str, fx: Tensor, fy: Tensor, alpha: Tensor) -> None:
@@ -115,7 +105,7 @@ class UCM(FocalIntrinsics, CameraModel):
         fx, fy, cx, cy, alpha = (
             p[..., None] for p in (self.fx, self.fy, self.cx, self.cy, self.alpha)
         )
-        d = _safe_norm(points)
+        d = safe_norm(points)
         valid = z > -_ucm_w(alpha) * d  # false at the origin (0 > 0)
         den = alpha * d + (1 - alpha) * z  # > 0 wherever valid
         den = torch.where(valid, den, torch.ones_like(den))

@@ -8,6 +8,7 @@ import torch
 from torch import Tensor
 
 from egogeom._checks import as_tensor, check_finite, check_floating, check_trailing
+from egogeom.frames.floor import resolve_up
 
 Reduction = Literal["mean", "none"]
 
@@ -67,26 +68,11 @@ def check_fps(fps: float) -> float:
 
 
 def up_vector(up: str | Tensor | object, dtype: torch.dtype, device: torch.device) -> Tensor:
-    """The unit "up" direction: ``"y"`` (default world), ``"z"``, ``"-y"``..., or a 3-vector."""
-    if isinstance(up, str):
-        axes = {"x": 0, "y": 1, "z": 2}
-        sign = -1.0 if up.startswith("-") else 1.0
-        key = up.lstrip("+-")
-        if key not in axes:
-            raise ValueError(
-                f"up: expected 'x', 'y', 'z' (optionally signed) or a 3-vector, got {up!r}"
-            )
-        u = torch.zeros(3, dtype=dtype, device=device)
-        u[axes[key]] = sign
-        return u
-    u = as_tensor("up", up, dtype=dtype, device=device)
-    check_trailing("up", u, (3,))
+    """The unit "up" direction ``(3,)`` (:func:`egogeom.frames.resolve_up`), one vector only."""
+    u = resolve_up(up, dtype, device)  # type: ignore[arg-type]
     if u.ndim != 1:
         raise ValueError(f"up: expected one 3-vector, got shape {tuple(u.shape)}")
-    norm = torch.linalg.vector_norm(u)
-    if not bool(norm > 0):
-        raise ValueError("up: the zero vector has no direction")
-    return u / norm
+    return u
 
 
 def signed_height(joints: Tensor, up: str | Tensor = "y", floor_height: float = 0.0) -> Tensor:

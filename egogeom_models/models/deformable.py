@@ -29,11 +29,11 @@ from torch import Tensor, nn
 
 from egogeom import se3
 from egogeom._checks import check_trailing
+from egogeom.keypoints import pixels_to_grid
 
 __all__ = [
     "anchor_pixels",
     "sample_views",
-    "pixels_to_grid",
     "DeformableStereoAttention",
 ]
 
@@ -55,12 +55,6 @@ def anchor_pixels(anchors: Tensor, cameras: Any, T_cam_X: Tensor) -> tuple[Tenso
     pts = se3.transform_points(T_cam_X, anchors[:, None])  # (B, V, Q, 3)
     uv, ok = cameras.project(pts)
     return uv, ok & cameras.in_image(uv)
-
-
-def pixels_to_grid(uv: Tensor, width: int, height: int) -> Tensor:
-    """``(..., 2)`` pixels -> ``grid_sample`` coordinates in [-1, 1] (``align_corners=False``)."""
-    size = uv.new_tensor([width, height])
-    return (uv + 0.5) / size * 2.0 - 1.0
 
 
 def sample_views(features: Tensor, uv: Tensor, width: int, height: int) -> Tensor:

@@ -40,6 +40,7 @@ from typing import Any, ClassVar, Literal, NamedTuple
 import torch
 from torch import Tensor, nn
 
+from egogeom._numeric import safe_norm
 from egogeom.skeleton import get_joint_set
 from egogeom_models.base import PoseModel, normalize_images, projected_joints, target_left_cam
 from egogeom_models.models.heatmap2d import gaussian_heatmaps, heatmap_mse
@@ -64,18 +65,11 @@ _STAGES = ("heatmap", "lifting", "joint")
 
 
 # ---------------------------------------------------------------------------------- losses
-def _safe_norm(x: Tensor) -> Tensor:
-    """``|x|`` over the last dim with a zero (not NaN) gradient at 0."""
-    sq = x.square().sum(-1)
-    pos = sq > 0
-    return torch.where(pos, torch.where(pos, sq, torch.ones_like(sq)).sqrt(), torch.zeros_like(sq))
-
-
 def mpjpe(pred: Tensor, target: Tensor) -> Tensor:
     """Mean per-joint position error (same units as the inputs) of ``(..., J, 3)`` joints."""
     if pred.shape != target.shape:
         raise ValueError(f"mpjpe: pred {tuple(pred.shape)} and target {tuple(target.shape)} differ")
-    return _safe_norm(pred - target.to(pred.dtype)).mean()
+    return safe_norm(pred - target.to(pred.dtype)).mean()
 
 
 def bone_cosine_loss(pred: Tensor, target: Tensor, bones: Sequence[tuple[int, int]]) -> Tensor:
@@ -97,7 +91,7 @@ def bone_cosine_loss(pred: Tensor, target: Tensor, bones: Sequence[tuple[int, in
     tgt = target.to(pred.dtype)
     bp = pred[..., idx[:, 1], :] - pred[..., idx[:, 0], :]
     bt = tgt[..., idx[:, 1], :] - tgt[..., idx[:, 0], :]
-    denom = _safe_norm(bp) * _safe_norm(bt)
+    denom = safe_norm(bp) * safe_norm(bt)
     ok = denom > 0
     cos = torch.where(ok, (bp * bt).sum(-1) / torch.where(ok, denom, torch.ones_like(denom)), 0.0)
     return (1.0 - cos).mean()

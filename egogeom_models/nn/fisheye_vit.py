@@ -30,6 +30,7 @@ from torch import Tensor, nn
 
 from egogeom import se3
 from egogeom.cameras.base import CameraModel
+from egogeom.keypoints import pixels_to_grid
 
 __all__ = [
     "FisheyeViTConfig",
@@ -143,8 +144,7 @@ def sample_patches(images: Tensor, uv: Tensor, valid: Tensor) -> Tensor:
         )
     B, C, H, W = images.shape
     _, N, P, Q, _ = uv.shape
-    size = uv.new_tensor([W, H])
-    g = 2.0 * (uv + 0.5) / size - 1.0
+    g = pixels_to_grid(uv, W, H)
     g = torch.where(valid[..., None], g, torch.full_like(g, -4.0))  # far outside: zero padding
     g = g.to(images.dtype).reshape(B, N * P, Q, 2)
     out = F.grid_sample(images, g, mode="bilinear", padding_mode="zeros", align_corners=False)
