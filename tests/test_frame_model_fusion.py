@@ -13,7 +13,7 @@ from egogeom_models.models import Fusion, FusionConfig
 from egogeom_models.models.frame_backbone import FrameBackboneConfig
 from egogeom_models.models.fusion import ABLATION_ROWS
 from egogeom_models.registry import build_model, config_from_dict, config_to_dict
-from tests.test_frame_stf import window_batch, yaw
+from tests.test_frame_model_stf import window_batch, yaw
 
 VALID = [
     dict(views=v, merge=mg, frame=f, condition=c)
