@@ -16,7 +16,9 @@ Conventions (see ``docs/conventions.md``):
   Invalid entries hold finite placeholder values and carry zero gradients.
 
 Subclasses are frozen dataclasses declaring their parameters as fields; they implement
-``_project``, ``_unproject``, ``theta_max``, ``_affine_pixels`` and the dict/kornia conversions.
+``_project``, ``_unproject``, ``theta_max`` and ``_affine_pixels``, and inherit the dict round trip.
+kornia has classes for two of the models only: :mod:`egogeom.cameras.kornia_interop` converts the
+pinhole and Kannala-Brandt cameras (``to_kornia`` / ``from_kornia``).
 """
 
 from __future__ import annotations

@@ -213,11 +213,11 @@ class FrameDataset(Dataset):
             "T_middle_cam": t(rig),
         }
         if self.image_size is not None:
-            W0, H0 = meta.intrinsics[V[0]].width, meta.intrinsics[V[0]].height
-            scale = torch.tensor(
-                [self.image_size[0] / W0, self.image_size[1] / H0], dtype=self.dtype
-            )
-            out["joints_2d"] = (out["joints_2d"] + 0.5) * scale - 0.5  # pixel-centre convention
+            # each view's own calibrated size (the views of a rig may differ), pixel centres kept
+            W, H = self.image_size
+            sizes = [(meta.intrinsics[v].width, meta.intrinsics[v].height) for v in V]
+            scale = torch.tensor([[W / w0, H / h0] for w0, h0 in sizes], dtype=self.dtype)
+            out["joints_2d"] = (out["joints_2d"] + 0.5) * scale[:, None] - 0.5
         self._prepared[key] = out
         while len(self._prepared) > self.reader.cache_size:
             self._prepared.popitem(last=False)
