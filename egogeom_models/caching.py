@@ -37,8 +37,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from egogeom.io import folds_by_actor, list_actions, list_sequences, split_by_actor
-from egogeom.io.reader import DatasetError
+from egogeom.io import DatasetError, folds_by_actor, list_actions, list_sequences, split_by_actor
 from egogeom.io.writer import atomic_write_bytes
 
 if TYPE_CHECKING:

@@ -24,8 +24,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-from egogeom.io import FrameDataset, collate
-from egogeom.io.reader import DatasetError
+from egogeom.io import DatasetError, FrameDataset, collate
 
 __all__ = [
     "CachedPredictions",

@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 from test_training_support import MLP2D, mlp_config, toy_root
 
-from egogeom.io import FrameDataset, list_actions
-from egogeom.io.reader import DatasetError
+from egogeom.io import DatasetError, FrameDataset, list_actions
 from egogeom_models.caching import cache_dir, cross_train_cache, read_cache, write_cache
 from egogeom_models.config import preset
 from egogeom_models.data import CachedPredictions

@@ -13,8 +13,7 @@ import pytest
 import torch
 from test_training_support import toy_root
 
-from egogeom.io import FrameDataset, collate, list_actions
-from egogeom.io.reader import DatasetError
+from egogeom.io import DatasetError, FrameDataset, collate, list_actions
 from egogeom_models.caching import cache_dir, cache_predictions, read_cache, write_cache
 from egogeom_models.config import (
     STF_UNDERSAMPLE,

@@ -200,7 +200,7 @@ def test_pickled_dataset_starts_with_empty_caches(root):
 
 
 def test_default_cache_holds_every_action_so_epochs_read_no_file_again(root, monkeypatch):
-    import egogeom.io.reader as reader_module
+    import egogeom.io.files as files_module
 
     ds = FrameDataset(root, window=2)
     assert ds.reader.cache_size == len(ds.keys) >= 4
@@ -208,8 +208,8 @@ def test_default_cache_holds_every_action_so_epochs_read_no_file_again(root, mon
     for i in order:
         ds[int(i)]
     calls = []
-    real = reader_module.np.load
-    monkeypatch.setattr(reader_module.np, "load", lambda *a, **k: calls.append(a) or real(*a, **k))
+    real = files_module.np.load
+    monkeypatch.setattr(files_module.np, "load", lambda *a, **k: calls.append(a) or real(*a, **k))
     for i in order[::-1]:  # a second, shuffled epoch
         ds[int(i)]
     assert calls == []

@@ -254,7 +254,7 @@ def test_killed_writer_leaves_consistent_state_and_resumes(tmp_path):
     import sys
     import time
 
-    from egogeom.io.reader import decode_jpeg
+    from egogeom.io.files import decode_jpeg
 
     script = (
         "import sys, numpy as np\n"

@@ -18,7 +18,7 @@ from egogeom.io import (
     read_action,
     read_sequence_meta,
 )
-from egogeom.io.reader import decode_jpeg
+from egogeom.io.files import decode_jpeg
 from egogeom.io.toy import write_toy_dataset
 from egogeom.skeleton import FRAME69, MO2CAP2
 

@@ -362,7 +362,7 @@ def test_images_show_the_body(dataset):
     )
     assert np.abs(full.astype(int) - clean.astype(int)).max() <= 1
     # the stored JPEG is that frame (up to sensor noise and JPEG)
-    from egogeom.io.reader import decode_jpeg
+    from egogeom.io.files import decode_jpeg
 
     jpg = decode_jpeg(
         layout.frame_path(layout.action_dir(dataset, spec.sequence, spec.name), "egocam_left", 0)

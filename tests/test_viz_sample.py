@@ -116,7 +116,7 @@ def test_draw_sample_writes_the_figure(toy, tmp_path):
 def test_draw_sample_errors(toy):
     with pytest.raises(ValueError, match="frame"):
         S.draw_sample(toy, "actor00_seq1", "walk", frame=4)
-    from egogeom.io.reader import DatasetError
+    from egogeom.io import DatasetError
 
     with pytest.raises(DatasetError):
         S.draw_sample(toy, "actor00_seq1", "nope", frame=0)

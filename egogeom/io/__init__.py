@@ -1,4 +1,4 @@
-"""FRAME-layout dataset I/O: reader, atomic writer, windowed torch Dataset, splits, checker.
+"""FRAME-layout dataset I/O: files, metadata, reader, atomic writer, windowed Dataset, checker.
 
 See ``docs/data.md`` for the layout and the conventions (``poses/<cam>.npz`` holds
 ``T_world_cam``; intrinsics K in pixels or FRAME's normalized form).
@@ -14,19 +14,17 @@ from egogeom.io.dataset import (
     split_by_action,
     split_by_actor,
 )
-from egogeom.io.reader import (
-    ActionArrays,
-    DatasetError,
-    FrameReader,
+from egogeom.io.files import DatasetError
+from egogeom.io.meta import (
     Intrinsics,
     SequenceMeta,
     actor_of,
     list_actions,
     list_sequences,
-    read_action,
     read_sequence_meta,
     resolve_joints,
 )
+from egogeom.io.reader import ActionArrays, FrameReader, read_action
 from egogeom.io.writer import ActionWriter, write_action, write_frames, write_sequence_meta
 
 __all__ = [

@@ -17,16 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from egogeom.io import layout
-from egogeom.io.reader import (
-    ActionArrays,
-    DatasetError,
-    SequenceMeta,
-    jpeg_size,
-    list_actions,
-    list_sequences,
-    read_action,
-    read_sequence_meta,
-)
+from egogeom.io.files import DatasetError, jpeg_size
+from egogeom.io.meta import SequenceMeta, list_actions, list_sequences, read_sequence_meta
+from egogeom.io.reader import ActionArrays, read_action
 
 __all__ = ["Problem", "ActionStats", "CheckReport", "check_dataset", "add_arguments", "run", "HELP"]
 

@@ -19,15 +19,9 @@ from torch import Tensor
 from torch.utils.data import Dataset
 
 from egogeom.io import layout
-from egogeom.io.reader import (
-    DatasetError,
-    Decoder,
-    FrameReader,
-    actor_of,
-    list_actions,
-    list_sequences,
-    resolve_joints,
-)
+from egogeom.io.files import DatasetError, Decoder
+from egogeom.io.meta import actor_of, list_actions, list_sequences, resolve_joints
+from egogeom.io.reader import FrameReader
 
 __all__ = [
     "FrameDataset",

@@ -30,7 +30,7 @@ import numpy as np
 
 from egogeom.atomic import atomic_write_bytes as _atomic_write_bytes
 from egogeom.io import layout
-from egogeom.io.reader import pil_or_error
+from egogeom.io.files import pil_or_error
 
 __all__ = [
     "write_sequence_meta",

@@ -858,7 +858,7 @@ def ensure_sequence_meta(
     An existing ``meta`` (an earlier run, another shard, a concurrent worker) must hold exactly
     what this one would write, else a ValueError names the file that differs.
     """
-    from egogeom.io.reader import read_sequence_meta
+    from egogeom.io.meta import read_sequence_meta
     from egogeom.io.writer import write_sequence_meta
 
     root = Path(root)

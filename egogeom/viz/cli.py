@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from egogeom.io.reader import DatasetError
+    from egogeom.io.files import DatasetError
     from egogeom.viz.sample import draw_sample
 
     try:

@@ -228,7 +228,8 @@ def draw_sample(
     import torch
 
     from egogeom.frames import floor_frame
-    from egogeom.io.reader import DatasetError, FrameReader
+    from egogeom.io.files import DatasetError
+    from egogeom.io.reader import FrameReader
     from egogeom.skeleton import FRAME69
 
     plt = _pyplot()

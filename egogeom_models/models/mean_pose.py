@@ -40,8 +40,7 @@ from torch import Tensor
 from egogeom import frames, se3
 from egogeom._checks import check_trailing
 from egogeom.frames import RigFrame, T_frame_left, check_rig_frame
-from egogeom.io import FrameDataset, layout
-from egogeom.io.reader import resolve_joints
+from egogeom.io import FrameDataset, layout, resolve_joints
 from egogeom_models.base import LEFT, joints_loss, last_frame, target_left_cam
 from egogeom_models.models.in_frame import InFrameModel
 from egogeom_models.registry import register
