@@ -8,7 +8,7 @@ identity and at half turns). Conventions (see ``docs/conventions.md``):
   to frame a, ``p_a = R p_b + t``;
 * rotations ``R``: ``(..., 3, 3)`` acting on column vectors; axis-angle ``(..., 3)`` (unit axis
   times angle in radians, angle in [0, pi]); quaternions ``(..., 4)`` in ``(w, x, y, z)`` order,
-  Hamilton convention.
+  Hamilton convention, ``R(a b) = R(a) R(b)``.
 
 Axis-angle and quaternion conversions delegate to :mod:`kornia.geometry.conversions`, whose
 implementations are exact and NaN-free (values and gradients) at the identity and at pi
@@ -39,6 +39,12 @@ __all__ = [
     "matrix_to_axis_angle",
     "quaternion_to_matrix",
     "matrix_to_quaternion",
+    "normalize_quaternion",
+    "quaternion_multiply",
+    "quaternion_rotate",
+    "quaternion_about_axis",
+    "elementary_quaternion",
+    "quaternion_twist_angle",
     "exp_so3",
     "log_so3",
     "geodesic_angle",
@@ -328,6 +334,87 @@ def geodesic_angle(R1: Tensor, R2: Tensor) -> Tensor:
     s = 0.5 * _safe_norm(skew)
     c = 0.5 * (R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0)
     return torch.atan2(s, c)
+
+
+# --------------------------------------------------------------------------- quaternion algebra
+def normalize_quaternion(q: Tensor, eps: float = 1e-12) -> Tensor:
+    """``(..., 4) -> (..., 4)``: ``q / max(|q|, eps)`` (kornia); the zero quaternion stays zero."""
+    check_floating("q", q)
+    check_trailing("q", q, (4,))
+    return _kc.normalize_quaternion(q, eps)
+
+
+def quaternion_multiply(a: Tensor, b: Tensor) -> Tensor:
+    """Hamilton product ``a b`` of ``(..., 4)`` quaternions (leading dims broadcast).
+
+    Composes rotations like their matrices: ``R(a b) = R(a) R(b)``; no normalization.
+    """
+    check_trailing("a", a, (4,))
+    check_trailing("b", b, (4,))
+    aw, ax, ay, az = a.unbind(-1)
+    bw, bx, by, bz = b.unbind(-1)
+    return torch.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        dim=-1,
+    )
+
+
+def quaternion_rotate(q: Tensor, v: Tensor) -> Tensor:
+    """Rotates vectors ``v: (..., 3)`` by unit quaternions ``q: (..., 4)``: ``R(q) v: (..., 3)``.
+
+    Two cross products (``v + 2 w (u x v) + 2 u x (u x v)`` with ``q = (w, u)``), no matrix;
+    ``q`` is assumed unit (not normalized here). Leading dims broadcast.
+    """
+    check_trailing("q", q, (4,))
+    check_trailing("v", v, (3,))
+    qv, v = torch.broadcast_tensors(q[..., 1:], v)  # torch.cross wants equal ranks
+    t = 2.0 * torch.cross(qv, v, dim=-1)
+    return v + q[..., :1] * t + torch.cross(qv, t, dim=-1)
+
+
+def quaternion_about_axis(axis: Tensor, angle: Tensor) -> Tensor:
+    """Rotation by ``angle: (...)`` radians about the unit ``axis: (..., 3)`` -> ``(..., 4)``.
+
+    ``(cos(angle / 2), sin(angle / 2) axis)``; the axis is not normalized (a zero axis gives the
+    identity for angle 0 only). Leading dims broadcast.
+    """
+    check_trailing("axis", axis, (3,))
+    half = 0.5 * angle
+    return torch.cat([torch.cos(half)[..., None], torch.sin(half)[..., None] * axis], dim=-1)
+
+
+def elementary_quaternion(axis: int, angle: Tensor) -> Tensor:
+    """Rotation by ``angle: (...)`` radians about coordinate axis ``axis`` (0 x, 1 y, 2 z).
+
+    Returns ``(..., 4)`` whose two components off the axis are exact (positive) zeros, unlike
+    :func:`quaternion_about_axis` with a basis vector, where ``sin * 0`` can give ``-0.0``.
+    """
+    if axis not in (0, 1, 2):
+        raise ValueError(f"axis: expected 0, 1 or 2, got {axis!r}")
+    half = 0.5 * angle
+    zero = torch.zeros_like(angle)
+    parts = [torch.cos(half), zero, zero, zero]
+    parts[axis + 1] = torch.sin(half)
+    return torch.stack(parts, dim=-1)
+
+
+def quaternion_twist_angle(q: Tensor, axis: int) -> Tensor:
+    """``(..., 4) -> (...)`` angle of the twist of ``q`` about coordinate axis ``axis`` (0, 1, 2).
+
+    The swing-twist split ``q = swing twist``, ``twist`` about the axis and ``swing`` about an
+    axis perpendicular to it: the twist angle is ``2 atan2(q[axis + 1], w)``, in
+    ``(-2 pi, 2 pi]`` (``q`` and ``-q`` differ by ``2 pi``). Inverts :func:`elementary_quaternion`
+    for angles in ``(-pi, pi)``; about the vertical axis it is the heading (yaw).
+    """
+    check_trailing("q", q, (4,))
+    if axis not in (0, 1, 2):
+        raise ValueError(f"axis: expected 0, 1 or 2, got {axis!r}")
+    return 2.0 * torch.atan2(q[..., axis + 1], q[..., 0])
 
 
 # --------------------------------------------------------------------------- averaging

@@ -319,6 +319,78 @@ def test_average_of_identical_and_two_rotations():
     assert torch.allclose(se3.rotation_average(two), mid, atol=1e-10)
 
 
+# --------------------------------------------------------------------------- quaternion algebra
+@given(rotvecs(), rotvecs(), rotvecs())
+def test_quaternion_multiply_composes_like_matrices(a, b, c):
+    qa, qb, qc = (
+        se3.matrix_to_quaternion(torch.tensor(Rotation.from_rotvec(v).as_matrix()))
+        for v in (a, b, c)
+    )
+    Ra, Rb = se3.quaternion_to_matrix(qa), se3.quaternion_to_matrix(qb)
+    assert torch.allclose(
+        se3.quaternion_to_matrix(se3.quaternion_multiply(qa, qb)), Ra @ Rb, atol=1e-12
+    )
+    lhs = se3.quaternion_multiply(se3.quaternion_multiply(qa, qb), qc)
+    rhs = se3.quaternion_multiply(qa, se3.quaternion_multiply(qb, qc))
+    assert torch.allclose(lhs, rhs, atol=1e-12)
+    # broadcasting: one quaternion against a batch
+    batch = torch.stack([qb, qc])
+    assert torch.equal(se3.quaternion_multiply(qa, batch)[1], se3.quaternion_multiply(qa, qc))
+
+
+@given(rotvecs(), st.integers(0, 1000))
+def test_quaternion_rotate_matches_the_matrix(v, seed):
+    q = se3.matrix_to_quaternion(torch.tensor(Rotation.from_rotvec(v).as_matrix()))
+    p = _points(seed)
+    out = se3.quaternion_rotate(q.expand(len(p), 4), p)
+    assert torch.allclose(out, p @ se3.quaternion_to_matrix(q).T, atol=1e-12)
+    assert torch.allclose(se3.quaternion_rotate(q, p), out, atol=0)  # q broadcasts
+
+
+@given(axes, st.floats(-2 * math.pi, 2 * math.pi))
+def test_quaternion_about_axis_matches_scipy(axis, angle):
+    q = se3.quaternion_about_axis(torch.tensor(axis), torch.tensor(angle, dtype=D64))
+    ref = Rotation.from_rotvec(axis * angle).as_matrix()
+    assert torch.allclose(q.norm(), torch.tensor(1.0, dtype=D64), atol=1e-12)
+    assert np.allclose(se3.quaternion_to_matrix(q).numpy(), ref, atol=1e-12)
+
+
+@given(st.integers(0, 2), st.lists(st.floats(-3.1, 3.1), min_size=1, max_size=5))
+def test_elementary_quaternion_and_twist_angle(axis, thetas):
+    theta = torch.tensor(thetas, dtype=D64)
+    e = torch.zeros(3, dtype=D64)
+    e[axis] = 1.0
+    q = se3.elementary_quaternion(axis, theta)
+    assert torch.equal(q, se3.quaternion_about_axis(e, theta))  # equal up to the sign of zero
+    off = [k for k in range(1, 4) if k != axis + 1]
+    assert not torch.signbit(q[:, off]).any()  # exact +0 off the axis
+    assert torch.allclose(se3.quaternion_twist_angle(q, axis), theta, atol=1e-12)
+
+
+@given(st.integers(0, 2), st.floats(-3.0, 3.0), st.floats(-1.5, 1.5), st.floats(0, 2 * math.pi))
+def test_twist_angle_ignores_a_perpendicular_swing(axis, theta, phi, psi):
+    # a swing about an axis perpendicular to the twist axis, at angle psi in that plane
+    u = torch.zeros(3, dtype=D64)
+    a, b = [k for k in range(3) if k != axis]
+    u[a], u[b] = math.cos(psi), math.sin(psi)
+    swing = se3.quaternion_about_axis(u, torch.tensor(phi, dtype=D64))
+    twist = se3.elementary_quaternion(axis, torch.tensor(theta, dtype=D64))
+    q = se3.quaternion_multiply(swing, twist)
+    assert math.isclose(float(se3.quaternion_twist_angle(q, axis)), theta, abs_tol=1e-9)
+
+
+def test_normalize_quaternion_and_axis_validation():
+    q = torch.tensor([[2.0, 0.0, 0.0, 0.0], [1.0, 1.0, -1.0, 1.0], [0.0, 0.0, 0.0, 0.0]], dtype=D64)
+    n = se3.normalize_quaternion(q)
+    assert torch.allclose(n[:2].norm(dim=-1), torch.ones(2, dtype=D64), atol=1e-15)
+    assert torch.allclose(n[1], torch.tensor([0.5, 0.5, -0.5, 0.5], dtype=D64))
+    assert torch.equal(n[2], q[2])  # zero stays zero, no NaN
+    with pytest.raises(ValueError, match="axis"):
+        se3.elementary_quaternion(3, torch.zeros(1))
+    with pytest.raises(ValueError, match="axis"):
+        se3.quaternion_twist_angle(n, -1)
+
+
 # --------------------------------------------------------------------------- interpolation
 @given(rotations(2, angle=general_angles), st.floats(0.0, 1.0), st.booleans())
 def test_slerp_matches_scipy_and_endpoints(R, t, flip):
