@@ -62,32 +62,41 @@ def bench_stages(args: argparse.Namespace) -> None:
     from PIL import Image
 
     from egogeom.io import layout
-    from egogeom.synth import generate as G
+    from egogeom.synth.action import (
+        _renderer,
+        action_arrays,
+        action_lighting,
+        action_masks,
+        action_motion,
+    )
+    from egogeom.synth.actor_kit import actor_kit
+    from egogeom.synth.plan import plan_dataset, sequence_actions
+    from egogeom.synth.presets import get_preset
     from egogeom.synth.render import Renderer
     from egogeom.synth.visibility import joint_visibility
 
     torch.set_num_threads(1)
-    preset = G.get_preset(
+    preset = get_preset(
         "tiny", n_actors=2, sessions=1, actions=2, frames=(90, 90), resolution=args.resolution
     )
-    plan = G.plan_dataset(preset, args.seed)
+    plan = plan_dataset(preset, args.seed)
     spec = plan[0]
     t0 = time.perf_counter()
-    kit = G.actor_kit(preset, args.seed, spec.actor)
+    kit = actor_kit(preset, args.seed, spec.actor)
     t_kit = time.perf_counter() - t0
     t0 = time.perf_counter()
-    motion = G.action_motion(preset, args.seed, spec)
+    motion = action_motion(preset, args.seed, spec)
     t_motion = time.perf_counter() - t0
     t0 = time.perf_counter()
-    ren = G._renderer(preset, args.seed, G._sequence_specs(plan, spec))
+    ren = _renderer(preset, args.seed, sequence_actions(plan, spec))
     t_room = time.perf_counter() - t0 - 0.0
     t0 = time.perf_counter()
-    arrays = G.action_arrays(preset, args.seed, spec, motion, kit)
+    arrays = action_arrays(preset, args.seed, spec, motion, kit)
     t_arrays = time.perf_counter() - t0
     t0 = time.perf_counter()
-    G.action_masks(arrays, kit, ren)
+    action_masks(arrays, kit, ren)
     t_masks = time.perf_counter() - t0
-    light = G.action_lighting(preset, args.seed, spec, ren.room)
+    light = action_lighting(preset, args.seed, spec, ren.room)
     T_link = arrays["T_world_link"].numpy()
     poses = {v: arrays["poses"][v].astype(np.float64) for v in layout.VIEWS}
     n = spec.n_frames

@@ -27,7 +27,8 @@ import torch
 from egogeom.atomic import atomic_write_bytes
 from egogeom.io import actor_of, list_sequences, split_by_actor
 from egogeom.metrics import EvaluationResult
-from egogeom.synth.generate import generate_dataset, get_preset
+from egogeom.synth.generate import generate_dataset
+from egogeom.synth.presets import get_preset
 from egogeom_models.data import (
     ResumableSampler,
     build_dataset,

@@ -7,9 +7,12 @@ import trimesh
 from hypothesis import given
 from hypothesis import strategies as st
 
+from egogeom.synth.actor import PARTS, sample_actor
 from egogeom.synth.body import Body, primitive_signed_distance
-from egogeom.synth.humanoid import LINK_NAMES, PARTS, HumanoidFK, Primitive, sample_actor
-from egogeom.synth.motion import load_clip
+from egogeom.synth.clips import load_clip
+from egogeom.synth.humanoid import LINK_NAMES
+from egogeom.synth.kinematics import HumanoidFK
+from egogeom.synth.urdf import Primitive
 
 
 @pytest.fixture(scope="module")

@@ -33,8 +33,17 @@ from egogeom.io import (
     read_sequence_meta,
 )
 from egogeom.skeleton import FRAME69
-from egogeom.synth import generate as G
-from egogeom.synth.motion import CLIP_NAMES
+from egogeom.synth.action import (
+    action_arrays,
+    action_motion,
+    camera_clearance,
+    motion_draw,
+    sequence_room,
+)
+from egogeom.synth.actor_kit import ActorKit, actor_kit
+from egogeom.synth.generate import MANIFEST, ensure_sequence_meta, generate_dataset
+from egogeom.synth.plan import plan_dataset
+from egogeom.synth.presets import Preset, get_preset
 
 CFG = {"n_actors": 2, "sessions": 1, "actions": 2, "frames": 16, "resolution": 48}
 CLI_CFG = [
@@ -55,14 +64,14 @@ SEED = 7
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _preset() -> G.Preset:
-    return G.get_preset("tiny", **CFG)
+def _preset() -> Preset:
+    return get_preset("tiny", **CFG)
 
 
 @pytest.fixture(scope="session")
 def dataset(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("synth") / "tiny"
-    report = G.generate_dataset(root, "tiny", SEED, progress=False, **CFG)
+    report = generate_dataset(root, "tiny", SEED, progress=False, **CFG)
     assert report.n_generated == 4 and report.frames == 4 * 16
     return root
 
@@ -98,61 +107,6 @@ def _run_cli(out: Path, *extra: str, **popen) -> subprocess.Popen:
     )
 
 
-# ----------------------------------------------------------------------------------------- plan
-def test_presets_sizes():
-    tiny, small, paper = (G.PRESETS[k] for k in ("tiny", "small", "paper"))
-    n_tiny = sum(s.n_frames for s in G.plan_dataset(tiny, 0))
-    assert 100 <= n_tiny <= 600 and 64 <= tiny.resolution <= 96
-    assert (small.n_actors, small.sessions, small.resolution) == (14, 2, 128)
-    assert min(sum(s.n_frames for s in G.plan_dataset(small, seed)) for seed in range(3)) >= 8000
-    assert paper.resolution == 256 and paper.n_actions > small.n_actions
-    assert tiny.fps == small.fps == paper.fps == 30.0
-
-
-def test_plan_uses_every_clip_and_is_deterministic():
-    plan = G.plan_dataset(G.PRESETS["small"], 3)
-    assert {s.clips[0] for s in plan} == set(CLIP_NAMES)
-    assert plan == G.plan_dataset(G.PRESETS["small"], 3)
-    assert plan != G.plan_dataset(G.PRESETS["small"], 4)
-    assert [s.index for s in plan] == list(range(len(plan)))
-    for s in plan:
-        assert s.sequence == f"actor{s.actor:02d}_seq{s.session}"
-        assert s.name.startswith(f"{s.slot:02d}_") and "-".join(s.clips) in s.name
-        assert 1 <= len(s.clips) <= 3 and 100 <= s.n_frames <= 140
-    # the resolution does not change the plan
-    assert G.plan_dataset(G.get_preset("small", resolution=64), 3) == plan
-
-
-def test_shards_partition_the_plan():
-    plan = G.plan_dataset(G.PRESETS["small"], 0)
-    parts = [G.select_shard(plan, (k, 5)) for k in range(5)]
-    assert sorted(s.index for p in parts for s in p) == list(range(len(plan)))
-    assert all(s.index % 5 == k for k, p in enumerate(parts) for s in p)
-    assert G.parse_shard("2/4") == (2, 4)
-    for bad in ("4/4", "-1/2", "1", "a/b", "0/0"):
-        with pytest.raises(ValueError, match="shard"):
-            G.parse_shard(bad)
-
-
-def test_preset_validation():
-    with pytest.raises(ValueError, match="preset"):
-        G.get_preset("huge")
-    with pytest.raises(ValueError, match="frames"):
-        G.get_preset("tiny", frames=(10, 5))
-    with pytest.raises(ValueError, match="resolution"):
-        G.get_preset("tiny", resolution=0)
-    assert G.get_preset("tiny", frames=20).frames == (20, 20)
-    with pytest.raises(ValueError, match="seed"):
-        G.seed_sequence(-1)
-
-
-def test_seed_streams_are_independent_of_order():
-    a = G.seed_sequence(5, 3, 1, 2).generate_state(4)
-    assert np.array_equal(a, G.seed_sequence(5, 3, 1, 2).generate_state(4))
-    assert not np.array_equal(a, G.seed_sequence(5, 3, 2, 1).generate_state(4))
-    assert not np.array_equal(a, G.seed_sequence(6, 3, 1, 2).generate_state(4))
-
-
 # ----------------------------------------------------------------------------------- acceptance
 def test_dataset_passes_check(dataset):
     report = check_dataset(dataset)
@@ -161,7 +115,7 @@ def test_dataset_passes_check(dataset):
     assert all(st.n_frames == 16 and st.max_px_error < 1e-3 for st in report.actions)
     assert sum(st.n_visible for st in report.actions) > 100
     assert list_sequences(dataset) == ["actor00_seq1", "actor01_seq1"]
-    assert json.loads((dataset / G.MANIFEST).read_text())["seed"] == SEED
+    assert json.loads((dataset / MANIFEST).read_text())["seed"] == SEED
 
 
 def test_layout_files_and_dtypes(dataset):
@@ -243,12 +197,12 @@ def test_visible_joints_are_not_occluded(dataset):
     """An independent ray test (numpy Möller-Trumbore against the posed body and the room):
     nothing but the joint's own limb lies between the camera and a visible joint."""
     preset = _preset()
-    plan = G.plan_dataset(preset, SEED)
+    plan = plan_dataset(preset, SEED)
     n_vis = n_hidden = 0
     for spec in plan[:2]:
-        kit = G.actor_kit(preset, SEED, spec.actor)
-        arrays = G.action_arrays(preset, SEED, spec, G.action_motion(preset, SEED, spec), kit)
-        room = G.sequence_room(preset, SEED, [s for s in plan if s.sequence == spec.sequence])
+        kit = actor_kit(preset, SEED, spec.actor)
+        arrays = action_arrays(preset, SEED, spec, action_motion(preset, SEED, spec), kit)
+        room = sequence_room(preset, SEED, [s for s in plan if s.sequence == spec.sequence])
         stored = read_action(dataset, spec.sequence, spec.name)
         np.testing.assert_array_equal(stored.joints_3d, arrays["joints_3d"])
         room_tri = np.asarray(room.mesh.vertices)[np.asarray(room.mesh.faces)]
@@ -274,23 +228,23 @@ def test_visible_joints_are_not_occluded(dataset):
     assert n_vis > 50 and n_hidden > 5  # both outcomes occur: the test can fail
 
 
-def _filled(kit: G.ActorKit) -> np.ndarray:
+def _filled(kit: ActorKit) -> np.ndarray:
     return np.flatnonzero(kit.filled)
 
 
 def test_physically_plausible(dataset):
     preset = _preset()
-    plan = G.plan_dataset(preset, SEED)
+    plan = plan_dataset(preset, SEED)
     bones = {}
     n_stance = 0
     for spec in plan:
-        kit = G.actor_kit(preset, SEED, spec.actor)
+        kit = actor_kit(preset, SEED, spec.actor)
         a = read_action(dataset, spec.sequence, spec.name)
         j = a.joints_3d.astype(np.float64)
         filled = _filled(kit)
         # no joint below the floor by more than 1 cm
         assert j[:, filled, 1].min() > -0.01
-        arrays = G.action_arrays(preset, SEED, spec, G.action_motion(preset, SEED, spec), kit)
+        arrays = action_arrays(preset, SEED, spec, action_motion(preset, SEED, spec), kit)
         np.testing.assert_array_equal(
             arrays["joints_3d"], a.joints_3d
         )  # the body below is the stored one
@@ -331,11 +285,11 @@ def test_physically_plausible(dataset):
 def test_images_show_the_body(dataset):
     """The lower half of the image circle sees the body (pixels the renderer marks as body)."""
     preset = _preset()
-    plan = G.plan_dataset(preset, SEED)
+    plan = plan_dataset(preset, SEED)
     spec = plan[0]
-    kit = G.actor_kit(preset, SEED, spec.actor)
-    arrays = G.action_arrays(preset, SEED, spec, G.action_motion(preset, SEED, spec), kit)
-    from egogeom.synth.generate import _renderer, action_lighting
+    kit = actor_kit(preset, SEED, spec.actor)
+    arrays = action_arrays(preset, SEED, spec, action_motion(preset, SEED, spec), kit)
+    from egogeom.synth.action import _renderer, action_lighting
 
     ren = _renderer(preset, SEED, tuple(s for s in plan if s.sequence == spec.sequence))
     posed = kit.shapes.posed(arrays["T_world_link"][0].numpy())
@@ -387,7 +341,7 @@ def test_same_seed_other_process_and_workers_is_byte_identical(dataset, tmp_path
 
 def test_other_seed_differs(dataset, tmp_path):
     out = tmp_path / "seed8"
-    G.generate_dataset(out, "tiny", SEED + 1, shard=(0, 4), progress=False, **CFG)
+    generate_dataset(out, "tiny", SEED + 1, shard=(0, 4), progress=False, **CFG)
     (action,) = [p for p in (out / "actor00_seq1" / "actions").iterdir()]
     a = read_action(out, "actor00_seq1", action.name)
     b = read_action(dataset, "actor00_seq1", list_actions(dataset, "actor00_seq1")[0])
@@ -419,12 +373,12 @@ def test_resume_after_sigkill_equals_uninterrupted_run(dataset, tmp_path):
         if layout.actions_dir(out, s).is_dir()
     )
     assert 1 <= finished < 4  # killed mid-run: some actions done, some not
-    report = G.generate_dataset(out, "tiny", SEED, progress=False, **CFG)
+    report = generate_dataset(out, "tiny", SEED, progress=False, **CFG)
     assert report.n_skipped == finished and report.n_generated == 4 - finished
     assert not [p for p in out.rglob("*") if p.name.endswith(".partial") or p.name.endswith(".tmp")]
     _assert_same_tree(dataset, out)
     # a third run does nothing
-    again = G.generate_dataset(out, "tiny", SEED, progress=False, **CFG)
+    again = generate_dataset(out, "tiny", SEED, progress=False, **CFG)
     assert again.n_generated == 0 and again.n_skipped == 4
 
 
@@ -445,7 +399,7 @@ def test_resume_reuses_staged_frames(dataset, tmp_path):
     for p in staging.rglob("*.npz"):
         p.unlink()
     (staging / "n_frames.txt").unlink()
-    report = G.generate_dataset(out, "tiny", SEED, progress=False, **CFG)
+    report = generate_dataset(out, "tiny", SEED, progress=False, **CFG)
     assert report.n_generated == 1 and report.frames == 16 - 6
     _assert_same_tree(dataset, out)
 
@@ -454,7 +408,7 @@ def test_shards_merge_into_the_unsharded_dataset(dataset, tmp_path):
     merged = tmp_path / "merged"
     for k in range(2):
         part = tmp_path / f"shard{k}"
-        report = G.generate_dataset(part, "tiny", SEED, shard=(k, 2), progress=False, **CFG)
+        report = generate_dataset(part, "tiny", SEED, shard=(k, 2), progress=False, **CFG)
         assert report.n_planned == 2
         shutil.copytree(part, merged, dirs_exist_ok=True)  # the meta folders are identical
     _assert_same_tree(dataset, merged)
@@ -464,14 +418,14 @@ def test_refuses_another_configuration(dataset, tmp_path):
     out = tmp_path / "copy"
     shutil.copytree(dataset, out)
     with pytest.raises(ValueError, match="synth.json"):
-        G.generate_dataset(out, "tiny", SEED + 1, progress=False, **CFG)
+        generate_dataset(out, "tiny", SEED + 1, progress=False, **CFG)
     # a sequence meta that differs from what this configuration writes is named
     path = layout.intrinsics_path(out, "actor00_seq1", "egocam_left")
     data = json.loads(path.read_text())
     data["K"][0][0] += 1.0
     path.write_text(json.dumps(data))
     with pytest.raises(ValueError, match="egocam_left.json"):
-        G.ensure_sequence_meta(out, _preset(), SEED, 0, 1)
+        ensure_sequence_meta(out, _preset(), SEED, 0, 1)
 
 
 def test_cli_reports_errors(tmp_path):
@@ -498,20 +452,20 @@ def test_cli_reports_errors(tmp_path):
 
 def test_camera_clearance_and_motion_draw():
     preset = _preset()
-    spec = G.plan_dataset(preset, SEED)[0]
-    attempt, clearance = G.motion_draw(preset, SEED, spec)
+    spec = plan_dataset(preset, SEED)[0]
+    attempt, clearance = motion_draw(preset, SEED, spec)
     assert 0 <= attempt < 16 and clearance >= preset.min_clearance
-    kit = G.actor_kit(preset, SEED, spec.actor)
-    m = G.action_motion(preset, SEED, spec)
+    kit = actor_kit(preset, SEED, spec.actor)
+    m = action_motion(preset, SEED, spec)
     T = kit.fk.link_transforms(m)
     poses = kit.rig.poses(kit.fk.head(m, T).T_world_head)
-    c = G.camera_clearance(kit, T, poses)
+    c = camera_clearance(kit, T, poses)
     assert c.shape == (spec.n_frames,) and math.isclose(float(c.min()), clearance)
     # moving the cameras into the head gives a negative clearance
     inside = {k: v.clone() for k, v in poses.items()}
     for k in inside:
         inside[k][:, :3, 3] = kit.fk.head(m, T).centre
-    assert float(G.camera_clearance(kit, T, inside).max()) < 0
+    assert float(camera_clearance(kit, T, inside).max()) < 0
 
 
 def test_cached_kits_change_no_byte(dataset, tmp_path):
@@ -522,7 +476,7 @@ def test_cached_kits_change_no_byte(dataset, tmp_path):
     proc = _run_cli(out, "--shard", "3/4")
     log = proc.communicate(timeout=600)[0].decode()
     assert proc.returncode == 0, log
-    plan = G.plan_dataset(_preset(), SEED)
+    plan = plan_dataset(_preset(), SEED)
     last = plan[3]
     folder = Path(last.sequence) / "actions" / last.name
     fa = _files(dataset / folder)

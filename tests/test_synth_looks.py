@@ -6,7 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from egogeom.synth import generate as G
+from egogeom.synth.action import action_lighting, sequence_room
+from egogeom.synth.actor_kit import actor_kit, actor_outfit
 from egogeom.synth.appearance import (
     HAIR_STYLES,
     PLAIN,
@@ -18,17 +19,20 @@ from egogeom.synth.appearance import (
     sample_outfit,
     skin_tone,
 )
+from egogeom.synth.generate import MANIFEST, ensure_manifest
 from egogeom.synth.humanoid import LINK_NAMES, humanoid_model
+from egogeom.synth.plan import plan_dataset
+from egogeom.synth.presets import get_preset
 from egogeom.synth.scene import BRICKS, MOTTLED, STRIPES, Material, make_room, shade_materials
 from egogeom.synth.shapes import BodyShapes
 
-P = G.get_preset("tiny", resolution=48)
+P = get_preset("tiny", resolution=48)
 
 
 def test_outfits_are_deterministic_and_vary_between_actors():
-    a = G.actor_outfit(P, 0, 3)
-    assert a == G.actor_outfit(P, 0, 3) and a != G.actor_outfit(P, 1, 3)
-    outfits = [G.actor_outfit(P, 0, k) for k in range(30)]
+    a = actor_outfit(P, 0, 3)
+    assert a == actor_outfit(P, 0, 3) and a != actor_outfit(P, 1, 3)
+    outfits = [actor_outfit(P, 0, k) for k in range(30)]
     patterns = {o.top.pattern for o in outfits} | {o.bottom.pattern for o in outfits}
     assert len(patterns) == 5  # plain, stripes, checks, print, dots all occur
     assert len({o.hair_style for o in outfits}) == len(HAIR_STYLES)
@@ -116,7 +120,7 @@ def test_hair_pieces_follow_the_style():
 
 def test_kit_cameras_stay_outside_the_hair():
     for actor in range(12):
-        kit = G.actor_kit(P, 0, actor)
+        kit = actor_kit(P, 0, actor)
         hair = [i for i, n in enumerate(kit.shapes.names) if n.startswith("hair_")]
         for v in ("left", "right"):
             # the precomputed head hits (the head, neck and hair the camera sees, often none):
@@ -127,19 +131,19 @@ def test_kit_cameras_stay_outside_the_hair():
 
 
 def test_lighting_per_frame_is_smooth_and_an_option():
-    plan = G.plan_dataset(P, 0)
+    plan = plan_dataset(P, 0)
     spec = plan[0]
-    room = G.sequence_room(P, 0, [s for s in plan if s.sequence == spec.sequence])
-    light = G.action_lighting(P, 0, spec, room)
+    room = sequence_room(P, 0, [s for s in plan if s.sequence == spec.sequence])
+    light = action_lighting(P, 0, spec, room)
     assert len(light) == spec.n_frames
     gains = np.array([lt.gain for lt in light])
     colours = np.array([lt.colour for lt in light])
     assert np.ptp(gains[:, 0]) > 0 and np.ptp(colours[:, 0]) > 0  # changes over the action
     assert np.abs(np.diff(gains, axis=0)).max() < 0.05  # smoothly
-    again = G.action_lighting(P, 0, spec, room)
+    again = action_lighting(P, 0, spec, room)
     assert all(np.array_equal(x.gain, y.gain) for x, y in zip(light, again, strict=True))
-    flat = G.get_preset(P, light_jitter=0.0, exposure_jitter=0.0, white_balance=0.0)
-    steady = G.action_lighting(flat, 0, spec, room)
+    flat = get_preset(P, light_jitter=0.0, exposure_jitter=0.0, white_balance=0.0)
+    steady = action_lighting(flat, 0, spec, room)
     assert all(np.allclose(lt.gain, 1.0) for lt in steady)
     assert np.ptp(np.array([lt.colour for lt in steady]), axis=0).max() == 0.0
 
@@ -165,15 +169,15 @@ def test_room_variety_and_furniture_option():
 
 def test_options_are_validated_and_recorded(tmp_path):
     with pytest.raises(ValueError, match="sleeve"):
-        G.get_preset("tiny", sleeve=(0.8, 0.2))
+        get_preset("tiny", sleeve=(0.8, 0.2))
     with pytest.raises(ValueError, match="pattern_prob"):
-        G.get_preset("tiny", pattern_prob=1.5)
+        get_preset("tiny", pattern_prob=1.5)
     with pytest.raises(ValueError, match="exposure_jitter"):
-        G.get_preset("tiny", exposure_jitter=-0.1)
+        get_preset("tiny", exposure_jitter=-0.1)
     with pytest.raises(ValueError, match="furniture"):
-        G.get_preset("tiny", furniture=(5, 2))
-    cfg = G.get_preset("tiny", sleeve=(0.2, 0.6), pattern_prob=0.5)
-    G.ensure_manifest(tmp_path, cfg, 0)
-    pre = json.loads((tmp_path / G.MANIFEST).read_text())["preset"]
+        get_preset("tiny", furniture=(5, 2))
+    cfg = get_preset("tiny", sleeve=(0.2, 0.6), pattern_prob=0.5)
+    ensure_manifest(tmp_path, cfg, 0)
+    pre = json.loads((tmp_path / MANIFEST).read_text())["preset"]
     assert pre["sleeve"] == [0.2, 0.6] and pre["pattern_prob"] == 0.5
     assert {"skin_tone", "hair_styles", "light_jitter", "white_balance", "furniture"} <= set(pre)

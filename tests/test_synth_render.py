@@ -12,15 +12,9 @@ from PIL import Image
 
 from egogeom import se3
 from egogeom.cameras import Pinhole
-from egogeom.synth.render import (
-    BODY,
-    ROOM,
-    RayScene,
-    Renderer,
-    camera_rays,
-    require_embree,
-    save_jpeg,
-)
+from egogeom.synth.camera_rays import camera_rays
+from egogeom.synth.raycast import BODY, ROOM, RayScene, require_embree
+from egogeom.synth.render import Renderer, save_jpeg
 from egogeom.synth.rig import default_rig, fisheye_camera, rotation_x, rotation_y
 from egogeom.synth.scene import CHECKER, PLAIN, TILES, WOOD, Material, make_room, shade_materials
 from egogeom.synth.visibility import joint_visibility, own_link_matrix, own_links_from_tree
@@ -451,10 +445,12 @@ def test_geometry_ids():
 # ---------------------------------------------------------------------------------- the real body
 def test_real_body_render_and_visibility_agree():
     """The motion helper's posed humanoid: body low in the image, visible joints on body pixels."""
+    from egogeom.synth.actor import sample_actor
     from egogeom.synth.body import Body
-    from egogeom.synth.humanoid import LINK_NAMES, HumanoidFK, humanoid_model, sample_actor
+    from egogeom.synth.clips import load_clip
+    from egogeom.synth.humanoid import LINK_NAMES, humanoid_model
     from egogeom.synth.joints import frame69_joints
-    from egogeom.synth.motion import load_clip
+    from egogeom.synth.kinematics import HumanoidFK
 
     actor = sample_actor(0, 0)
     fk = HumanoidFK(actor, dtype=torch.float64)

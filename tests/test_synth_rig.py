@@ -176,9 +176,10 @@ def test_builders_match_their_parameters():
 
 def test_real_body_head_camera_outside():
     """With the motion helper's posed body: the rig's cameras are outside the body everywhere."""
+    from egogeom.synth.actor import Actor
     from egogeom.synth.body import Body
-    from egogeom.synth.humanoid import Actor, HumanoidFK
-    from egogeom.synth.motion import load_clip
+    from egogeom.synth.clips import load_clip
+    from egogeom.synth.kinematics import HumanoidFK
 
     clip = load_clip("walk", fps=10.0, dtype=torch.float64)
     for scale in (0.85, 1.15):

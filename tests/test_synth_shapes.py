@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 import torch
 
+from egogeom.synth.actor import sample_actor
 from egogeom.synth.body import _tensors, primitive_signed_distance
-from egogeom.synth.humanoid import HumanoidFK, sample_actor
-from egogeom.synth.motion import load_clip
+from egogeom.synth.clips import load_clip
+from egogeom.synth.kinematics import HumanoidFK
 from egogeom.synth.shapes import BodyShapes, RayTiles, segments_blocked
 
 

@@ -27,8 +27,9 @@ import math
 
 import numpy as np
 
-from egogeom.synth.humanoid import LINK_NAMES, HumanoidModel, Primitive
+from egogeom.synth.humanoid import LINK_NAMES, HumanoidModel
 from egogeom.synth.shapes import SPHERE, BodyShapes
+from egogeom.synth.urdf import Primitive
 
 __all__ = [
     "PLAIN",

@@ -20,15 +20,10 @@ import torch
 from torch import Tensor
 
 from egogeom._checks import as_tensor, check_trailing
-from egogeom.synth.humanoid import (
-    LINK_NAMES,
-    PARTS,
-    Actor,
-    HumanoidModel,
-    Primitive,
-    _require,
-    humanoid_model,
-)
+from egogeom.synth.actor import PARTS, Actor
+from egogeom.synth.extra import require
+from egogeom.synth.humanoid import LINK_NAMES, HumanoidModel, humanoid_model
+from egogeom.synth.urdf import Primitive
 
 __all__ = ["Body", "LINK_PART", "primitive_signed_distance"]
 
@@ -61,7 +56,7 @@ _FILLER_PART = {
 
 def _primitive_mesh(p: Primitive, detail: float) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (in the link frame) and faces of one primitive."""
-    trimesh = _require("trimesh")
+    trimesh = require("trimesh")
     if p.kind == "sphere":
         sub = 2 if detail <= 1.0 else 3
         m = trimesh.creation.icosphere(subdivisions=sub, radius=p.radius)
@@ -232,7 +227,7 @@ class Body:
     def posed(self, T_world_link: np.ndarray | Tensor) -> Any:
         """A ``trimesh.Trimesh`` of the posed body with per-face colours (``process=False``, so
         face order and ``face_link`` stay valid)."""
-        trimesh = _require("trimesh")
+        trimesh = require("trimesh")
         return trimesh.Trimesh(
             vertices=self.posed_vertices(T_world_link),
             faces=self.faces,

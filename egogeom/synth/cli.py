@@ -35,7 +35,7 @@ def _frames(text: str) -> tuple[int, int]:
 
 
 def _shard(text: str) -> tuple[int, int]:
-    from egogeom.synth.generate import parse_shard
+    from egogeom.synth.plan import parse_shard
 
     try:
         return parse_shard(text)
@@ -44,7 +44,7 @@ def _shard(text: str) -> tuple[int, int]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from egogeom.synth.generate import PRESETS
+    from egogeom.synth.presets import PRESETS
 
     sizes = "; ".join(
         f"{p.name}: {p.n_actors} actors x {p.sessions} sessions x {p.actions} actions of "
@@ -78,7 +78,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from egogeom.synth.generate import generate_dataset, get_preset
+    from egogeom.synth.generate import generate_dataset
+    from egogeom.synth.presets import get_preset
 
     try:
         preset = get_preset(

@@ -1,11 +1,12 @@
 """Ray-cast fisheye rendering of a posed body in a room with embree (embreex, trimesh's engine).
 
-Every pixel gets the ray that the egogeom camera model unprojects it to (``pixel_rays()``), so a
-rendered image and the ``project``-ed 2D joints agree exactly: a 3D point seen at pixel (u, v) is
-the point ``project`` maps to (u, v). Rays are moved to the world by the camera pose
-``T_world_cam`` and cast against one embree scene per frame that holds the room (a few hundred
-triangles, ~0.1 ms to add) and the posed body (~6k triangles, a few ms): embree returns the
-nearest hit over both and its distance in one query, and both views of a frame share the scene.
+Every pixel gets the ray that the egogeom camera model unprojects it to
+(:func:`~egogeom.synth.camera_rays.camera_rays`), so a rendered image and the ``project``-ed 2D
+joints agree exactly: a 3D point seen at pixel (u, v) is the point ``project`` maps to (u, v). Rays
+are moved to the world by the camera pose ``T_world_cam`` and cast against one embree scene per
+frame that holds the room (a few hundred triangles, ~0.1 ms to add) and the posed body (~6k
+triangles, a few ms): embree returns the nearest hit over both and its distance in one query, and
+both views of a frame share the scene.
 
 Shading: albedo (the body's per-face colour, or the room's procedural texture at the hit point)
 times ambient + Lambert from a point light, with a hard shadow ray toward the light (the body's
@@ -17,32 +18,26 @@ vignetting and Gaussian sensor noise. Output: ``uint8 (H, W, 3)``.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 import trimesh
 from torch import Tensor
 
-from egogeom.cameras.base import CameraModel
+from egogeom.synth.camera_rays import CameraRays
+from egogeom.synth.raycast import BODY, ROOM, RayScene, require_embree
 from egogeom.synth.scene import Room
+from egogeom.synth.shapes import RayTiles
 
 __all__ = [
-    "require_embree",
-    "RayScene",
-    "CameraRays",
-    "camera_rays",
     "RenderResult",
     "Renderer",
     "FrameScene",
     "Lighting",
     "ShapeRenderer",
-    "ROOM",
-    "BODY",
     "save_jpeg",
 ]
 
@@ -50,230 +45,6 @@ __all__ = [
 _SURFACE_EPS = 1e-4
 # Share of the point light that reaches a shadowed point (soft, fake indirect light).
 _SHADOW = 0.25
-
-
-def require_embree() -> Any:
-    """The ``embreex`` modules (scene, mesh construction, device); a clear ImportError if missing.
-
-    Without embree trimesh falls back to a pure-numpy ray test that takes seconds per image.
-    """
-    try:
-        from embreex import mesh_construction, rtcore, rtcore_scene
-    except ImportError as err:  # pragma: no cover - depends on the environment
-        raise ImportError(
-            "egogeom.synth rendering needs embree (trimesh's fast ray engine): pip install embreex "
-            '(or pip install -e ".[synth]")'
-        ) from err
-    return rtcore_scene, mesh_construction, rtcore
-
-
-_DEVICE: list[Any] = []
-
-
-def _device() -> Any:
-    """One embree device for the process: creating a device per scene costs ~10 ms."""
-    if not _DEVICE:
-        _DEVICE.append(require_embree()[2].EmbreeDevice())
-    return _DEVICE[0]
-
-
-def _f32(x: np.ndarray | float, shape: tuple[int, ...]) -> np.ndarray:
-    """A writable, C-contiguous float32 array of ``shape`` (embree's input buffers)."""
-    return np.require(
-        np.broadcast_to(np.asarray(x, dtype=np.float32), shape), np.float32, ["C", "W"]
-    )
-
-
-class RayScene:
-    """One embree scene holding several triangle meshes; geometry id = position in ``meshes``.
-
-    This is the engine behind trimesh's ``RayMeshIntersector`` (embreex), used directly: one
-    shared device, several meshes in one BVH (the room and the posed body: the nearest hit over
-    both in one query), hit distances from embree, and occlusion-only queries for shadows.
-    Building costs ~1.5 us per triangle (a 6k-face body: ~9 ms), so build once per frame and
-    share the scene between the two views.
-    """
-
-    def __init__(self, meshes: Sequence[trimesh.Trimesh]) -> None:
-        scene_mod, mesh_mod, _ = require_embree()
-        self.meshes = tuple(meshes)
-        self._scene = scene_mod.EmbreeScene(_device())
-        self._normals = []
-        self._empty = True
-        for m in self.meshes:
-            faces = np.asarray(m.faces, dtype=np.int32)
-            if len(faces):
-                mesh_mod.TriangleMesh(self._scene, np.asarray(m.vertices, dtype=np.float32), faces)
-                self._empty = False
-            else:  # keep geometry ids aligned with the mesh order: a far-away dummy triangle
-                mesh_mod.TriangleMesh(self._scene, np.full((1, 3, 3), 1e9, dtype=np.float32))
-            self._normals.append(np.asarray(m.face_normals, dtype=np.float64))
-
-    def face_normals(self, geom: int) -> np.ndarray:
-        """``(F, 3)`` unit face normals of mesh ``geom``."""
-        return self._normals[geom]
-
-    def first_hit(
-        self, origins: np.ndarray, dirs: np.ndarray, max_dist: np.ndarray | float | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Nearest hit of rays ``origins, dirs (N, 3)`` (unit dirs).
-
-        Returns:
-            geom ``(N,)`` mesh index (-1: miss), face ``(N,)`` face index in that mesh (-1: miss),
-            dist ``(N,)`` float64 distance along the ray (inf: miss).
-        """
-        n = len(dirs)
-        if n == 0 or self._empty:
-            return np.full(n, -1, np.int64), np.full(n, -1, np.int64), np.full(n, np.inf)
-        o, d = _f32(origins, dirs.shape), _f32(dirs, dirs.shape)
-        kw = {} if max_dist is None else {"dists": _f32(max_dist, (n,))}
-        out = self._scene.run(o, d, output=1, **kw)
-        geom = out["geomID"].astype(np.int64)
-        hit = geom >= 0
-        face = np.where(hit, out["primID"], -1).astype(np.int64)
-        dist = np.where(hit, out["tfar"].astype(np.float64), np.inf)
-        return geom, face, dist
-
-    def occluded(
-        self, origins: np.ndarray, dirs: np.ndarray, max_dist: np.ndarray | float
-    ) -> np.ndarray:
-        """``(N,)`` bool: some surface lies on the ray before ``max_dist``."""
-        n = len(dirs)
-        if n == 0 or self._empty:
-            return np.zeros(n, dtype=bool)
-        o, d, t = _f32(origins, dirs.shape), _f32(dirs, dirs.shape), _f32(max_dist, (n,))
-        return np.asarray(self._scene.run(o, d, dists=t, query="OCCLUDED")) != -1
-
-    def all_hits(
-        self,
-        origins: np.ndarray,
-        dirs: np.ndarray,
-        max_dist: np.ndarray | float = np.inf,
-        max_hits: int = 64,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Every hit before ``max_dist`` along each ray (repeated nearest-hit queries).
-
-        Returns flat arrays over the hits: ray index, geom, face, distance (each ``(M,)``).
-        """
-        n = len(dirs)
-        origins = np.broadcast_to(origins, dirs.shape).astype(np.float64)
-        limit = np.broadcast_to(np.asarray(max_dist, dtype=np.float64), (n,))
-        start = np.zeros(n)
-        live = np.arange(n)
-        rays, geoms, faces, dists = [], [], [], []
-        for _ in range(max_hits):
-            if len(live) == 0:
-                break
-            o = origins[live] + dirs[live] * start[live, None]
-            g, f, d = self.first_hit(o, dirs[live])
-            d = d + start[live]
-            ok = (g >= 0) & (d < limit[live])
-            rays.append(live[ok])
-            geoms.append(g[ok])
-            faces.append(f[ok])
-            dists.append(d[ok])
-            live = live[ok]
-            # step past the surface just hit (relative step: float32 inside embree)
-            start[live] = d[ok] + np.maximum(1e-5, 1e-6 * d[ok])
-        cat = lambda xs, dt: np.concatenate(xs).astype(dt) if xs else np.zeros(0, dt)  # noqa: E731
-        return (
-            cat(rays, np.int64),
-            cat(geoms, np.int64),
-            cat(faces, np.int64),
-            cat(dists, np.float64),
-        )
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class CameraRays:
-    """The unit rays (camera frame) of the pixels inside a camera's image circle.
-
-    Attributes:
-        rays: ``(P, 3)`` float64 unit rays of the valid pixels, row-major pixel order.
-        index: ``(P,)`` flat pixel index (row * width + column) of each ray.
-        angle: ``(P,)`` angle of each ray to the optical axis (radians).
-        spacing: ``(P,)`` angle between the ray and its neighbour one pixel away (radians): the
-            pixel's angular size, for texture anti-aliasing.
-        width, height: image size.
-    """
-
-    rays: np.ndarray
-    index: np.ndarray
-    angle: np.ndarray
-    spacing: np.ndarray
-    width: int
-    height: int
-
-    @property
-    def mask(self) -> np.ndarray:
-        """``(H, W)`` bool image-circle mask."""
-        m = np.zeros(self.width * self.height, dtype=bool)
-        m[self.index] = True
-        return m.reshape(self.height, self.width)
-
-    def vignette(self, strength: float) -> np.ndarray:
-        """(P,) float32 brightness factor ``1 - strength (angle / max angle)^2`` per ray."""
-        cache = self.__dict__.setdefault("_vignette", {})
-        if strength not in cache:
-            top = max(float(self.angle.max(initial=0.0)), 1e-9)
-            cache[strength] = (1.0 - strength * (self.angle / top) ** 2).astype(np.float32)
-        return cache[strength]
-
-    @property
-    def tile_size(self) -> int:
-        """Side (pixels) of the tiles the rays are culled in (about 24 tiles across)."""
-        return max(4, int(round(self.width / 24)))
-
-    @functools.cached_property
-    def tiles(self) -> Any:
-        """The rays grouped in :attr:`tile_size` pixel tiles (camera frame), see
-        :class:`~egogeom.synth.shapes.RayTiles`."""
-        from egogeom.synth.shapes import RayTiles
-
-        return RayTiles.pixel_tiles(self.rays, self.index, self.width, self.tile_size)
-
-
-def camera_rays(camera: CameraModel, max_angle: float = math.pi) -> CameraRays:
-    """Rays of an unbatched ``camera``'s pixel centres that are valid and within ``max_angle``.
-
-    The rays are the camera model's own ``pixel_rays()`` (exact agreement with ``project``).
-    """
-    if len(camera.batch_shape) != 0:
-        raise ValueError(
-            "camera_rays: expected an unbatched camera, "
-            f"got batch_shape {tuple(camera.batch_shape)}"
-        )
-    rays_t, valid = camera.pixel_rays()
-    rays = rays_t.detach().to(torch.float64).reshape(-1, 3).cpu().numpy()
-    angle = np.arccos(np.clip(rays[:, 2], -1.0, 1.0))
-    ok = valid.reshape(-1).cpu().numpy() & (angle <= max_angle)
-    index = np.flatnonzero(ok)
-    # angular pixel size: the larger of the steps to the next pixel along u and along v (toward
-    # whichever neighbour is inside the image circle)
-    grid = camera.pixel_grid()
-    base = rays[index]
-
-    def step(du: float, dv: float) -> tuple[np.ndarray, np.ndarray]:
-        nb_t, ok_nb = camera.unproject(grid + torch.tensor([du, dv], dtype=grid.dtype))
-        nb = nb_t.detach().to(torch.float64).cpu().numpy()[index]
-        return np.arccos(np.clip(np.einsum("ij,ij->i", nb, base), -1.0, 1.0)), ok_nb.cpu().numpy()[
-            index
-        ]
-
-    steps = []
-    for du, dv in ((1.0, 0.0), (0.0, 1.0)):
-        fwd, ok_f = step(du, dv)
-        back, _ = step(-du, -dv)
-        steps.append(np.where(ok_f, fwd, back))
-    spacing = np.maximum(*steps)
-    return CameraRays(
-        rays=rays[index],
-        index=index,
-        angle=angle[index],
-        spacing=spacing,
-        width=camera.width,
-        height=camera.height,
-    )
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -309,9 +80,6 @@ def face_colors_of(mesh: trimesh.Trimesh) -> np.ndarray:
             "pass face_colors explicitly"
         )
     return np.asarray(visual.face_colors, dtype=np.float64)[:, :3] / 255.0
-
-
-ROOM, BODY = 0, 1  # geometry ids in a frame's RayScene
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -407,7 +175,8 @@ class Renderer:
         Args:
             frame: :meth:`prepare` output, or a posed body mesh (then prepared here), or None.
             T_world_cam: ``(4, 4)`` camera pose.
-            rays: the camera's :func:`camera_rays` (compute them once per camera).
+            rays: the camera's :func:`~egogeom.synth.camera_rays.camera_rays` (compute them once
+                per camera).
             vignetting: brightness loss at the edge of the image circle (0 = none), quadratic in
                 the ray angle.
             noise_std: Gaussian sensor noise in grey levels of 255 (needs ``rng``).
@@ -555,8 +324,6 @@ class ShapeRenderer:
             rigid: (P,) bool, the primitives of the precomputed hits (left out per frame).
             body_masks: a list to append each view's ``(H, W)`` bool body pixels to.
         """
-        from egogeom.synth.shapes import RayTiles
-
         if noise_std > 0.0 and rng is None:
             raise ValueError("render: noise_std > 0 needs an rng (np.random.Generator)")
         sizes = [len(v[1].rays) for v in views]

@@ -19,6 +19,8 @@ from typing import cast
 import numpy as np
 import trimesh
 
+from egogeom.synth.appearance import wave_noise
+
 __all__ = [
     "Material",
     "Room",
@@ -99,12 +101,6 @@ def _hash2(i: np.ndarray, j: np.ndarray, salt: int) -> np.ndarray:
     return ((h ^ (h >> 16)) & 0xFFFF).astype(np.float64) / 65536.0
 
 
-def _wave_noise(p: np.ndarray, salt: int) -> np.ndarray:
-    from egogeom.synth.appearance import wave_noise
-
-    return wave_noise(p, salt)
-
-
 def _uv(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """``(N, 2)`` planar texture coordinates: drop the axis the normal is closest to."""
     axis = np.abs(normals).argmax(-1)
@@ -178,7 +174,7 @@ def shade_materials(
             t = _filtered(band, 0.5, w, 0.25)[:, None]
             col = (1 - t) * a + t * b
         elif m.kind == MOTTLED:  # concrete, carpet: two octaves of wave noise
-            nz = 0.65 * _wave_noise(q, m_id) + 0.35 * _wave_noise(q * 3.7, m_id + 11)
+            nz = 0.65 * wave_noise(q, m_id) + 0.35 * wave_noise(q * 3.7, m_id + 11)
             t = _filtered(nz, 0.5, w, 0.15)[:, None]
             col = (1 - t) * a + t * b
         elif m.kind == BRICKS:  # bricks twice as wide as high, staggered rows, mortar b

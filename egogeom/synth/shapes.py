@@ -27,7 +27,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from egogeom.synth.humanoid import LINK_NAMES, Primitive
+from egogeom.synth.humanoid import LINK_NAMES
+from egogeom.synth.urdf import Primitive
 
 __all__ = [
     "SPHERE",

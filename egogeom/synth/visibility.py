@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -34,10 +34,8 @@ from torch import Tensor
 
 from egogeom._checks import as_tensor, check_trailing
 from egogeom.cameras.base import CameraModel
-from egogeom.synth.render import BODY, RayScene
-
-if TYPE_CHECKING:
-    from egogeom.synth.shapes import PosedShapes
+from egogeom.synth.raycast import BODY, RayScene
+from egogeom.synth.shapes import PosedShapes, segments_blocked
 
 __all__ = [
     "JointVisibility",
@@ -177,8 +175,6 @@ def shapes_visibility(
     and no foreign solid nor room surface on the segment from the camera to ``distance(joint) -
     radius(joint)``.
     """
-    from egogeom.synth.shapes import segments_blocked
-
     T, J = in_view.shape
     frame, joint = np.nonzero(in_view)
     if len(frame) == 0:

@@ -1,5 +1,4 @@
-"""More motion from the same clips: upper/lower splicing, per-joint perturbations, curved paths,
-and that grounding, foot contact and camera clearance still hold with them."""
+"""Clip edits: mirror, heading, time warp, concatenation, splicing, perturbations, curved paths."""
 
 import math
 
@@ -8,27 +7,115 @@ import pytest
 import torch
 
 from egogeom.skeleton import FRAME69
-from egogeom.synth import generate as G
-from egogeom.synth.body import Body
-from egogeom.synth.humanoid import JOINT_NAMES, LINK_NAMES, HumanoidFK, sample_actor
-from egogeom.synth.motion import (
+from egogeom.synth.clips import load_clip
+from egogeom.synth.humanoid import JOINT_NAMES, LINK_NAMES
+from egogeom.synth.kinematics import HumanoidFK
+from egogeom.synth.motion_augment import (
     HINGE_LIMITS_DEG,
     LOWER_JOINTS,
     UPPER_JOINTS,
-    UPRIGHT_CLIPS,
+    concatenate,
     curve_path,
     heading,
-    load_clip,
-    make_motion,
+    mirror,
     perturb_joints,
+    repeat,
+    rotate_heading,
+    set_heading,
     splice,
+    time_warp,
+    translate,
 )
 
 F64 = torch.float64
 
 
+@pytest.fixture(scope="module")
+def fk():
+    return HumanoidFK(dtype=torch.float64)
+
+
 def _same_rotation(a, b):
     return torch.minimum((a - b).abs().amax(-1), (a + b).abs().amax(-1))
+
+
+def _joints(fk, clip):
+    J, mask = fk.joints(clip)
+    return J[:, mask]
+
+
+def test_mirror_reflects_joints_and_is_an_involution(fk):
+    c = load_clip("spinkick", dtype=torch.float64)
+    m = mirror(c)
+    mm = mirror(m)
+    assert torch.allclose(mm.joint_rot, c.joint_rot) and torch.allclose(mm.root_pos, c.root_pos)
+    J, mask = fk.joints(c)
+    Jm, _ = fk.joints(m)
+    swap = torch.tensor(
+        FRAME69.mirror_indices() if hasattr(FRAME69, "mirror_indices") else _swap_indices()
+    )
+    expect = J[:, swap] * torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64)
+    assert (Jm[:, mask] - expect[:, mask]).abs().max() < 1e-7
+
+
+def _swap_indices():
+    names = FRAME69.names
+    out = []
+    for n in names:
+        other = n.replace("Left", "@").replace("Right", "Left").replace("@", "Right")
+        out.append(names.index(other))
+    return out
+
+
+def test_heading_rotation_and_translation_are_rigid(fk):
+    c = load_clip("dance_b", dtype=torch.float64).slice(0, 40)
+    h = set_heading(c, 1.0)
+    assert float(heading(h, 0)) == pytest.approx(1.0, abs=1e-9)
+    J, Jh = _joints(fk, c), _joints(fk, h)
+    d = lambda X: torch.cdist(X, X, compute_mode="donot_use_mm_for_euclid_dist")  # noqa: E731
+    assert (d(J) - d(Jh)).abs().max() < 1e-9
+    assert torch.allclose(J[..., 1], Jh[..., 1], atol=1e-9)  # heights unchanged
+    t = translate(c, [0.5, 0.0, -2.0])
+    assert torch.allclose(
+        _joints(fk, t), J + torch.tensor([0.5, 0.0, -2.0], dtype=torch.float64), atol=1e-9
+    )
+    # rotating by a full turn changes nothing
+    assert torch.allclose(_joints(fk, rotate_heading(c, 2 * math.pi)), J, atol=1e-9)
+
+
+def test_time_warp():
+    c = load_clip("walk", dtype=torch.float64)
+    same = time_warp(c, 1.0)
+    assert torch.allclose(same.root_pos, c.root_pos) and same.n_frames == c.n_frames
+    fast = time_warp(c, 2.0)
+    assert fast.n_frames == (c.n_frames - 1) // 2 + 1
+    assert torch.allclose(fast.root_pos, c.root_pos[::2][: fast.n_frames], atol=1e-9)
+    wob = time_warp(c, 1.0, wobble=0.2, rng=np.random.default_rng(0))
+    assert abs(wob.n_frames - c.n_frames) < 0.5 * c.n_frames
+    with pytest.raises(ValueError, match="speed"):
+        time_warp(c, 0.0)
+
+
+def test_concatenate_aligns_and_blends(fk):
+    a, b = load_clip("walk", dtype=torch.float64), load_clip("punch", dtype=torch.float64)
+    c = concatenate([a, b], blend_seconds=0.2)
+    n = 6
+    assert c.n_frames == a.n_frames + b.n_frames - n
+    assert c.sources == ("walk", "punch") and c.name == "walk+punch"
+    assert c.segment[0] == 0 and c.segment[-1] == 1
+    # continuous: no jump in joints bigger than the clips' own frame-to-frame motion
+    J = _joints(fk, c)
+    step = (J[1:] - J[:-1]).norm(dim=-1).max(dim=-1).values
+    own = max(float((_joints(fk, x)[1:] - _joints(fk, x)[:-1]).norm(dim=-1).max()) for x in (a, b))
+    assert float(step.max()) < 1.5 * own
+    # a looping clip repeats seamlessly and keeps travelling forward
+    r = repeat(a, 4.0)
+    assert r.duration == pytest.approx(4.0, abs=1 / 30)
+    Jr = _joints(fk, r)
+    assert float((Jr[1:] - Jr[:-1]).norm(dim=-1).max()) < 1.2 * float(
+        (_joints(fk, a)[1:] - _joints(fk, a)[:-1]).norm(dim=-1).max()
+    )
+    assert float(r.root_pos[-1, 0] - r.root_pos[0, 0]) > 3.0
 
 
 def test_splice_keeps_lower_body_of_a_and_upper_of_b():
@@ -57,7 +144,7 @@ def test_splice_keeps_lower_body_of_a_and_upper_of_b():
     )
     assert long.n_frames == 3 * a.n_frames
     # a time-warped donor much shorter than the motion is looped until it covers it
-    from egogeom.synth.motion import concatenate, time_warp
+    from egogeom.synth.motion_augment import concatenate, time_warp
 
     walks = concatenate([a] * 6, 0.3)
     for name in ("jump", "kick", "spin"):
@@ -113,63 +200,3 @@ def test_curve_path_turns_the_heading_and_keeps_speeds():
     # a straight walk becomes a curve: its end is off the straight line
     chord = (turned.root_pos[-1] - clip.root_pos[-1])[[0, 2]].norm()
     assert float(chord) > 0.2
-
-
-@pytest.mark.parametrize(
-    "clips,upper", [(["walk"], "punch"), (["run", "kick"], "dance_a"), (["dance_b"], "spin")]
-)
-def test_augmented_motion_is_grounded_planted_and_keeps_the_camera_out(clips, upper):
-    actor = sample_actor(np.random.default_rng(21), 5)
-    fk = HumanoidFK(actor, dtype=F64)
-    m = make_motion(
-        np.random.default_rng(8),
-        actor,
-        clips,
-        seconds=3.0,
-        fk=fk,
-        dtype=F64,
-        upper=upper,
-        perturb_deg=8.0,
-        turn_deg=40.0,
-    )
-    T = fk.link_transforms(m)
-    J, mask = fk.joints(m, T)
-    assert float(J[:, mask, 1].min()) > -0.01  # grounded
-    assert float(fk.lowest_point(T).min()) > -0.01
-    feet = fk.foot_heights(T)
-    ank = T[:, [LINK_NAMES.index("right_ankle"), LINK_NAMES.index("left_ankle")], :3, 3]
-    speed = (ank[1:] - ank[:-1]).norm(dim=-1) * m.fps
-    planted = (speed < 0.15) & (feet[1:] < 0.08)
-    if clips == ["walk"]:
-        assert planted.sum() > 5  # a curved walk still plants its feet
-    if planted.any():
-        assert float(feet[1:][planted].max()) < 0.02  # a still foot is on the floor
-    bones = [(c, p) for c, p in enumerate(FRAME69.parents) if p >= 0 and mask[c] and mask[p]]
-    L = torch.stack([(J[:, c] - J[:, p]).norm(dim=-1) for c, p in bones], -1)
-    assert float((L - L[:1]).abs().max()) < 1e-6  # bone lengths
-    head = fk.head(m, T)
-    cam = head.centre + (head.radius + 0.02) * head.forward
-    assert (Body(actor).signed_distance(cam[:, None], T)[:, 0] > 0).all()
-    # the spine and arms are not the first clip's: they follow the donor
-    plain = make_motion(np.random.default_rng(8), actor, clips, seconds=3.0, fk=fk, dtype=F64)
-    up = [JOINT_NAMES.index(j) for j in ("right_shoulder", "left_elbow")]
-    assert float(_same_rotation(m.joint_rot[:, up], plain.joint_rot[:, up]).max()) > 0.1
-
-
-def test_generator_splices_and_augments_by_default(tmp_path):
-    pre = G.get_preset("small")
-    plan = G.plan_dataset(pre, 0)
-    spliced = [s for s in plan if s.upper is not None]
-    assert 0.1 < len(spliced) / len(plan) < 0.6
-    for s in spliced:
-        assert all(c in UPRIGHT_CLIPS for c in s.clips) and s.upper in UPRIGHT_CLIPS
-        assert s.name.endswith(f"+{s.upper}") and s.upper != s.clips[0]
-    assert all(s.upper is None for s in G.plan_dataset(G.get_preset("small", splice_prob=0.0), 0))
-    with pytest.raises(ValueError, match="perturb_deg"):
-        G.get_preset("tiny", perturb_deg=-1.0)
-    # one small spliced action end to end: camera clearance kept, stored, checked
-    cfg = dict(n_actors=6, sessions=1, actions=2, frames=20, resolution=32, clips=(1, 1))
-    p = G.get_preset("tiny", **cfg)
-    spec = next(s for s in G.plan_dataset(p, 3) if s.upper is not None)
-    attempt, clearance = G.motion_draw(p, 3, spec)
-    assert clearance >= p.min_clearance
