@@ -6,43 +6,43 @@ held-out fold; the test sequences get predictions from the final model, trained 
 sequences. So every cached prediction comes from a model that never saw its sequence, and a
 refiner trained on the cache sees the errors it will meet at test time.
 
-Layout (the reference one, or the same tree under a separate cache root)::
-
-    <root>/<sequence>/actions/<action>/cache/<name>/predictions.npz   joints_cam (n, V, J, 3)
-                                                                       float32, frames (n,) int64
-    <root>/<sequence>/actions/<action>/cache/<name>/meta.json          fold, trained_on, hash, ...
-
+The cache files, their layout and the freshness check are :mod:`egogeom_models.cache_store`.
 ``V`` is 2 for a stereo backbone (``predict_views``: each view in its own camera frame) and 1
 otherwise (the left camera). A sidecar with ``"in_sample": true`` marks a cache written on
 purpose from the producing model's own training sequences (the no-cross-training rows of the
 ablations); :class:`~egogeom_models.data.CachedPredictions` refuses any other such leak.
 
-Both files are written atomically; an action whose ``meta.json`` matches the run's config hash
-is not recomputed, and fold trainings resume from their checkpoints, so a killed caching run
-continues where it stopped.
+An action whose ``meta.json`` matches the run's config hash is not recomputed, and fold
+trainings resume from their checkpoints, so a killed caching run continues where it stopped.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import io
-import json
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import torch
 
-from egogeom.io import folds_by_actor, list_actions, list_sequences, split_by_actor
-from egogeom.io.reader import DatasetError
-from egogeom.io.writer import atomic_write_bytes
-
-if TYPE_CHECKING:
-    from egogeom_models.base import PoseModel
+from egogeom.io import folds_by_actor, list_sequences, split_by_actor
+from egogeom_models.base import PoseModel
+from egogeom_models.cache_store import (
+    cache_dir,
+    config_hash,
+    read_cache,
+    stale_sequences,
+    write_cache,
+)
+from egogeom_models.config import learned_from, to_dict
+from egogeom_models.data import ResumableSampler, build_dataset, make_loader, model_needs
+from egogeom_models.distributed import barrier
+from egogeom_models.training.evaluate import to_device
+from egogeom_models.training.loop import num_threads, train
 
 __all__ = [
     "CacheReport",
@@ -53,65 +53,6 @@ __all__ = [
     "write_cache",
     "cache_predictions",
 ]
-
-PREDICTIONS = "predictions.npz"
-META = "meta.json"
-
-
-def cache_dir(root: Path | str, sequence: str, action: str, name: str) -> Path:
-    """``<root>/<sequence>/actions/<action>/cache/<name>``."""
-    return Path(root) / sequence / "actions" / action / "cache" / name
-
-
-def config_hash(obj: Any) -> str:
-    """16 hex digits of SHA-256 over the canonical JSON of ``obj`` (a config dict)."""
-    text = json.dumps(obj, sort_keys=True, default=str, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def write_cache(
-    folder: Path | str, joints_cam: np.ndarray, frames: np.ndarray, meta: dict[str, Any]
-) -> None:
-    """Writes ``predictions.npz`` then ``meta.json`` atomically (meta last: it marks completion).
-
-    Args:
-        joints_cam: (n, V_pred, J, 3) predictions in the camera frames (view 0: left), metres.
-        frames: (n,) frame indices of the rows.
-    """
-    joints_cam = np.asarray(joints_cam, dtype=np.float32)
-    frames = np.asarray(frames, dtype=np.int64)
-    if joints_cam.ndim != 4 or joints_cam.shape[-1] != 3 or joints_cam.shape[0] != frames.shape[0]:
-        raise ValueError(
-            f"joints_cam: expected (n, V, J, 3) with n = len(frames) = {frames.shape[0]}, "
-            f"got {joints_cam.shape}"
-        )
-    if not np.isfinite(joints_cam).all():
-        raise ValueError("joints_cam: predictions contain NaN or inf")
-    folder = Path(folder)
-    buf = io.BytesIO()
-    np.savez(buf, joints_cam=joints_cam, frames=frames)
-    atomic_write_bytes(folder / PREDICTIONS, buf.getvalue())
-    atomic_write_bytes(folder / META, (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode())
-
-
-def read_cache(folder: Path | str) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-    """``(joints_cam (n, V, J, 3) float32, frames (n,) int64, meta)`` of one action's cache."""
-    folder = Path(folder)
-    try:
-        with np.load(folder / PREDICTIONS, allow_pickle=False) as z:
-            joints, frames = z["joints_cam"], z["frames"]
-        meta = json.loads((folder / META).read_text())
-    except (OSError, KeyError, ValueError) as err:
-        raise DatasetError(folder, f"unreadable cached predictions: {err}") from err
-    return joints, frames, meta
-
-
-def _is_done(folder: Path, hash_: str) -> bool:
-    try:
-        meta = json.loads((folder / META).read_text())
-    except (OSError, ValueError):
-        return False
-    return meta.get("config_hash") == hash_ and (folder / PREDICTIONS).is_file()
 
 
 @torch.no_grad()
@@ -134,9 +75,6 @@ def cache_predictions(
     its own camera frame, ``(n, V, J, 3)``; any other model its ``predict_camera``, ``(n, 1, J,
     3)``. Returns the ``(sequence, action)`` pairs written.
     """
-    from egogeom_models.data import ResumableSampler, build_dataset, make_loader, model_needs
-    from egogeom_models.training.evaluate import to_device
-
     if not sequences:
         return []
     needs = model_needs(model)
@@ -221,9 +159,6 @@ def cross_train_cache(
             machine give each ``cfg.num_threads = 1``. ``model_factory`` must then be picklable
             (a module-level function). One process per machine under ``torchrun``: keep 1.
     """
-    from egogeom_models.config import learned_from, to_dict
-    from egogeom_models.distributed import barrier
-
     name = name or cfg.data.cache_name
     root = Path(cfg.data.root)
     # Validation actors are training actors here: their cache comes from the fold that holds
@@ -255,7 +190,7 @@ def cross_train_cache(
             raise RuntimeError(
                 f"cross_train_cache: {run} would predict its own training data {overlap}"
             )
-        todo = _pending(cfg.data, predict_on, name, h)
+        todo = stale_sequences(cfg.data.root, cfg.data.cache_root, predict_on, name, h)
         report.written[run] = []
         if not todo and run != "final":  # the final run is resumed anyway: its checkpoint is wanted
             continue
@@ -314,8 +249,6 @@ class _Run:
 
 
 def _world_size() -> int:
-    import os
-
     if torch.distributed.is_available() and torch.distributed.is_initialized():
         return int(torch.distributed.get_world_size())
     return int(os.environ.get("WORLD_SIZE", "1"))
@@ -323,8 +256,6 @@ def _world_size() -> int:
 
 def _train_and_cache(w: _Run) -> tuple[list[tuple[str, str]], Path | None]:
     """Trains (or resumes) one run, then caches its predictions on ``w.todo``."""
-    from egogeom_models.training.loop import num_threads, train
-
     cfg = w.cfg
     result = train(cfg, train_sequences=w.seen, eval_sequences=None, model_factory=w.model_factory)
     written: list[tuple[str, str]] = []
@@ -352,13 +283,3 @@ def _train_and_cache(w: _Run) -> tuple[list[tuple[str, str]], Path | None]:
                 progress=cfg.progress,
             )
     return written, result.checkpoint
-
-
-def _pending(data: Any, sequences: Sequence[str], name: str, h: str) -> list[str]:
-    """Sequences with at least one action whose cache is missing or from another config."""
-    root = Path(data.cache_root) if data.cache_root is not None else Path(data.root)
-    out = []
-    for s in sequences:
-        if any(not _is_done(cache_dir(root, s, a, name), h) for a in list_actions(data.root, s)):
-            out.append(s)
-    return out

@@ -24,8 +24,13 @@ from typing import TYPE_CHECKING, Annotated, Literal
 
 import tyro
 
+from egogeom_models.caching import cross_train_cache
 from egogeom_models.config import TrainConfig, train_presets
+from egogeom_models.data import split_sequences
+from egogeom_models.distributed import cleanup, is_main
 from egogeom_models.models import EgoWholeBodyConfig, FrameBackboneConfig
+from egogeom_models.training.evaluate import evaluate_checkpoint
+from egogeom_models.training.loop import train as run
 
 __all__ = ["main"]
 
@@ -48,10 +53,6 @@ else:
 
 def train(cfg: Annotated[PresetConfig, tyro.conf.arg(name="")]) -> None:
     """Train one model on the training split and evaluate it on the test actors."""
-    from egogeom_models.distributed import cleanup, is_main
-    from egogeom_models.training.loop import split_sequences
-    from egogeom_models.training.loop import train as run
-
     _, _, test = split_sequences(cfg.data)
     try:
         res = run(cfg, eval_sequences=test or None)
@@ -69,9 +70,6 @@ def train(cfg: Annotated[PresetConfig, tyro.conf.arg(name="")]) -> None:
 def cache(cfg: Annotated[BackbonePreset, tyro.conf.arg(name="")]) -> None:
     """Cross-training caching: k folds by actor, each held-out fold predicted by a model that
     never saw it; the test actors by the final model trained on all training data."""
-    from egogeom_models.caching import cross_train_cache
-    from egogeom_models.distributed import cleanup, is_main
-
     try:
         rep = cross_train_cache(cfg, k=cfg.folds)
         if is_main():
@@ -104,8 +102,6 @@ class EvaluateArgs:
 
 def evaluate(args: Annotated[EvaluateArgs, tyro.conf.arg(name="")]) -> None:
     """Evaluate a checkpoint (MPJPE, PA-MPJPE, 3D-PCK, Jitter, NPP, MPE, FS)."""
-    from egogeom_models.training.evaluate import evaluate_checkpoint
-
     res = evaluate_checkpoint(args.checkpoint, args.split, device=args.device)
     print(res.table(args.checkpoint.parent.parent.name or "model"))
     if args.out is not None:

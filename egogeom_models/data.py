@@ -5,10 +5,12 @@ predictions for refiners, resumable (distributed) samplers and worker seeding.
   :class:`~egogeom_models.config.DataConfig`, wrapped in :class:`CachedPredictions` when the model
   reads ``initial_cam`` or ``initial_views``.
 * :class:`CachedPredictions` — adds ``initial_cam`` (T, J, 3), the cached left-camera prediction
-  of a first-stage model (see :mod:`egogeom_models.caching`), and ``initial_views`` (T, V, J, 3),
-  every cached view in its own camera frame (V = 2 for a stereo backbone, 1 for a monocular one),
-  to every item, and refuses an item whose sequence the producing model was trained on (no leak
-  from training into the cache) unless the cache declares itself in-sample.
+  of a first-stage model (written by :mod:`egogeom_models.caching`, stored as
+  :mod:`egogeom_models.cache_store` lays out), and ``initial_views`` (T, V, J, 3), every cached
+  view in its own camera frame (V = 2 for a stereo backbone, 1 for a monocular one), to every
+  item, and refuses an item whose sequence the producing model was trained on (no leak from
+  training into the cache) unless the cache declares itself in-sample.
+* :func:`split_sequences` — the ``(train, val, test)`` sequences of a data config, by actor.
 * :class:`ResumableSampler` — the shuffled (and, under DDP, sharded) order of an epoch is a pure
   function of ``(seed, epoch)``, and an epoch can start at any batch: exact resume mid-epoch.
 """
@@ -24,8 +26,9 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-from egogeom.io import FrameDataset, collate
+from egogeom.io import FrameDataset, actor_of, collate, split_by_actor
 from egogeom.io.reader import DatasetError
+from egogeom_models.cache_store import PREDICTIONS, cache_dir, read_cache
 
 __all__ = [
     "CachedPredictions",
@@ -35,7 +38,26 @@ __all__ = [
     "make_loader",
     "seed_worker",
     "jointset_name",
+    "split_sequences",
 ]
+
+
+def split_sequences(data: Any) -> tuple[list[str], list[str], list[str]]:
+    """``(train, val, test)`` sequences: test = the test actors', val = the validation actors'
+    (from the rest), train = everything else. Disjoint by actor by construction."""
+    rest, test = split_by_actor(data.root, data.test_actors)
+    if data.val_actors:
+        overlap = set(data.val_actors) & set(data.test_actors)
+        if overlap:
+            raise ValueError(f"data.val_actors: {sorted(overlap)} are also test actors")
+        val = [s for s in rest if actor_of(s) in set(data.val_actors)]
+        missing = set(data.val_actors) - {actor_of(s) for s in val}
+        if missing:
+            raise ValueError(f"data.val_actors: {sorted(missing)} not among the training actors")
+        rest = [s for s in rest if s not in val]
+    else:
+        val = []
+    return rest, val, test
 
 
 def jointset_name(joints: str) -> str:
@@ -70,13 +92,11 @@ class CachedPredictions(Dataset):
         *,
         check_leak: bool = True,
     ) -> None:
-        from egogeom_models.caching import cache_dir, read_cache
-
         self.frames, self.name, self.check_leak = frames, name, check_leak
         self.cache_root = Path(cache_root) if cache_root is not None else frames.reader.root
         self._read = read_cache
         self._dirs = {k: cache_dir(self.cache_root, k[0], k[1], name) for k in frames.keys}
-        missing = [k for k, d in self._dirs.items() if not (d / "predictions.npz").is_file()]
+        missing = [k for k, d in self._dirs.items() if not (d / PREDICTIONS).is_file()]
         if missing:
             more = " ..." if len(missing) > 4 else ""
             raise DatasetError(

@@ -3,12 +3,19 @@
 ``build_model(cfg)`` constructs the :class:`~egogeom_models.base.PoseModel` registered for
 ``type(cfg)``; models register with the :func:`register` decorator. Configs round-trip through
 plain dicts (checkpoints, JSON logs) with :func:`config_to_dict` / :func:`config_from_dict`, which
-record the registered name under ``"model"``.
+record the registered name under ``"model"``; :func:`config_types` lists the registered configs
+(the ``model`` field of :class:`~egogeom_models.config.TrainConfig` is their union).
+
+The built-in models are the modules of :mod:`egogeom_models.models`: every one is imported on
+the first lookup, so a new model file registers itself with no other edit.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import importlib
+import pkgutil
 import typing
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -19,6 +26,7 @@ __all__ = [
     "build_model",
     "config_from_dict",
     "config_to_dict",
+    "config_types",
     "dataclass_from_dict",
     "model_names",
     "model_config_type",
@@ -49,15 +57,26 @@ def register(config_type: type, name: str) -> Callable[[M], M]:
     return deco
 
 
+@functools.cache
 def _load_builtin() -> None:
-    # Importing the models package runs the @register decorators of the built-in models.
-    import egogeom_models.models  # noqa: F401
+    # Importing a model module runs its @register decorator. The model modules import this
+    # module (for ``register``), so the package is imported here, on first use, not at the top.
+    import egogeom_models.models as package
+
+    for info in pkgutil.iter_modules(package.__path__):
+        importlib.import_module(f"{package.__name__}.{info.name}")
 
 
 def model_names() -> list[str]:
     """Registered model names, sorted."""
     _load_builtin()
     return sorted(_BY_NAME)
+
+
+def config_types() -> tuple[type, ...]:
+    """The registered config dataclasses, in the order of their sorted names."""
+    _load_builtin()
+    return tuple(_BY_NAME[n] for n in sorted(_BY_NAME))
 
 
 def model_config_type(name: str) -> type:

@@ -17,7 +17,7 @@ import os
 import platform
 import sys
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -25,9 +25,10 @@ import numpy as np
 import torch
 
 from egogeom.atomic import atomic_write_bytes
-from egogeom.io import actor_of, list_sequences, split_by_actor
+from egogeom.io import FrameReader, actor_of, list_sequences, num_windows, split_by_actor
 from egogeom.metrics import EvaluationResult
 from egogeom.synth.generate import generate_dataset, get_preset
+from egogeom_models.config import to_dict
 from egogeom_models.data import (
     ResumableSampler,
     build_dataset,
@@ -35,7 +36,9 @@ from egogeom_models.data import (
     make_loader,
     model_needs,
 )
-from egogeom_models.training import evaluate
+from egogeom_models.models.mean_pose import MeanPose
+from egogeom_models.registry import config_to_dict
+from egogeom_models.training import evaluate, train
 from egogeom_models.training.loop import num_threads
 
 #: The seven metrics of the paper's tables, in its order, with their units.
@@ -205,18 +208,23 @@ def prepare(
     seeds: int | None,
     data: Path | None,
     stages: int,
-    presets: Mapping[str, Any] = PRESETS,
+    presets: Collection[str] = PRESETS,
     data_preset: DataPreset | None = None,
     data_name: str = "ablation",
 ) -> Setup:
     """Validates the arguments, generates or reuses the dataset (stage 1 of ``stages``) and
     splits it by actor (stage 2).
 
-    ``presets`` are the example's own (their names are the valid ``preset_name``s); the data
-    come from ``data_preset`` (default :data:`PRESETS` ``[preset_name]``, the shared dataset)
-    into ``--data`` or ``data/<data_name>-<preset>``."""
+    ``presets`` are the example's own preset names (the valid ``preset_name``s); the data come
+    from ``data_preset`` (default :data:`PRESETS` ``[preset_name]``, the shared dataset) into
+    ``--data`` or ``data/<data_name>-<preset>``."""
     if preset_name not in presets:
         raise ValueError(f"preset: expected one of {sorted(presets)}, got {preset_name!r}")
+    if data_preset is None and preset_name not in PRESETS:
+        raise ValueError(
+            f"preset {preset_name!r}: no shared dataset of that name (known: {sorted(PRESETS)});"
+            " pass data_preset"
+        )
     p = PRESETS[preset_name] if data_preset is None else data_preset
     n_seeds = p.seeds if seeds is None else int(seeds)
     if n_seeds < 1:
@@ -290,17 +298,13 @@ def mean_pose_rows(
         frame, metrics and per-part stats of the single deterministic evaluation, the fitted
         mean, the sequences it was fitted on, configs) and the :class:`EvaluationResult`s.
     """
-    from egogeom_models.config import to_dict
-    from egogeom_models.models.mean_pose import MeanPose
-    from egogeom_models.registry import config_to_dict
-
-    train, test = list(train_sequences), list(test_sequences)
-    if not train:
+    seen, test = list(train_sequences), list(test_sequences)
+    if not seen:
         raise ValueError("mean pose: no training sequence")
-    leak = sorted(set(train) & set(test))
+    leak = sorted(set(seen) & set(test))
     if leak:
         raise ValueError(f"mean pose: sequences {leak} are in both the training and test splits")
-    train_ds = build_dataset(cfg.data, train, images=False, cameras=False)
+    train_ds = build_dataset(cfg.data, seen, images=False, cameras=False)
     geometry = {k: getattr(cfg.model, k) for k in ("up", "floor_height") if hasattr(cfg.model, k)}
     data = to_dict(cfg)["data"]
     rows: dict[str, dict[str, Any]] = {}
@@ -391,7 +395,7 @@ def main(
     doc: str | None,
     run: Callable[..., dict[str, Any]],
     argv: Sequence[str] | None,
-    presets: Mapping[str, Any] = PRESETS,
+    presets: Collection[str] = PRESETS,
     seeds_help: str = "seeds (default 3; tiny: 2)",
     flags: Mapping[str, str] | None = None,
     options: Mapping[str, tuple[Callable[[str], Any], str]] | None = None,
@@ -421,8 +425,6 @@ def main(
 def count_windows(cfg: Any, sequences: Sequence[str]) -> int:
     """Windows of ``sequences`` under ``cfg.data`` (window, undersample, stride): the items of
     an epoch, without reading any image."""
-    from egogeom.io import FrameReader, num_windows
-
     reader = FrameReader(cfg.data.root)
     d = cfg.data
     return sum(
@@ -450,8 +452,6 @@ def run_parallel(fn: Callable[[Any], Any], jobs: Sequence[Any], n_jobs: int) -> 
 def train_and_evaluate(job: tuple[Any, Sequence[str], Sequence[str]]) -> tuple[Any, float]:
     """``(cfg, train_sequences, test_sequences)`` -> (the test :class:`EvaluationResult`,
     seconds): one resumable run, as :func:`run_parallel` hands it to a process."""
-    from egogeom_models.training import train
-
     cfg, seen, test = job
     res = train(cfg, train_sequences=list(seen), eval_sequences=list(test))
     if res.eval is None:

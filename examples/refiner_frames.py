@@ -38,8 +38,12 @@ from pathlib import Path
 from typing import Any
 
 from egogeom.metrics import EvaluationResult
-from egogeom_models.config import DataConfig, OptimConfig, TrainConfig, to_dict
-from egogeom_models.models.egoposeformer import egoposeformer_config
+from egogeom_models.config import (
+    REFINER_FRAMES_PRESETS,
+    TrainConfig,
+    refiner_frames_preset,
+    to_dict,
+)
 from egogeom_models.training import train
 
 if (_HERE := str(Path(__file__).resolve().parent)) not in sys.path:
@@ -52,60 +56,18 @@ COLUMNS = common.COLUMNS
 PAPER_MPJPE = {"L": 69.18}
 
 
-@dataclasses.dataclass(frozen=True)
-class RunPreset:
-    """Training sizes of one preset (the model sizes come from :func:`egoposeformer_config`).
-
-    Attributes:
-        image_size: ``(W, H)``, multiples of 4 (the FPN's output stride).
-        optim: AdamW settings, the same for every frame.
-        max_steps: cap on optimizer steps per run (``None``: the full epochs).
-    """
-
-    image_size: tuple[int, int]
-    optim: OptimConfig
-    max_steps: int | None = None
-
-
-PRESETS: dict[str, RunPreset] = {
-    # CI: 64 x 64 (the tiny data is 64 px), 2 epochs of ~22 steps per run.
-    "tiny": RunPreset((64, 64), OptimConfig(lr=3e-3, weight_decay=1e-5, epochs=2, batch_size=8)),
-    # Random-init trunk on 2 cores: a larger lr than the paper's, a few epochs.
-    "cpu": RunPreset(
-        (96, 96),
-        OptimConfig(lr=1e-3, weight_decay=1e-5, epochs=4, batch_size=16, eval_batch_size=64),
-    ),
-    "paper": RunPreset(
-        (256, 256),
-        OptimConfig(lr=1e-4, weight_decay=1e-4, epochs=6, batch_size=16, eval_batch_size=64),
-    ),
-}
+#: The preset names; each run is :func:`egogeom_models.config.refiner_frames_preset`.
+PRESETS = REFINER_FRAMES_PRESETS
 
 
 def base_config(
     preset_name: str, data_root: Path, out: Path, test_actors: tuple[str, ...]
 ) -> TrainConfig:
-    """The run config shared by every frame (frame ``"L"``; :func:`train_frame` swaps it)."""
-    p = PRESETS[preset_name]
-    cpu = preset_name != "paper"
-    data = DataConfig(
-        root=data_root,
-        test_actors=test_actors,
-        views=("left", "right"),
-        image_size=p.image_size,
-        image_cache_mb=0.0 if preset_name == "tiny" else 256.0,
-    )
-    return TrainConfig(
-        model=egoposeformer_config(preset_name),
-        data=data,
-        optim=p.optim,
-        out=out / "runs",
-        device="cpu" if cpu else "auto",
-        max_steps=p.max_steps,
-        log_every=1 if preset_name == "tiny" else 20,
-        progress=preset_name != "tiny",
-        num_threads=1 if cpu else None,
-    )
+    """The run config shared by every frame (frame ``"L"``; :func:`train_frame` swaps it): the
+    preset's run on this example's dataset, test actors and ``out``."""
+    cfg = refiner_frames_preset(preset_name)
+    data = dataclasses.replace(cfg.data, root=data_root, test_actors=test_actors)
+    return dataclasses.replace(cfg, data=data, out=out / "runs")
 
 
 def train_frame(

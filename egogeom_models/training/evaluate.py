@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 import torch
 from torch import Tensor, nn
@@ -21,9 +21,19 @@ from torch.utils.data import DataLoader
 from egogeom import se3
 from egogeom.cameras.base import CameraModel
 from egogeom.metrics import EvaluationResult, Evaluator
-
-if TYPE_CHECKING:
-    from egogeom_models.base import PoseModel
+from egogeom_models.base import PoseModel
+from egogeom_models.config import from_dict
+from egogeom_models.data import (
+    ResumableSampler,
+    build_dataset,
+    jointset_name,
+    make_loader,
+    model_needs,
+    split_sequences,
+)
+from egogeom_models.distributed import gather_objects, is_distributed
+from egogeom_models.registry import build_model
+from egogeom_models.training.checkpoint import checkpoint_config, load_checkpoint
 
 __all__ = [
     "to_device",
@@ -93,8 +103,6 @@ def evaluate(
     the other ranks return ``None`` (``gather=False``: each rank evaluates its own share).
     Duplicated frames (sampler padding, overlapping windows) are counted once.
     """
-    from egogeom_models.distributed import gather_objects, is_distributed
-
     inner = model.module if isinstance(model, nn.parallel.DistributedDataParallel) else model
     chunks = []
     for batch, pred in predict_batches(inner, loader, device, progress=progress, desc="eval"):
@@ -124,10 +132,6 @@ def evaluate(
 
 def load_model(checkpoint: str | Path, device: torch.device | str = "cpu") -> tuple[PoseModel, Any]:
     """``(model in eval mode, TrainConfig)`` rebuilt from a checkpoint (weights-only load)."""
-    from egogeom_models.config import from_dict
-    from egogeom_models.registry import build_model
-    from egogeom_models.training.checkpoint import checkpoint_config, load_checkpoint
-
     blob = load_checkpoint(checkpoint, map_location=device)
     cfg = from_dict(checkpoint_config(blob))
     model = build_model(cfg.model).to(device)
@@ -143,15 +147,6 @@ def evaluate_checkpoint(
     progress: bool = False,
 ) -> EvaluationResult:
     """Evaluates a checkpoint on a split of its own data config (test: the test actors)."""
-    from egogeom_models.data import (
-        ResumableSampler,
-        build_dataset,
-        jointset_name,
-        make_loader,
-        model_needs,
-    )
-    from egogeom_models.training.loop import split_sequences
-
     model, cfg = load_model(checkpoint, device)
     train_s, val_s, test_s = split_sequences(cfg.data)
     seqs = {"train": train_s, "val": val_s, "test": test_s}[split]

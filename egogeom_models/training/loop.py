@@ -25,22 +25,24 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
-from egogeom.io import split_by_actor
 from egogeom.io.writer import atomic_write_bytes
 from egogeom.metrics import EvaluationResult
 from egogeom_models.augment import photometric_augment
+from egogeom_models.base import PoseModel
+from egogeom_models.config import learned_from, to_dict
 from egogeom_models.data import (
     ResumableSampler,
     build_dataset,
     jointset_name,
     make_loader,
     model_needs,
+    split_sequences,
 )
 from egogeom_models.distributed import (
     DistInfo,
@@ -49,6 +51,7 @@ from egogeom_models.distributed import (
     init_distributed,
     wrap_ddp,
 )
+from egogeom_models.registry import build_model
 from egogeom_models.training.checkpoint import (
     checkpoint_config,
     load_checkpoint,
@@ -58,13 +61,10 @@ from egogeom_models.training.checkpoint import (
 from egogeom_models.training.evaluate import evaluate, to_device
 from egogeom_models.training.logging import JSONLLogger
 
-if TYPE_CHECKING:
-    from egogeom_models.base import PoseModel
-
 __all__ = [
     "TrainResult",
     "train",
-    "split_sequences",
+    "split_sequences",  # re-exported from egogeom_models.data
     "seed_everything",
     "build_optimizer",
     "num_threads",
@@ -108,26 +108,6 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
 
 
-def split_sequences(data: Any) -> tuple[list[str], list[str], list[str]]:
-    """``(train, val, test)`` sequences: test = the test actors', val = the validation actors'
-    (from the rest), train = everything else. Disjoint by actor by construction."""
-    rest, test = split_by_actor(data.root, data.test_actors)
-    if data.val_actors:
-        overlap = set(data.val_actors) & set(data.test_actors)
-        if overlap:
-            raise ValueError(f"data.val_actors: {sorted(overlap)} are also test actors")
-        from egogeom.io import actor_of
-
-        val = [s for s in rest if actor_of(s) in set(data.val_actors)]
-        missing = set(data.val_actors) - {actor_of(s) for s in val}
-        if missing:
-            raise ValueError(f"data.val_actors: {sorted(missing)} not among the training actors")
-        rest = [s for s in rest if s not in val]
-    else:
-        val = []
-    return rest, val, test
-
-
 def build_optimizer(
     model: nn.Module, optim: Any, total_steps: int
 ) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LambdaLR]:
@@ -151,20 +131,14 @@ def build_optimizer(
 
 
 def _identity(d: dict[str, Any]) -> dict[str, Any]:
-    from egogeom_models.config import learned_from
-
     return learned_from(d, _RUN_IDENTITY)
 
 
 def _default_factory(cfg: Any) -> Callable[[], PoseModel]:
-    from egogeom_models.registry import build_model
-
     return lambda: build_model(cfg.model)
 
 
 def _config_dict(cfg: Any) -> dict[str, Any]:
-    from egogeom_models.config import to_dict
-
     try:
         return to_dict(cfg)
     except TypeError:  # a model config outside the registry (tests): plain dataclass fields

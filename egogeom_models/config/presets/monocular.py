@@ -1,0 +1,147 @@
+"""The monocular frame ablation's presets ``tiny``, ``cpu`` and ``paper`` (paper Sec. 5 for
+``paper``): the first stage (EgoWholeBody-style) and the refiner on its cached predictions.
+
+=========  =============================================  ====================================
+preset     first stage (backbone)                         refiner
+=========  =============================================  ====================================
+paper      ResNet-50 trunk, 256 x 256, AdamW lr 3e-5,     MLP 512-512, AdamW lr 3e-4,
+           wd 1e-5, 6 epochs, batch 16                    wd 1e-4, 2 epochs, batch 16
+cpu        ResNet-18 trunk at width 16, 1 block per       the same MLP, lr 1e-3, 3 epochs,
+           stage, 96 x 96, lr 1e-3 cosine, 6 epochs,      batch 64 (seconds on 2 cores)
+           batch 16, photometric 0.5, channels-last,
+           k = 2
+tiny       width-8 ResNet-18 trunk, 64 x 48, 2 epochs     MLP 64-64, 3 epochs (tests, CI)
+=========  =============================================  ====================================
+
+The ``cpu`` and ``tiny`` learning rates are larger than the paper's: their trunks start from
+random weights (no download), not ImageNet. The ``cpu`` first stage was chosen on validation
+actors (never test actors) of a 48-actor, 96 px synthetic set (44 training actors, 4 validation
+actors, mean pose 354 mm): after 4 epochs the plain preset gave 241 mm, a cosine schedule 246,
+photometric augmentation with a x2 upsampling head 244; after one epoch, two more blocks at
+stride 16 with a 128-channel head gave 272 against 273 (stopped there) and a 2D term
+(``uv_weight=1``) 314 (stopped). Recipes barely move it; the number of training actors does
+(examples/learning_curve.py). So the preset spends its time on data (60 actors), keeps the
+cheap trunk, and takes the cosine schedule and the augmentation for the longer run. The
+refiner's 3 epochs give about the optimizer steps its earlier 10 epochs had on a 3x smaller
+cache.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Literal
+
+from egogeom_models.config.schema import DataConfig, Experiment, OptimConfig, TrainConfig
+from egogeom_models.models.egowholebody import EgoWholeBodyConfig
+from egogeom_models.models.refiner import RefinerConfig
+from egogeom_models.nn.trunk import TrunkConfig
+
+__all__ = ["PRESETS", "experiment", "preset", "cli_presets"]
+
+
+def _paper() -> Experiment:
+    data = DataConfig(image_size=(256, 256))
+    backbone = TrainConfig(
+        model=EgoWholeBodyConfig(trunk=TrunkConfig(arch="resnet50")),
+        data=data,
+        optim=OptimConfig(lr=3e-5, weight_decay=1e-5, epochs=6, batch_size=16),
+        out=Path("runs/paper/backbone"),
+        folds=3,
+    )
+    refiner = TrainConfig(
+        model=RefinerConfig(hidden=(512, 512)),
+        data=dataclasses.replace(data, image_size=None),
+        optim=OptimConfig(lr=3e-4, weight_decay=1e-4, epochs=2, batch_size=16, eval_batch_size=256),
+        out=Path("runs/paper/refiner"),
+    )
+    return Experiment(backbone, refiner)
+
+
+def _cpu() -> Experiment:
+    data = DataConfig(image_size=(96, 96), image_cache_mb=768.0)
+    backbone = TrainConfig(
+        model=EgoWholeBodyConfig(
+            trunk=TrunkConfig(arch="resnet18", width=16, blocks=(1, 1, 1)), head_hidden=64
+        ),
+        data=dataclasses.replace(data, photometric=0.5),
+        optim=OptimConfig(
+            lr=1e-3,
+            weight_decay=1e-5,
+            epochs=6,
+            batch_size=16,
+            eval_batch_size=64,
+            schedule="cosine",
+        ),
+        out=Path("runs/cpu/backbone"),
+        device="cpu",
+        folds=2,
+        num_threads=1,
+        channels_last=True,
+    )
+    refiner = TrainConfig(
+        model=RefinerConfig(hidden=(512, 512)),
+        data=dataclasses.replace(data, image_size=None),
+        optim=OptimConfig(lr=1e-3, weight_decay=1e-4, epochs=3, batch_size=64, eval_batch_size=512),
+        out=Path("runs/cpu/refiner"),
+        device="cpu",
+        log_every=50,
+        num_threads=1,
+    )
+    return Experiment(backbone, refiner)
+
+
+def _tiny() -> Experiment:
+    data = DataConfig(image_size=(64, 48))
+    backbone = TrainConfig(
+        model=EgoWholeBodyConfig(
+            trunk=TrunkConfig(arch="resnet18", width=8, blocks=(1, 1, 1)), head_hidden=16
+        ),
+        data=data,
+        optim=OptimConfig(lr=1e-3, weight_decay=1e-5, epochs=2, batch_size=4, eval_batch_size=16),
+        out=Path("runs/tiny/backbone"),
+        device="cpu",
+        folds=2,
+        log_every=1,
+        progress=False,
+        num_threads=1,
+    )
+    refiner = TrainConfig(
+        model=RefinerConfig(hidden=(64, 64)),
+        data=dataclasses.replace(data, image_size=None),
+        optim=OptimConfig(lr=1e-3, weight_decay=1e-4, epochs=3, batch_size=8, eval_batch_size=64),
+        out=Path("runs/tiny/refiner"),
+        device="cpu",
+        log_every=1,
+        progress=False,
+        num_threads=1,
+    )
+    return Experiment(backbone, refiner)
+
+
+#: Preset name -> a function returning a fresh :class:`Experiment`.
+PRESETS = {"tiny": _tiny, "cpu": _cpu, "paper": _paper}
+
+
+def experiment(name: str) -> Experiment:
+    """A fresh copy of the named experiment preset (``tiny``, ``cpu`` or ``paper``)."""
+    if name not in PRESETS:
+        raise ValueError(f"preset: expected one of {sorted(PRESETS)}, got {name!r}")
+    return PRESETS[name]()
+
+
+def preset(name: str, stage: Literal["backbone", "refiner"] = "backbone") -> TrainConfig:
+    """The :class:`TrainConfig` of one stage of a preset."""
+    if stage not in ("backbone", "refiner"):
+        raise ValueError(f"stage: expected 'backbone' or 'refiner', got {stage!r}")
+    return getattr(experiment(name), stage)
+
+
+def cli_presets() -> dict[str, tuple[str, TrainConfig]]:
+    """CLI name -> (description, config): ``<name>`` (first stage), then ``<name>-refiner``."""
+    out: dict[str, tuple[str, TrainConfig]] = {}
+    for name in PRESETS:
+        out[name] = (f"{name}: monocular first stage (EgoWholeBody-style)", preset(name))
+    for name in PRESETS:
+        out[f"{name}-refiner"] = (f"{name}: refiner on cached predictions", preset(name, "refiner"))
+    return out
