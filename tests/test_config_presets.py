@@ -64,10 +64,11 @@ def _cache_hash(cfg: TrainConfig) -> str:
 
 
 def test_pinned_hashes_of_the_cpu_presets() -> None:
-    # Written by the code before the config package; caches and run folders on disk match them.
-    assert config_hash(to_dict(preset("cpu"))) == "12058fe1850cfefe"
-    assert _cache_hash(preset("cpu")) == "0f880b48337f847d"
-    assert _cache_hash(stereo_preset("cpu")) == "5571fe8405143407"
+    # A changed hash means caches and run folders of the earlier preset no longer resume: change
+    # these only with the preset (last: the cpu first stage's uv term and x2 head).
+    assert config_hash(to_dict(preset("cpu"))) == "b11af3c100266d63"
+    assert _cache_hash(preset("cpu")) == "03889907adb946f6"
+    assert _cache_hash(stereo_preset("cpu")) == "5b510a4ea3d279c2"
     assert _cache_hash(preset("tiny")) == "4ba2c5ccbe883662"
 
 

@@ -61,8 +61,13 @@ def _paper() -> Experiment:
 def _cpu() -> Experiment:
     data = DataConfig(image_size=(96, 96), image_cache_mb=768.0)
     backbone = TrainConfig(
+        # the 2D soft-argmax term (weight 3) and a x2 head (12 x 12 maps at 96 px): -30 mm on
+        # validation actors at equal steps against the 3D loss alone (docs/results.md)
         model=EgoWholeBodyConfig(
-            trunk=TrunkConfig(arch="resnet18", width=16, blocks=(1, 1, 1)), head_hidden=64
+            trunk=TrunkConfig(arch="resnet18", width=16, blocks=(1, 1, 1)),
+            head_hidden=64,
+            head_upsample=1,
+            uv_weight=3.0,
         ),
         data=dataclasses.replace(data, photometric=0.5),
         optim=OptimConfig(
