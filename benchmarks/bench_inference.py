@@ -47,7 +47,7 @@ from egogeom.io import layout
 from egogeom.io.toy import toy_rig
 from egogeom_models.base import normalize_images
 from egogeom_models.config import baseline_experiment, experiment, stereo_experiment
-from egogeom_models.models import FRAME, EgoWholeBody, FrameConfig, StreamingFRAME
+from egogeom_models.models import FRAME, EgoWholeBody, FRAMEConfig, StreamingFRAME
 from egogeom_models.models.egoglass import EgoGlass
 from egogeom_models.models.egoposeformer import EgoPoseFormer
 from egogeom_models.models.unrealego import UnrealEgo
@@ -122,7 +122,7 @@ def _params(m: nn.Module) -> int:
 def build_frame(config: str, device: torch.device) -> Built:
     preset, size = CONFIGS[config]
     exp = stereo_experiment(preset)
-    cfg = FrameConfig(backbone=exp.backbone.model, stf=exp.stf.model)
+    cfg = FRAMEConfig(backbone=exp.backbone.model, stf=exp.stf.model)
     model = FRAME(cfg).to(device).eval()
     cams, T = rig(size, device)
     step = StreamingFRAME(model.backbone, model.stf, cams, T).to(device).eval()

@@ -1,6 +1,7 @@
 """The stereo ablation of the FRAME paper (Tab. "ablations"), end to end.
 
-Every row of :data:`egogeom_models.models.fusion.ABLATION_ROWS` ("w/o stereo" ... "Ours (STF)")
+Every row of :data:`egogeom_models.models.frame_model.fusion.ABLATION_ROWS` ("w/o stereo" ...
+"Ours (STF)")
 on the same data and protocol as ``examples/monocular_frame_ablation.py``:
 
 ::
@@ -59,7 +60,7 @@ from egogeom_models.config import (
     to_dict,
 )
 from egogeom_models.models import Fusion
-from egogeom_models.models.fusion import ABLATION_ROWS, AblationRow
+from egogeom_models.models.frame_model.fusion import ABLATION_ROWS, AblationRow
 from egogeom_models.training import train
 from egogeom_models.training.evaluate import load_model
 from egogeom_models.training.loop import num_threads

@@ -44,7 +44,7 @@ import torch
 from egogeom.metrics import EvaluationResult
 from egogeom_models.caching import cross_train_cache
 from egogeom_models.config import TrainConfig, baseline_experiment, stereo_experiment, to_dict
-from egogeom_models.models.fusion import ABLATION_ROWS
+from egogeom_models.models.frame_model.fusion import ABLATION_ROWS
 from egogeom_models.training import train
 from egogeom_models.training.evaluate import load_model
 

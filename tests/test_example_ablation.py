@@ -17,7 +17,7 @@ import torch
 
 from egogeom.io import actor_of, list_actions, list_sequences
 from egogeom_models.caching import cache_dir, read_cache
-from egogeom_models.models.fusion import ABLATION_ROWS
+from egogeom_models.models.frame_model.fusion import ABLATION_ROWS
 from egogeom_models.training import load_checkpoint
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "ablation_table.py"

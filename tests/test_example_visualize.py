@@ -147,8 +147,8 @@ def test_model_on_cached_predictions(toy) -> None:
 
     from egogeom_models.caching import cache_predictions
     from egogeom_models.models import FrameBackbone, Fusion
-    from egogeom_models.models.frame_backbone import FrameBackboneConfig
-    from egogeom_models.models.fusion import FusionConfig
+    from egogeom_models.models.frame_model.backbone import FrameBackboneConfig
+    from egogeom_models.models.frame_model.fusion import FusionConfig
     from egogeom_models.nn import TrunkConfig
 
     tmp, cfg, mod = toy

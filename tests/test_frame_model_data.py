@@ -31,7 +31,7 @@ from egogeom_models.models import (
     EgoWholeBody,
     FrameBackbone,
     FrameBackboneConfig,
-    FrameConfig,
+    FRAMEConfig,
     Fusion,
     FusionConfig,
     Refiner,
@@ -172,7 +172,7 @@ def test_fusion_and_stf_run_on_the_cached_batch(stereo_cache) -> None:
 # ------------------------------------------------------------------------------ presets, CLI
 def test_model_config_union_lists_the_frame_configs() -> None:
     members = set(ModelConfig.__args__)
-    assert {FrameBackboneConfig, FusionConfig, STFConfig, FrameConfig} <= members
+    assert {FrameBackboneConfig, FusionConfig, STFConfig, FRAMEConfig} <= members
 
 
 def test_paper_stereo_preset_is_the_papers_settings() -> None:
@@ -268,6 +268,6 @@ def test_frame_presets_are_cli_presets(tmp_path: Path, capsys: pytest.CaptureFix
 
 def test_frame_model_reads_no_cache() -> None:
     assert (
-        model_needs(FRAME(FrameConfig(backbone=TINY_BB, stf=STFConfig(dim=32, heads=4))))["cached"]
+        model_needs(FRAME(FRAMEConfig(backbone=TINY_BB, stf=STFConfig(dim=32, heads=4))))["cached"]
         is False
     )

@@ -10,8 +10,8 @@ import torch
 
 from egogeom import frames, se3
 from egogeom_models.models import Fusion, FusionConfig
-from egogeom_models.models.frame_backbone import FrameBackboneConfig
-from egogeom_models.models.fusion import ABLATION_ROWS
+from egogeom_models.models.frame_model.backbone import FrameBackboneConfig
+from egogeom_models.models.frame_model.fusion import ABLATION_ROWS
 from egogeom_models.registry import build_model, config_from_dict, config_to_dict
 from tests.test_frame_model_stf import window_batch, yaw
 

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from egogeom import se3
 from egogeom_models.models import STF, STFConfig
-from egogeom_models.models.stf import align_history, pad_window, parameter_count
+from egogeom_models.models.frame_model.stf import align_history, pad_window, parameter_count
 from egogeom_models.registry import build_model, config_from_dict, config_to_dict
 
 SMALL = dict(window=5, dim=32, ff=32, heads=4, layers=2, dropout=0.0)

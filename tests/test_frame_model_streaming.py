@@ -11,8 +11,8 @@ import torch
 from egogeom.io import FrameDataset, collate
 from egogeom.io.toy import write_toy_dataset
 from egogeom_models.base import normalize_images
-from egogeom_models.models import FRAME, FrameBackboneConfig, FrameConfig, STFConfig
-from egogeom_models.models.streaming import StreamingFRAME
+from egogeom_models.models import FRAME, FrameBackboneConfig, FRAMEConfig, STFConfig
+from egogeom_models.models.frame_model.streaming import StreamingFRAME
 from egogeom_models.nn import TrunkConfig
 from egogeom_models.registry import build_model, config_from_dict, config_to_dict
 
@@ -20,8 +20,8 @@ N = 7  # frames of the stream
 W = 4  # STF window
 
 
-def tiny(padding: str = "repeat") -> FrameConfig:
-    return FrameConfig(
+def tiny(padding: str = "repeat") -> FRAMEConfig:
+    return FRAMEConfig(
         FrameBackboneConfig(
             trunk=TrunkConfig("resnet18", width=8, blocks=(1, 1, 1)), head_hidden=16
         ),
@@ -163,6 +163,6 @@ def test_streaming_errors(stream):
     with pytest.raises(ValueError, match="batch_size"):
         StreamingFRAME(m.backbone, m.stf, cams, rig, batch_size=0)
     with pytest.raises(ValueError, match="agree"):
-        FRAME(FrameConfig(stf=STFConfig(num_joints=14)))
+        FRAME(FRAMEConfig(stf=STFConfig(num_joints=14)))
     s = StreamingFRAME(m.backbone, m.stf, cams, rig).double()
     assert s.cameras.dtype == torch.float64 and s.preds.dtype == torch.float64

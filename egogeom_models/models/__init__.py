@@ -3,12 +3,12 @@
 from egogeom_models.models.egoglass import EgoGlass, EgoGlassConfig, egoglass_config
 from egogeom_models.models.egoposeformer import EgoPoseFormer, EgoPoseFormerConfig
 from egogeom_models.models.egowholebody import EgoWholeBody, EgoWholeBodyConfig
-from egogeom_models.models.frame_backbone import FrameBackbone, FrameBackboneConfig
-from egogeom_models.models.fusion import Fusion, FusionConfig
+from egogeom_models.models.frame_model.backbone import FrameBackbone, FrameBackboneConfig
+from egogeom_models.models.frame_model.fusion import Fusion, FusionConfig
+from egogeom_models.models.frame_model.stf import STF, STFConfig
+from egogeom_models.models.frame_model.streaming import FRAME, FRAMEConfig, StreamingFRAME
 from egogeom_models.models.mean_pose import MeanPose, MeanPoseConfig
 from egogeom_models.models.refiner import Refiner, RefinerConfig
-from egogeom_models.models.stf import STF, STFConfig
-from egogeom_models.models.streaming import FRAME, FrameConfig, StreamingFRAME
 from egogeom_models.models.unrealego import UnrealEgo, UnrealEgoConfig, unrealego_config
 
 __all__ = [
@@ -33,6 +33,6 @@ __all__ = [
     "STF",
     "STFConfig",
     "FRAME",
-    "FrameConfig",
+    "FRAMEConfig",
     "StreamingFRAME",
 ]

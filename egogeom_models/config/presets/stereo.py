@@ -34,10 +34,10 @@ from typing import Literal
 from egogeom_models.config.presets.monocular import experiment
 from egogeom_models.config.schema import OptimConfig, StereoExperiment, TrainConfig
 from egogeom_models.models.egowholebody import EgoWholeBodyConfig
-from egogeom_models.models.frame_backbone import FrameBackboneConfig
-from egogeom_models.models.fusion import FusionConfig
+from egogeom_models.models.frame_model.backbone import FrameBackboneConfig
+from egogeom_models.models.frame_model.fusion import FusionConfig
+from egogeom_models.models.frame_model.stf import STFConfig
 from egogeom_models.models.refiner import RefinerConfig
-from egogeom_models.models.stf import STFConfig
 
 __all__ = [
     "STF_WINDOW",

@@ -1,9 +1,10 @@
 """FRAME end to end: the batched two-stage model (``frame``) and its streaming form.
 
-* :class:`FRAME` (registry name ``frame``): :class:`~egogeom_models.models.frame_backbone.
+* :class:`FRAME` (registry name ``frame``): :class:`~egogeom_models.models.frame_model.backbone.
   FrameBackbone` on every frame of a window ``images (B, T, 2, 3, H, W)`` (the window already at
   15 Hz: ``DataConfig(window=20, undersample=2)``) -> ``J_L, J_R`` per step ->
-  :class:`~egogeom_models.models.stf.STF` in the latest F -> last step in the left camera. The
+  the :class:`~egogeom_models.models.frame_model.stf.STF` in the latest F -> last step in the left
+camera. The
   paper trains the stages separately (backbone first, then STF on cross-training-cached
   predictions); :class:`FRAME` assembles trained stages for evaluation and latency measurements
   (its loss, the sum of both stages' losses, serves smoke runs and optional fine-tuning).
@@ -29,15 +30,15 @@ from egogeom import se3
 from egogeom.cameras.base import CameraModel
 from egogeom.keypoints import unproject_25d
 from egogeom_models.base import LEFT, PoseModel, joints_loss, normalize_images
-from egogeom_models.models.frame_backbone import FrameBackbone, FrameBackboneConfig
-from egogeom_models.models.stf import STF, STFConfig, align_history
+from egogeom_models.models.frame_model.backbone import FrameBackbone, FrameBackboneConfig
+from egogeom_models.models.frame_model.stf import STF, STFConfig, align_history
 from egogeom_models.registry import register
 
-__all__ = ["FrameConfig", "FRAME", "StreamingFRAME"]
+__all__ = ["FRAMEConfig", "FRAME", "StreamingFRAME"]
 
 
 @dataclasses.dataclass(frozen=True)
-class FrameConfig:
+class FRAMEConfig:
     """FRAME = stereo backbone + STF.
 
     Attributes:
@@ -50,7 +51,7 @@ class FrameConfig:
     backbone_weight: float = 1.0
 
 
-@register(FrameConfig, "frame")
+@register(FRAMEConfig, "frame")
 class FRAME(PoseModel):
     """See the module docstring. ``forward`` returns the STF outputs plus ``joints_cam (B, T, V,
     J, 3)`` (the backbone's per-step predictions)."""
@@ -60,12 +61,12 @@ class FRAME(PoseModel):
     )
     targets: ClassVar[frozenset[str]] = frozenset({"joints_cam", "joints_world"})
 
-    def __init__(self, config: FrameConfig | None = None) -> None:
+    def __init__(self, config: FRAMEConfig | None = None) -> None:
         super().__init__()
-        cfg = config or FrameConfig()
+        cfg = config or FRAMEConfig()
         if cfg.backbone.num_joints != cfg.stf.num_joints or cfg.stf.views != 2:
             raise ValueError(
-                f"FrameConfig: backbone and stf must agree on J (got {cfg.backbone.num_joints} "
+                f"FRAMEConfig: backbone and stf must agree on J (got {cfg.backbone.num_joints} "
                 f"and {cfg.stf.num_joints}) and the STF must take 2 views (got {cfg.stf.views})"
             )
         self.config = cfg

@@ -29,7 +29,8 @@ coordinates". Which world (``target``):
 
 Warm-up (fewer than ``window`` steps, e.g. the start of a stream): ``padding="repeat"`` repeats
 the oldest step (predictions and pose) in front, ``"mask"`` also pads but hides the padded steps
-from attention. :class:`egogeom_models.models.streaming.StreamingFRAME` does exactly the same.
+from attention. :class:`~egogeom_models.models.frame_model.streaming.StreamingFRAME` does exactly
+the same.
 """
 
 from __future__ import annotations

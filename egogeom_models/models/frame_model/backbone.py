@@ -21,7 +21,7 @@ Loss: L2 in camera coordinates on both views' predictions against ``joints_cam``
 "L2 loss on both predictions of the model in camera coordinates").
 
 :func:`stereo_joints` is the tensor-level core (images + cameras -> joints), used by the batched
-model and by :class:`egogeom_models.models.streaming.StreamingFRAME`.
+model and by :class:`egogeom_models.models.frame_model.streaming.StreamingFRAME`.
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ cross-training) and the **tracked** device pose:
 The loss compares, in the output frame, with the ground-truth left-camera joints mapped by the same
 tracked transform; :meth:`Fusion.predict_camera` maps back to L. Ground-truth poses are never read.
 
-Backbone-side switches of the table are :class:`~egogeom_models.models.frame_backbone.
+Backbone-side switches of the table are :class:`~egogeom_models.models.frame_model.backbone.
 FrameBackboneConfig` fields (``shared_head`` = SH, ``lsa`` = LSA), and CT is a training-protocol
 switch, not a module: with CT the fusion trains on the cross-training cache (every prediction
 from a backbone that never saw its sequence), without CT on the predictions of the final backbone
