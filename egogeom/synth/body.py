@@ -87,7 +87,7 @@ def _tensors(
     }
 
 
-def _safe_norm(x: Tensor) -> Tensor:
+def _floored_norm(x: Tensor) -> Tensor:
     # sqrt with a floor: no NaN gradient at the centre of a shape
     return torch.sqrt((x * x).sum(-1).clamp_min(1e-24))
 
@@ -105,13 +105,13 @@ def primitive_signed_distance(
     d = points[..., :, None, :] - c[..., None, :, :]  # (..., N, P, 3)
     local = (R[..., None, :, :, :].transpose(-1, -2) @ d[..., None])[..., 0]  # (..., N, P, 3)
     r = prims["radius"]
-    sphere = _safe_norm(local) - r
+    sphere = _floored_norm(local) - r
     hl = prims["half_length"]
     axial = torch.clamp(local[..., 2], -hl, hl)
     seg = local - torch.stack([torch.zeros_like(axial), torch.zeros_like(axial), axial], dim=-1)
-    capsule = _safe_norm(seg) - r
+    capsule = _floored_norm(seg) - r
     q = local.abs() - prims["half_extents"]
-    outside = _safe_norm(q.clamp_min(0.0)) * (q.max(dim=-1).values > 0)
+    outside = _floored_norm(q.clamp_min(0.0)) * (q.max(dim=-1).values > 0)
     box = outside + q.max(dim=-1).values.clamp(max=0.0)
     kind = prims["kind"]
     return torch.where(kind == 0, sphere, torch.where(kind == 1, capsule, box))
