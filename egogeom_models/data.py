@@ -164,12 +164,14 @@ class CachedPredictions(Dataset):
 
 
 def model_needs(model: Any) -> dict[str, bool]:
-    """``build_dataset`` flags from a model's ``inputs``: images, cached predictions, cameras."""
+    """``build_dataset`` flags from a model's ``inputs`` and ``targets``: images, cached
+    predictions, cameras (also when only the loss reads them, e.g. to project 2D targets)."""
     inputs: frozenset[str] = getattr(model, "inputs", frozenset())
+    targets: frozenset[str] = getattr(model, "targets", frozenset())
     return {
         "images": "images" in inputs,
         "cached": "initial_cam" in inputs or "initial_views" in inputs,
-        "cameras": "cameras" in inputs,
+        "cameras": "cameras" in inputs | targets,
     }
 
 

@@ -131,6 +131,15 @@ def test_model_needs_flags_the_cache_for_fusion_and_stf() -> None:
         assert model_needs(m) == {"images": True, "cached": False, "cameras": True}
 
 
+def test_model_needs_cameras_when_only_the_loss_projects_2d_targets() -> None:
+    from egogeom_models.models import egoglass_config
+    from egogeom_models.registry import build_model
+
+    m = build_model(egoglass_config("tiny"))
+    assert "cameras" not in m.inputs and "cameras" in m.targets
+    assert model_needs(m) == {"images": True, "cached": False, "cameras": True}
+
+
 def test_leak_guard_refuses_training_sequences_unless_the_cache_says_in_sample(
     stereo_cache,
 ) -> None:
