@@ -41,8 +41,8 @@ from egogeom import frames, se3
 from egogeom._checks import check_trailing
 from egogeom.frames import RigFrame, T_frame_left, check_rig_frame
 from egogeom.io import FrameDataset, layout, resolve_joints
-from egogeom_models.base import LEFT, joints_loss, last_frame, target_left_cam
-from egogeom_models.models.in_frame import InFrameModel
+from egogeom_models.base import LEFT, joints_loss, target_left_cam
+from egogeom_models.models.in_frame import InFrameModel, tracked_rig
 from egogeom_models.registry import register
 
 __all__ = ["MeanPoseConfig", "MeanPose", "joints_in_frame"]
@@ -263,17 +263,14 @@ class MeanPose(InFrameModel):
             raise RuntimeError("MeanPose: not fitted (call fit(train_dataset) first)")
         cfg = self.config
         dt, dev = self.mean_frame.dtype, self.mean_frame.device
-        T_wm = last_frame(batch["T_world_middle_tracked"], "T_world_middle_tracked")
-        check_trailing("T_world_middle_tracked", T_wm, (4, 4))
-        T_mc = batch["T_middle_cam"]
-        check_trailing("T_middle_cam", T_mc, (None, 4, 4))
+        T_wm, T_mc = tracked_rig(batch, dt)
         if T_mc.ndim != 4 or T_mc.shape[0] != T_wm.shape[0]:
             raise ValueError(
                 f"T_middle_cam: expected shape (B={T_wm.shape[0]}, V, 4, 4), "
                 f"got {tuple(T_mc.shape)}"
             )
-        T_wm = T_wm.to(dev, dt)
-        T_ml = T_mc[:, LEFT].to(dev, dt)
+        T_wm = T_wm.to(dev)
+        T_ml = T_mc[:, LEFT].to(dev)
         T_frame_L, _ = T_frame_left(cfg.frame, T_wm, T_ml, cfg.up, cfg.floor_height)
         B = T_wm.shape[0]
         joints = self.mean_frame.expand(B, cfg.num_joints, 3)

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from egogeom import se3
 from egogeom.atomic import atomic_write_bytes
 from egogeom.cameras import EUCM, UCM, DoubleSphere, KannalaBrandt, Pinhole
 from egogeom.cameras.base import CameraModel
@@ -184,9 +185,7 @@ def _rigid(where: str, value: Any) -> np.ndarray:
         raise ValueError(f"{where}: T_cn_cnm1 must be a 4 x 4 matrix of numbers") from err
     if T.shape != (4, 4) or not np.isfinite(T).all():
         raise ValueError(f"{where}: T_cn_cnm1 must be a finite 4 x 4 matrix, got shape {T.shape}")
-    R = T[:3, :3]
-    ortho = np.abs(R.T @ R - np.eye(3)).max() < 1e-6 and np.linalg.det(R) > 0
-    if not ortho or np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-9:
+    if not bool(se3.is_rigid(torch.from_numpy(T), 1e-6)):
         raise ValueError(f"{where}: T_cn_cnm1 is not a rigid transform")
     return T
 
