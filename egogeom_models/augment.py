@@ -1,4 +1,4 @@
-"""Photometric augmentation of training images: new looks, same geometry.
+"""Augmentation of training images that keeps every label exact: new looks, same geometry.
 
 A first stage trained on a few actors learns their clothes and rooms instead of the body. Changing
 how each image *looks* -- exposure, contrast, white balance, saturation, gamma, sensor noise --
@@ -19,18 +19,47 @@ Black pixels outside the fisheye's image circle stay black (they carry no scene)
 multiply, and the noise is masked to the circle. The draw is a pure function of ``seed`` and the
 tensor shape (a :class:`torch.Generator`), so a resumed run augments its batches exactly like an
 uninterrupted one.
+
+Two more changes that move no pixel of the body's geometry either:
+
+* :func:`shuffle_channels`: a random permutation of the RGB channels per image. A red shirt
+  becomes blue or green, so the colour of one actor's clothes stops being a cue for who (and
+  hence which motion) is in the image.
+* :func:`cutout`: one rectangle per image, of random size and flat random colour, pasted inside
+  the image circle: an occluder, so that no joint is located from one patch of evidence only.
+  The labels stay those of the unoccluded scene, as for a real occluder.
+
+On validation actors of the demo's data (46 training actors, 7 validation actors, 3,000 steps),
+channel shuffling and cutout (probability 0.5, sides 1/12 to 1/3 of the image) on top of the
+photometric changes took the first stage from 333 to 312 mm (mean pose 384 mm).
 """
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import Tensor
 
-__all__ = ["photometric_augment"]
+__all__ = ["photometric_augment", "shuffle_channels", "cutout", "augment_images"]
 
 
 def _uniform(gen: torch.Generator, shape: tuple[int, ...], half: float) -> Tensor:
     return (torch.rand(shape, generator=gen, dtype=torch.float32) * 2.0 - 1.0) * half
+
+
+def _check_images(images: Tensor) -> None:
+    if not isinstance(images, Tensor) or images.dtype != torch.uint8:
+        raise TypeError(f"images: expected a uint8 tensor, got {getattr(images, 'dtype', images)}")
+    if images.ndim < 3 or images.shape[-3] != 3:
+        raise ValueError(f"images: expected shape (..., 3, H, W), got {tuple(images.shape)}")
+
+
+def _probability(name: str, p: float) -> float:
+    p = float(p)
+    if not 0.0 <= p <= 1.0:
+        raise ValueError(f"{name}: expected a probability in [0, 1], got {p!r}")
+    return p
 
 
 def photometric_augment(images: Tensor, strength: float, seed: int) -> Tensor:
@@ -44,10 +73,7 @@ def photometric_augment(images: Tensor, strength: float, seed: int) -> Tensor:
     Returns:
         ``(..., 3, H, W)`` uint8, same device.
     """
-    if not isinstance(images, Tensor) or images.dtype != torch.uint8:
-        raise TypeError(f"images: expected a uint8 tensor, got {getattr(images, 'dtype', images)}")
-    if images.ndim < 3 or images.shape[-3] != 3:
-        raise ValueError(f"images: expected shape (..., 3, H, W), got {tuple(images.shape)}")
+    _check_images(images)
     s = float(strength)
     if not 0.0 <= s <= 1.0:
         raise ValueError(f"strength: expected a value in [0, 1], got {strength!r}")
@@ -85,3 +111,95 @@ def photometric_augment(images: Tensor, strength: float, seed: int) -> Tensor:
     x = x.clamp(0.0, 1.0).pow(gamma)
     x = (x + noise * noise_std) * inside
     return (x.clamp(0.0, 1.0) * 255.0).round().to(torch.uint8)
+
+
+def shuffle_channels(images: Tensor, p: float, seed: int) -> Tensor:
+    """With probability ``p`` per image, a uniformly drawn permutation of its RGB channels.
+
+    Args:
+        images: ``(..., 3, H, W)`` uint8; every leading index is one image, drawn independently.
+        p: probability in [0, 1] that an image is permuted (the identity is one of the six
+            permutations, so ``p = 1`` still leaves 1/6 of the images as they are).
+        seed: seeds the draw.
+
+    Returns:
+        ``(..., 3, H, W)`` uint8, same device; the black image border stays black.
+    """
+    _check_images(images)
+    p = _probability("p", p)
+    if p == 0.0 or images.numel() == 0:
+        return images
+    gen = torch.Generator().manual_seed(int(seed) & (2**63 - 1))
+    lead = tuple(images.shape[:-3])
+    n = math.prod(lead)
+    perms = torch.argsort(torch.rand((n, 3), generator=gen), dim=-1)
+    keep = torch.rand(n, generator=gen) >= p
+    perms = torch.where(keep[:, None], torch.arange(3).expand(n, 3), perms)
+    flat = images.reshape(n, 3, *images.shape[-2:])
+    index = perms.to(images.device)[:, :, None, None].expand_as(flat)
+    return torch.gather(flat, 1, index).reshape(images.shape)
+
+
+def cutout(
+    images: Tensor, p: float, seed: int, sides: tuple[float, float] = (1 / 12, 1 / 3)
+) -> Tensor:
+    """With probability ``p`` per image, one axis-aligned rectangle of a flat random colour.
+
+    Args:
+        images: ``(..., 3, H, W)`` uint8; every leading index is one image, drawn independently.
+        p: probability in [0, 1] that an image gets a rectangle.
+        seed: seeds the draw.
+        sides: range of the rectangle's width and height as fractions of the image's (each
+            drawn uniformly); its position is uniform over the placements that fit.
+
+    Returns:
+        ``(..., 3, H, W)`` uint8, same device; pixels outside the image circle (black in the
+        input) stay black.
+    """
+    _check_images(images)
+    p = _probability("p", p)
+    lo, hi = (float(v) for v in sides)
+    if not 0.0 < lo <= hi <= 1.0:
+        raise ValueError(f"sides: expected 0 < lo <= hi <= 1, got {sides!r}")
+    if p == 0.0 or images.numel() == 0:
+        return images
+    gen = torch.Generator().manual_seed(int(seed) & (2**63 - 1))
+    H, W = images.shape[-2:]
+    lead = tuple(images.shape[:-3])
+    n = math.prod(lead)
+    on = torch.rand(n, generator=gen) < p
+    size = lo + (hi - lo) * torch.rand((n, 2), generator=gen)  # (w, h) fractions
+    w = (size[:, 0] * W).round().clamp(1, W)
+    h = (size[:, 1] * H).round().clamp(1, H)
+    x0 = (torch.rand(n, generator=gen) * (W - w + 1)).floor()
+    y0 = (torch.rand(n, generator=gen) * (H - h + 1)).floor()
+    colour = torch.randint(0, 256, (n, 3), generator=gen, dtype=torch.uint8)
+    dev = images.device
+    xs = torch.arange(W, device=dev)
+    ys = torch.arange(H, device=dev)
+    x0, y0, w, h = x0.to(dev), y0.to(dev), w.to(dev), h.to(dev)
+    in_x = (xs >= x0[:, None]) & (xs < (x0 + w)[:, None])  # (n, W)
+    in_y = (ys >= y0[:, None]) & (ys < (y0 + h)[:, None])  # (n, H)
+    flat = images.reshape(n, 3, H, W)
+    circle = flat.amax(dim=1, keepdim=True) > 0  # (n, 1, H, W) the image circle
+    box = in_y[:, None, :, None] & in_x[:, None, None, :] & on.to(dev)[:, None, None, None]
+    out = torch.where(box & circle, colour.to(dev)[:, :, None, None], flat)
+    return out.reshape(images.shape)
+
+
+def augment_images(
+    images: Tensor,
+    seed: int,
+    photometric: float = 0.0,
+    channel_shuffle: float = 0.0,
+    cutout_p: float = 0.0,
+) -> Tensor:
+    """The training pipeline's image augmentation: photometric changes, then channel shuffling,
+    then cutout, each seeded from ``seed`` (a pure function of it; 0 turns a step off)."""
+    if photometric:
+        images = photometric_augment(images, photometric, seed)
+    if channel_shuffle:
+        images = shuffle_channels(images, channel_shuffle, seed + 1)
+    if cutout_p:
+        images = cutout(images, cutout_p, seed + 2)
+    return images

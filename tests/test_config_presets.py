@@ -65,11 +65,11 @@ def _cache_hash(cfg: TrainConfig) -> str:
 
 def test_pinned_hashes_of_the_cpu_presets() -> None:
     # A changed hash means caches and run folders of the earlier preset no longer resume: change
-    # these only with the preset (last: the cpu first stage's uv term and x2 head).
-    assert config_hash(to_dict(preset("cpu"))) == "b11af3c100266d63"
-    assert _cache_hash(preset("cpu")) == "03889907adb946f6"
-    assert _cache_hash(stereo_preset("cpu")) == "5b510a4ea3d279c2"
-    assert _cache_hash(preset("tiny")) == "4ba2c5ccbe883662"
+    # these only with the preset (last: the augmentation fields channel_shuffle and cutout).
+    assert config_hash(to_dict(preset("cpu"))) == "5569188d3ba79809"
+    assert _cache_hash(preset("cpu")) == "821e072afcb6aa5a"
+    assert _cache_hash(stereo_preset("cpu")) == "c0e7cc7a58f6a3e0"
+    assert _cache_hash(preset("tiny")) == "10808115a08fa60c"
 
 
 def test_presets_are_fresh_copies() -> None:

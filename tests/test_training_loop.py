@@ -115,14 +115,14 @@ def test_resume_ignores_where_files_live(root: Path, tmp_path: Path) -> None:
         train(dataclasses.replace(other, max_steps=6))
 
 
-@pytest.mark.parametrize("photometric", [0.0, 1.0])
+@pytest.mark.parametrize(
+    "augment", [{}, {"photometric": 1.0, "channel_shuffle": 1.0, "cutout": 0.5}]
+)
 def test_egowholebody_tiny_learns_and_resumes_exactly(
-    image_root: Path, tmp_path: Path, photometric: float
+    image_root: Path, tmp_path: Path, augment: dict[str, float]
 ) -> None:
     base = preset("tiny")
-    data = dataclasses.replace(
-        base.data, root=image_root, test_actors=("actor02",), photometric=photometric
-    )
+    data = dataclasses.replace(base.data, root=image_root, test_actors=("actor02",), **augment)
     optim = dataclasses.replace(base.optim, epochs=3)
     cfg = dataclasses.replace(base, data=data, optim=optim, out=tmp_path / "full")
     full = train(cfg)  # 3 epochs of 8 steps (2 actors x 2 actions x 8 frames, batch 4)

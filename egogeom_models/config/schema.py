@@ -57,6 +57,10 @@ class DataConfig:
         photometric: strength in [0, 1] of the photometric augmentation of training images
             (:func:`egogeom_models.augment.photometric_augment`; 0: none). Evaluation and
             caching always read the images as stored.
+        channel_shuffle: probability that a training image's RGB channels are permuted
+            (:func:`egogeom_models.augment.shuffle_channels`).
+        cutout: probability that a training image gets one occluding rectangle
+            (:func:`egogeom_models.augment.cutout`).
     """
 
     root: Path = Path("data/synth")
@@ -74,6 +78,8 @@ class DataConfig:
     cache_name: str = "egowholebody"
     cache_root: Path | None = None
     photometric: float = 0.0
+    channel_shuffle: float = 0.0
+    cutout: float = 0.0
 
 
 @dataclass

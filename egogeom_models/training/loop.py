@@ -33,7 +33,7 @@ from torch import nn
 
 from egogeom.io.writer import atomic_write_bytes
 from egogeom.metrics import EvaluationResult
-from egogeom_models.augment import photometric_augment
+from egogeom_models.augment import augment_images
 from egogeom_models.base import PoseModel
 from egogeom_models.config import learned_from, to_dict
 from egogeom_models.data import (
@@ -321,10 +321,13 @@ def _train(
         bar.set_description(f"epoch {epoch + 1}/{cfg.optim.epochs}")
         for batch in loader:
             batch = to_device(batch, device)
-            if cfg.data.photometric and "images" in batch:
+            d = cfg.data
+            if (d.photometric or d.channel_shuffle or d.cutout) and "images" in batch:
                 # a pure function of (seed, rank, step): resumed runs see the same images
                 key = (cfg.seed * 1_000_003 + info.rank) * 1_000_003 + global_step
-                batch["images"] = photometric_augment(batch["images"], cfg.data.photometric, key)
+                batch["images"] = augment_images(
+                    batch["images"], key, d.photometric, d.channel_shuffle, d.cutout
+                )
             out_ = model(batch)
             loss, parts = module.loss(batch, out_)
             opt.zero_grad(set_to_none=True)

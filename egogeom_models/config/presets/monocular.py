@@ -8,8 +8,8 @@ paper      ResNet-50 trunk, 256 x 256, AdamW lr 3e-5,     MLP 512-512, AdamW lr 
            wd 1e-5, 6 epochs, batch 16                    wd 1e-4, 2 epochs, batch 16
 cpu        ResNet-18 trunk at width 16, 1 block per       the same MLP, lr 1e-3, 3 epochs,
            stage, 96 x 96, lr 1e-3 cosine, 6 epochs,      batch 64 (seconds on 2 cores)
-           batch 16, photometric 0.5, channels-last,
-           k = 2
+           batch 16, photometric 0.5, channel shuffle,
+           cutout 0.5, channels-last, k = 2
 tiny       width-8 ResNet-18 trunk, 64 x 48, 2 epochs     MLP 64-64, 3 epochs (tests, CI)
 =========  =============================================  ====================================
 
@@ -23,7 +23,13 @@ stride 16 with a 128-channel head gave 272 against 273 (stopped there) and a 2D 
 (examples/learning_curve.py). So the preset spends its time on data (60 actors), keeps the
 cheap trunk, and takes the cosine schedule and the augmentation for the longer run. The
 refiner's 3 epochs give about the optimizer steps its earlier 10 epochs had on a 3x smaller
-cache.
+cache. On the demo's own data (training actors 0-45, validation actors 46-52, mean pose 384 mm,
+3,000 steps) channel shuffling and cutout took the first stage from 333 to 312 mm; a stride-4
+head with skip connections and a cross-entropy term to Gaussian targets gave 295 mm at twice the
+time per step (not taken); a loss on the joint distance instead of its square (318) and a
+global regression branch (327 alone, 318 for the heatmaps) did not help. Held-out actions of
+the training actors score 273 mm against 124 on the trained frames: the gap is new poses as
+much as new looks.
 """
 
 from __future__ import annotations
@@ -69,7 +75,8 @@ def _cpu() -> Experiment:
             head_upsample=1,
             uv_weight=3.0,
         ),
-        data=dataclasses.replace(data, photometric=0.5),
+        # channel shuffling and cutout: 333 -> 312 mm on validation actors (egogeom_models.augment)
+        data=dataclasses.replace(data, photometric=0.5, channel_shuffle=1.0, cutout=0.5),
         optim=OptimConfig(
             lr=1e-3,
             weight_decay=1e-5,
