@@ -31,7 +31,7 @@ Two more changes that move no pixel of the body's geometry either:
 
 On validation actors of the demo's data (46 training actors, 7 validation actors, 3,000 steps),
 channel shuffling and cutout (probability 0.5, sides 1/12 to 1/3 of the image) on top of the
-photometric changes took the first stage from 333 to 312 mm (mean pose 384 mm).
+photometric changes (strength 0.5) took the first stage from 320 to 301 mm (mean pose 384 mm).
 """
 
 from __future__ import annotations

@@ -2,7 +2,8 @@
 
 Models: :class:`KannalaBrandt` (OpenCV fisheye, the FRAME dataset's model; :func:`equidistant`),
 :class:`OCam` (Scaramuzza OCamCalib), :class:`DoubleSphere`, :class:`UCM`, :class:`EUCM`,
-:class:`Pinhole`. :func:`fit` converts any model to another by least squares.
+:class:`Pinhole`. :func:`fit` converts any model to another by least squares;
+:func:`rotate_view` resamples an image into the view of the camera turned about its centre.
 """
 
 from egogeom.cameras.base import CameraModel, DepthKind, camera_from_dict, register_model
@@ -12,6 +13,7 @@ from egogeom.cameras.fit import fit
 from egogeom.cameras.kannala_brandt import KannalaBrandt, equidistant
 from egogeom.cameras.ocam import OCam
 from egogeom.cameras.pinhole import Pinhole
+from egogeom.cameras.rotate_view import roll_rotation, rotate_view, rotated_view_grid
 from egogeom.cameras.ucm import UCM
 
 __all__ = [
@@ -27,4 +29,7 @@ __all__ = [
     "equidistant",
     "fit",
     "register_model",
+    "roll_rotation",
+    "rotate_view",
+    "rotated_view_grid",
 ]

@@ -24,12 +24,14 @@ stride 16 with a 128-channel head gave 272 against 273 (stopped there) and a 2D 
 cheap trunk, and takes the cosine schedule and the augmentation for the longer run. The
 refiner's 3 epochs give about the optimizer steps its earlier 10 epochs had on a 3x smaller
 cache. On the demo's own data (training actors 0-45, validation actors 46-52, mean pose 384 mm,
-3,000 steps) channel shuffling and cutout took the first stage from 333 to 312 mm; a stride-4
-head with skip connections and a cross-entropy term to Gaussian targets gave 295 mm at twice the
-time per step (not taken); a loss on the joint distance instead of its square (318) and a
-global regression branch (327 alone, 318 for the heatmaps) did not help. Held-out actions of
-the training actors score 273 mm against 124 on the trained frames: the gap is new poses as
-much as new looks.
+3,000 steps, docs/experiments/first_stage_loop.py) channel shuffling and cutout on top of the
+photometric changes took the first stage from 320 to 301 mm (on the test actors the demo then
+measured 258 against 257 mm without them: no gain there); a +-30 degree roll of the camera
+(egogeom.cameras.rotate_view, exact for the fisheye) gave 327, a loss on the joint distance
+instead of its square and a global regression branch did not help, and a stride-4 head with skip
+connections and a cross-entropy term to Gaussian targets helped (about -15 mm) at twice the time
+per step (not taken). Held-out actions of the training actors score 273 mm against 124 on the
+trained frames: the gap is new poses as much as new looks.
 """
 
 from __future__ import annotations
@@ -75,7 +77,7 @@ def _cpu() -> Experiment:
             head_upsample=1,
             uv_weight=3.0,
         ),
-        # channel shuffling and cutout: 333 -> 312 mm on validation actors (egogeom_models.augment)
+        # channel shuffling and cutout: 320 -> 301 mm on validation actors (egogeom_models.augment)
         data=dataclasses.replace(data, photometric=0.5, channel_shuffle=1.0, cutout=0.5),
         optim=OptimConfig(
             lr=1e-3,
