@@ -1,4 +1,5 @@
-"""FRAME-layout dataset I/O: files, metadata, reader, atomic writer, windowed Dataset, checker.
+"""Dataset I/O: the reader interface, the FRAME layout (files, metadata, reader, atomic writer,
+checker), an in-memory reader and the windowed Dataset that reads through any reader.
 
 See ``docs/data.md`` for the layout and the conventions (``poses/<cam>.npz`` holds
 ``T_world_cam``; intrinsics K in pixels or FRAME's normalized form).
@@ -15,6 +16,8 @@ from egogeom.io.dataset import (
     split_by_actor,
 )
 from egogeom.io.files import DatasetError
+from egogeom.io.interface import DatasetReader
+from egogeom.io.memory import MemoryReader
 from egogeom.io.meta import (
     Intrinsics,
     SequenceMeta,
@@ -33,9 +36,11 @@ __all__ = [
     "ActionWriter",
     "CheckReport",
     "DatasetError",
+    "DatasetReader",
     "FrameDataset",
     "FrameReader",
     "Intrinsics",
+    "MemoryReader",
     "Problem",
     "SequenceMeta",
     "actor_of",

@@ -20,6 +20,7 @@ from torch.utils.data import Dataset
 
 from egogeom.io import layout
 from egogeom.io.files import DatasetError, Decoder
+from egogeom.io.interface import DatasetReader
 from egogeom.io.meta import actor_of, list_actions, list_sequences, resolve_joints
 from egogeom.io.reader import FrameReader
 
@@ -51,7 +52,8 @@ class FrameDataset(Dataset):
     """Windows of ``window`` frames of a FRAME-layout dataset.
 
     Args:
-        root: the dataset folder (``root/<sequence>/...``).
+        root: the dataset folder (``root/<sequence>/...``, read with :class:`FrameReader`) or any
+            :class:`~egogeom.io.DatasetReader` (e.g. :class:`~egogeom.io.MemoryReader`).
         sequences: sequence names to use (default: all), e.g. from :func:`split_by_actor`.
         actions: action names to keep in every sequence, or ``(sequence, action)`` pairs
             (default: all), e.g. from :func:`split_by_action`.
@@ -87,7 +89,7 @@ class FrameDataset(Dataset):
 
     def __init__(
         self,
-        root: Path | str,
+        root: Path | str | DatasetReader,
         sequences: Sequence[str] | None = None,
         actions: Sequence[str] | Sequence[ActionKey] | None = None,
         window: int = 1,
@@ -120,13 +122,33 @@ class FrameDataset(Dataset):
             raise ValueError(
                 f"views: expected a non-empty subset of {layout.VIEWS}, got {tuple(views)}"
             )
-        self.reader = FrameReader(
-            root,
-            self.views,
-            image_size=calib_size,
-            cache_size=64 if cache_size is None else cache_size,
-            image_cache_mb=image_cache_mb,
-        )
+        if isinstance(root, (str, Path)):
+            self.reader: DatasetReader = FrameReader(
+                root,
+                self.views,
+                image_size=calib_size,
+                cache_size=64 if cache_size is None else cache_size,
+                image_cache_mb=image_cache_mb,
+            )
+        elif isinstance(root, DatasetReader):
+            if calib_size is not None or image_cache_mb:
+                raise ValueError(
+                    "calib_size, image_cache_mb: options of the FRAME-layout reader; pass them "
+                    "to the reader given as root"
+                )
+            missing = [v for v in self.views if v not in root.views]
+            if missing:
+                raise ValueError(f"views: the reader serves {root.views}, not {missing}")
+            self.reader = root
+            if cache_size is not None:
+                self.reader.cache_size = cache_size
+        else:
+            raise TypeError(
+                "root: expected a dataset folder (str or Path) or a DatasetReader, got "
+                f"{type(root).__name__}"
+            )
+        # the reader's images come in its view order; the dataset's views select from them
+        self._view_index = [self.reader.views.index(v) for v in self.views]
         self.joints, self.joint_names = joints, joint_names
         self.images, self.image_size, self.transform = images, image_size, transform
         self.dtype, self.decoder, self.with_cameras = dtype, decoder, cameras
@@ -227,9 +249,10 @@ class FrameDataset(Dataset):
         return self._cams[sequence]
 
     def _load_images(self, sequence: str, action: str, frames: np.ndarray) -> Tensor:
-        imgs = torch.from_numpy(
-            self.reader.images(sequence, action, frames, self.decoder)
-        )  # (T, V, H, W, 3)
+        frames_np = self.reader.images(sequence, action, frames, self.decoder)
+        if self._view_index != list(range(frames_np.shape[1])):
+            frames_np = frames_np[:, self._view_index]
+        imgs = torch.from_numpy(np.ascontiguousarray(frames_np))  # (T, V, H, W, 3)
         imgs = imgs.permute(0, 1, 4, 2, 3)
         if self.image_size is not None and tuple(imgs.shape[-1:-3:-1]) != tuple(self.image_size):
             T, V = imgs.shape[:2]
