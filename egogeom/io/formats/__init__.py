@@ -2,8 +2,18 @@
 
 * :mod:`~egogeom.io.formats.kalibr`: Kalibr ``camchain.yaml`` (pinhole, pinhole-equidistant,
   double sphere, EUCM, omni) <-> egogeom cameras and the chain's extrinsics.
+* :mod:`~egogeom.io.formats.colmap`: COLMAP ``cameras.txt`` / ``cameras.bin`` (pinhole,
+  OpenCV fisheye, the radial fisheyes, thin-prism fisheyes without their extra terms, EUCM).
 """
 
+from egogeom.io.formats.colmap import (
+    COLMAP_MODELS,
+    ColmapCamera,
+    camera_from_colmap,
+    camera_to_colmap,
+    read_colmap_cameras,
+    write_colmap_cameras,
+)
 from egogeom.io.formats.kalibr import (
     KalibrChain,
     camera_from_kalibr,
@@ -13,6 +23,12 @@ from egogeom.io.formats.kalibr import (
 )
 
 __all__ = [
+    "COLMAP_MODELS",
+    "ColmapCamera",
+    "camera_from_colmap",
+    "camera_to_colmap",
+    "read_colmap_cameras",
+    "write_colmap_cameras",
     "KalibrChain",
     "camera_from_kalibr",
     "camera_to_kalibr",
