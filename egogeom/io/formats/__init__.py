@@ -4,6 +4,8 @@
   double sphere, EUCM, omni) <-> egogeom cameras and the chain's extrinsics.
 * :mod:`~egogeom.io.formats.colmap`: COLMAP ``cameras.txt`` / ``cameras.bin`` (pinhole,
   OpenCV fisheye, the radial fisheyes, thin-prism fisheyes without their extra terms, EUCM).
+* :mod:`~egogeom.io.formats.ocamcalib`: the OCamCalib toolbox's ``calib_results.txt`` <->
+  :class:`~egogeom.cameras.OCam`, exactly (frame and affine converted).
 """
 
 from egogeom.io.formats.colmap import (
@@ -21,6 +23,12 @@ from egogeom.io.formats.kalibr import (
     read_kalibr_camchain,
     write_kalibr_camchain,
 )
+from egogeom.io.formats.ocamcalib import (
+    ocam_from_toolbox,
+    ocam_to_toolbox,
+    read_ocamcalib_txt,
+    write_ocamcalib_txt,
+)
 
 __all__ = [
     "COLMAP_MODELS",
@@ -34,4 +42,8 @@ __all__ = [
     "camera_to_kalibr",
     "read_kalibr_camchain",
     "write_kalibr_camchain",
+    "ocam_from_toolbox",
+    "ocam_to_toolbox",
+    "read_ocamcalib_txt",
+    "write_ocamcalib_txt",
 ]
