@@ -4,10 +4,19 @@
   double sphere, EUCM, omni) <-> egogeom cameras and the chain's extrinsics.
 * :mod:`~egogeom.io.formats.colmap`: COLMAP ``cameras.txt`` / ``cameras.bin`` (pinhole,
   OpenCV fisheye, the radial fisheyes, thin-prism fisheyes without their extra terms, EUCM).
+* :mod:`~egogeom.io.formats.basalt`: basalt's ``calibration.json`` (pinhole, kb4, ds, eucm,
+  ucm) <-> egogeom cameras and the camera-IMU poses.
 * :mod:`~egogeom.io.formats.ocamcalib`: the OCamCalib toolbox's ``calib_results.txt`` <->
   :class:`~egogeom.cameras.OCam`, exactly (frame and affine converted).
 """
 
+from egogeom.io.formats.basalt import (
+    BasaltCalibration,
+    camera_from_basalt,
+    camera_to_basalt,
+    read_basalt_calibration,
+    write_basalt_calibration,
+)
 from egogeom.io.formats.colmap import (
     COLMAP_MODELS,
     ColmapCamera,
@@ -31,6 +40,11 @@ from egogeom.io.formats.ocamcalib import (
 )
 
 __all__ = [
+    "BasaltCalibration",
+    "camera_from_basalt",
+    "camera_to_basalt",
+    "read_basalt_calibration",
+    "write_basalt_calibration",
     "COLMAP_MODELS",
     "ColmapCamera",
     "camera_from_colmap",
