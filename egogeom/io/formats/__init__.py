@@ -4,6 +4,7 @@
   double sphere, EUCM, omni) <-> egogeom cameras and the chain's extrinsics.
 * :mod:`~egogeom.io.formats.colmap`: COLMAP ``cameras.txt`` / ``cameras.bin`` (pinhole,
   OpenCV fisheye, the radial fisheyes, thin-prism fisheyes without their extra terms, EUCM).
+* :func:`load_cameras`: any of the files below, the format picked from the file.
 * :mod:`~egogeom.io.formats.basalt`: basalt's ``calibration.json`` (pinhole, kb4, ds, eucm,
   ucm) <-> egogeom cameras and the camera-IMU poses.
 * :mod:`~egogeom.io.formats.ocamcalib`: the OCamCalib toolbox's ``calib_results.txt`` <->
@@ -32,6 +33,7 @@ from egogeom.io.formats.kalibr import (
     read_kalibr_camchain,
     write_kalibr_camchain,
 )
+from egogeom.io.formats.load import load_cameras
 from egogeom.io.formats.ocamcalib import (
     ocam_from_toolbox,
     ocam_to_toolbox,
@@ -56,6 +58,7 @@ __all__ = [
     "camera_to_kalibr",
     "read_kalibr_camchain",
     "write_kalibr_camchain",
+    "load_cameras",
     "ocam_from_toolbox",
     "ocam_to_toolbox",
     "read_ocamcalib_txt",
