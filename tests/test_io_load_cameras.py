@@ -61,8 +61,8 @@ def test_each_format_is_recognised(tmp_path):
 
 
 def test_unknown_files_are_refused(tmp_path):
-    (tmp_path / "x.json").write_text('{"K": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}')
-    with pytest.raises(ValueError, match="neither basalt"):
+    (tmp_path / "x.json").write_text('{"fx": 1}')
+    with pytest.raises(ValueError, match="not basalt"):
         load_cameras(tmp_path / "x.json")
     (tmp_path / "x.cfg").write_text("fx = 1\n")
     with pytest.raises(ValueError, match="unknown calibration format"):

@@ -7,6 +7,8 @@
 * :func:`load_cameras`: any of the files below, the format picked from the file.
 * :mod:`~egogeom.io.formats.basalt`: basalt's ``calibration.json`` (pinhole, kb4, ds, eucm,
   ucm) <-> egogeom cameras and the camera-IMU poses.
+* :mod:`~egogeom.io.formats.opencv`: OpenCV FileStorage YAML / JSON fisheye calibrations
+  (``K``, ``D``) <-> :class:`~egogeom.cameras.KannalaBrandt`.
 * :mod:`~egogeom.io.formats.ocamcalib`: the OCamCalib toolbox's ``calib_results.txt`` <->
   :class:`~egogeom.cameras.OCam`, exactly (frame and affine converted).
 """
@@ -40,6 +42,7 @@ from egogeom.io.formats.ocamcalib import (
     read_ocamcalib_txt,
     write_ocamcalib_txt,
 )
+from egogeom.io.formats.opencv import read_opencv_fisheye, write_opencv_fisheye
 
 __all__ = [
     "BasaltCalibration",
@@ -59,6 +62,8 @@ __all__ = [
     "read_kalibr_camchain",
     "write_kalibr_camchain",
     "load_cameras",
+    "read_opencv_fisheye",
+    "write_opencv_fisheye",
     "ocam_from_toolbox",
     "ocam_to_toolbox",
     "read_ocamcalib_txt",

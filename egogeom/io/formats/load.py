@@ -13,6 +13,7 @@ from egogeom.io.formats.basalt import read_basalt_calibration
 from egogeom.io.formats.colmap import camera_from_colmap, read_colmap_cameras
 from egogeom.io.formats.kalibr import read_kalibr_camchain
 from egogeom.io.formats.ocamcalib import read_ocamcalib_txt
+from egogeom.io.formats.opencv import read_opencv_fisheye
 
 __all__ = ["load_cameras"]
 
@@ -20,18 +21,26 @@ __all__ = ["load_cameras"]
 def _format(path: Path) -> str:
     if path.suffix == ".bin":
         return "colmap"
-    if path.suffix in (".yaml", ".yml"):
-        return "kalibr"
     head = path.read_text(errors="replace")[:4096]
+    if path.suffix in (".yaml", ".yml"):
+        # OpenCV FileStorage: a "%YAML" directive line and opencv-matrix tags; else Kalibr
+        fs = head.startswith("%YAML") or "opencv-matrix" in head
+        return "opencv" if fs else "kalibr"
     if path.suffix == ".json":
-        data = json.loads(path.read_text())
-        if isinstance(data, dict) and "value0" in data:
+        try:
+            data = json.loads(path.read_text())
+        except json.JSONDecodeError as err:
+            raise ValueError(f"{path}: not valid JSON: {err}") from err
+        keys = set(data) if isinstance(data, dict) else set()
+        if "value0" in keys:
             return "basalt"
-        if isinstance(data, dict) and "polynomialC2W" in data:
+        if "polynomialC2W" in keys:
             return "ocam-json"
+        if keys & {"camera_matrix", "K", "cameraMatrix"}:
+            return "opencv"
         raise ValueError(
-            f"{path}: a JSON file that is neither basalt's calibration (value0) nor an OCam "
-            "calibration (polynomialC2W)"
+            f"{path}: a JSON file that is not basalt's calibration (value0), an OCam "
+            "calibration (polynomialC2W) or an OpenCV one (camera_matrix)"
         )
     if "ocam_model" in head or "DIRECT mapping function" in head:
         return "ocamcalib"
@@ -46,7 +55,8 @@ def _format(path: Path) -> str:
 def load_cameras(path: Path | str, dtype: torch.dtype | None = None) -> dict[str, CameraModel]:
     """Every camera of a calibration file, by name, in the file's order.
 
-    Formats (by suffix, then content): Kalibr ``camchain.yaml`` (names ``cam0``, ...), basalt
+    Formats (by suffix, then content): Kalibr ``camchain.yaml`` (names ``cam0``, ...), an
+    OpenCV FileStorage fisheye calibration (YAML or JSON, ``cam0``), basalt
     ``calibration.json`` (``cam0``, ...), an OCam JSON of SceneEgo / EgoWholeBody / UnrealEgo
     (``cam0``), COLMAP ``cameras.txt`` / ``cameras.bin`` (the camera ids as strings) and the
     OCamCalib toolbox's ``calib_results.txt`` (``cam0``). For poses and the formats' other
@@ -63,6 +73,8 @@ def load_cameras(path: Path | str, dtype: torch.dtype | None = None) -> dict[str
         return {f"cam{i}": c for i, c in enumerate(cams)}
     if kind == "ocam-json":
         return {"cam0": OCam.from_json(path, dtype)}
+    if kind == "opencv":
+        return {"cam0": read_opencv_fisheye(path, dtype)}
     if kind == "ocamcalib":
         return {"cam0": read_ocamcalib_txt(path, dtype=dtype)}
     return {str(i): camera_from_colmap(c, dtype) for i, c in read_colmap_cameras(path).items()}
