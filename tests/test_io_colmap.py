@@ -10,7 +10,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from egogeom.cameras import EUCM, DoubleSphere, KannalaBrandt, Pinhole
+from egogeom.cameras import EUCM, DoubleSphere, Fisheye624, KannalaBrandt, Pinhole
 from egogeom.io.formats import (
     ColmapCamera,
     camera_from_colmap,
@@ -32,7 +32,8 @@ EXACT = {
     "RADIAL_FISHEYE": (190.0, 320.0, 240.0, 0.03, -0.002),
     "THIN_PRISM_FISHEYE": (190.0, 191.0, 320.0, 240.0, 0.02, -0.004, 0.0, 0.0, 5e-4, -4e-5, 0, 0),
     "RAD_TAN_THIN_PRISM_FISHEYE": (
-        (190.0, 191.0, 320.0, 240.0, 0.02, -0.004, 5e-4, -4e-5) + (0.0,) * 8
+        (190.0, 191.0, 320.0, 240.0, 0.02, -0.004, 5e-4, -4e-5, 2e-6, -1e-7)
+        + (1e-4, -2e-4, 3e-4, -1e-5, -2e-4, 2e-5)
     ),
     "SIMPLE_FISHEYE": (190.0, 320.0, 240.0),
     "FISHEYE": (190.0, 193.0, 320.0, 242.0),
@@ -110,10 +111,17 @@ def test_write_then_read_egogeom_cameras_exactly(tmp_path):
     a, b = t(0.6, 1.1)
     eucm = EUCM(*t(250.0, 251.0, 319.5, 239.5), alpha=a, beta=b, width=W, height=H)
     pin = Pinhole(*t(300.0, 300.0, 319.5, 239.5), width=W, height=H)
-    cams = {i: camera_to_colmap(c, i) for i, c in enumerate((kb, eucm, pin), start=1)}
+    f624 = camera_from_colmap(
+        ColmapCamera(4, "RAD_TAN_THIN_PRISM_FISHEYE", W, H, EXACT["RAD_TAN_THIN_PRISM_FISHEYE"]),
+        F64,
+    )
+    assert isinstance(f624, Fisheye624)
+    models = (kb, eucm, pin, f624)
+    cams = {i: camera_to_colmap(c, i) for i, c in enumerate(models, start=1)}
     write_colmap_cameras(tmp_path / "cameras.bin", cams)
     back = read_colmap_cameras(tmp_path / "cameras.bin")
-    for i, c in enumerate((kb, eucm, pin), start=1):
+    assert back[4].params == EXACT["RAD_TAN_THIN_PRISM_FISHEYE"]
+    for i, c in enumerate(models, start=1):
         got = camera_from_colmap(back[i], F64)
         assert type(got) is type(c)
         for n, t in c.params().items():
@@ -127,10 +135,6 @@ def test_what_egogeom_cannot_represent_is_refused():
         p = list(EXACT["THIN_PRISM_FISHEYE"])
         p[6] = 1e-4
         camera_from_colmap(ColmapCamera(1, "THIN_PRISM_FISHEYE", W, H, tuple(p)))
-    with pytest.raises(ValueError, match="k1..k4 only"):
-        p = list(EXACT["RAD_TAN_THIN_PRISM_FISHEYE"])
-        p[8] = 1e-6  # k4 of Fisheye624
-        camera_from_colmap(ColmapCamera(1, "RAD_TAN_THIN_PRISM_FISHEYE", W, H, tuple(p)))
     with pytest.raises(ValueError, match="FOV model has no egogeom model"):
         camera_from_colmap(ColmapCamera(1, "FOV", W, H, (300, 300, 320, 240, 0.9)))
     ds = DoubleSphere(200.0, 200.0, 320.0, 240.0, xi=-0.1, alpha=0.6, width=W, height=H)

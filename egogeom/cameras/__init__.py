@@ -1,6 +1,7 @@
 """Camera models behind one interface (:class:`CameraModel`), one file per model.
 
 Models: :class:`KannalaBrandt` (OpenCV fisheye, the FRAME dataset's model; :func:`equidistant`),
+:class:`Fisheye624` (Project Aria),
 :class:`OCam` (Scaramuzza OCamCalib), :class:`DoubleSphere`, :class:`UCM`, :class:`EUCM`,
 :class:`Pinhole`. :func:`fit` converts any model to another by least squares;
 :func:`rotate_view` resamples an image into the view of the camera turned about its centre.
@@ -9,6 +10,7 @@ Models: :class:`KannalaBrandt` (OpenCV fisheye, the FRAME dataset's model; :func
 from egogeom.cameras.base import CameraModel, DepthKind, camera_from_dict, register_model
 from egogeom.cameras.double_sphere import DoubleSphere
 from egogeom.cameras.eucm import EUCM
+from egogeom.cameras.fisheye624 import Fisheye624
 from egogeom.cameras.fit import fit
 from egogeom.cameras.kannala_brandt import KannalaBrandt, equidistant
 from egogeom.cameras.ocam import OCam
@@ -21,6 +23,7 @@ __all__ = [
     "DepthKind",
     "DoubleSphere",
     "EUCM",
+    "Fisheye624",
     "KannalaBrandt",
     "OCam",
     "Pinhole",

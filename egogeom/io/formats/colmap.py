@@ -19,8 +19,8 @@ COLMAP model                    id      parameters                      egogeom 
 ``RADIAL_FISHEYE``              9       f, cx, cy, k1, k2               KB, k = (k1, k2, 0, 0)
 ``THIN_PRISM_FISHEYE``          10      fx, fy, cx, cy, k1, k2, p1,     KB when p and s are 0
                                         p2, k3, k4, sx1, sy1
-``RAD_TAN_THIN_PRISM_FISHEYE``  11      fx, fy, cx, cy, k0..k5, p0,     KB when k4, k5, p and s
-                                        p1, s0..s3                      are 0
+``RAD_TAN_THIN_PRISM_FISHEYE``  11      fx, fy, cx, cy, k0..k5, p0,     :class:`Fisheye624`
+                                        p1, s0..s3
 ``SIMPLE_FISHEYE``              14      f, cx, cy                       KB, k = 0 (equidistant)
 ``FISHEYE``                     15      fx, fy, cx, cy                  KB, k = 0 (equidistant)
 ``EUCM``                        16      fx, fy, cx, cy, alpha, beta     :class:`EUCM`
@@ -30,7 +30,8 @@ The radial(-tangential) pinhole models (``SIMPLE_RADIAL``, ``RADIAL``, ``OPENCV`
 ``FULL_OPENCV``) are read as :class:`Pinhole` when all their distortion terms are 0 and refused
 otherwise, as are ``FOV``, the division models and ``EQUIRECTANGULAR``: egogeom has no such
 model, and an approximation would be silently wrong. Writing supports :class:`Pinhole`
-(``PINHOLE``), :class:`KannalaBrandt` without skew (``OPENCV_FISHEYE``) and :class:`EUCM`;
+(``PINHOLE``), :class:`KannalaBrandt` without skew (``OPENCV_FISHEYE``), :class:`Fisheye624`
+(``RAD_TAN_THIN_PRISM_FISHEYE``) and :class:`EUCM`;
 convert other models with :func:`egogeom.cameras.fit` first.
 """
 
@@ -45,7 +46,7 @@ from pathlib import Path
 import torch
 
 from egogeom.atomic import atomic_write_bytes, atomic_write_text
-from egogeom.cameras import EUCM, KannalaBrandt, Pinhole
+from egogeom.cameras import EUCM, Fisheye624, KannalaBrandt, Pinhole
 from egogeom.cameras.base import CameraModel
 
 __all__ = [
@@ -89,7 +90,6 @@ _KB = {
     "SIMPLE_RADIAL_FISHEYE": ((3, None, None, None), ()),
     "RADIAL_FISHEYE": ((3, 4, None, None), ()),
     "THIN_PRISM_FISHEYE": ((4, 5, 8, 9), (6, 7, 10, 11)),
-    "RAD_TAN_THIN_PRISM_FISHEYE": ((4, 5, 6, 7), (8, 9, 10, 11, 12, 13, 14, 15)),
     "SIMPLE_FISHEYE": ((None, None, None, None), ()),
     "FISHEYE": ((None, None, None, None), ()),
 }
@@ -153,6 +153,10 @@ def camera_from_colmap(cam: ColmapCamera, dtype: torch.dtype | None = None) -> C
         k = torch.tensor([0.0 if i is None else p[i] for i in k_ix], dtype=dt)
         K = torch.tensor([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], dtype=dt)
         return KannalaBrandt.from_K_d(K, k, W, H)
+    if name == "RAD_TAN_THIN_PRISM_FISHEYE":
+        k, pt, sp = (torch.tensor(p[a:b], dtype=dt) for a, b in ((4, 10), (10, 12), (12, 16)))
+        fx_, fy_, cx_, cy_ = _tensors(dt, fx, fy, cx, cy)
+        return Fisheye624(fx=fx_, fy=fy_, cx=cx_, cy=cy_, k=k, p=pt, s=sp, width=W, height=H)
     if name == "EUCM":
         fx_, fy_, cx_, cy_, alpha, beta = _tensors(dt, fx, fy, cx, cy, p[4], p[5])
         return EUCM(fx_, fy_, cx_, cy_, alpha=alpha, beta=beta, width=W, height=H)
@@ -160,7 +164,8 @@ def camera_from_colmap(cam: ColmapCamera, dtype: torch.dtype | None = None) -> C
 
 
 def camera_to_colmap(camera: CameraModel, camera_id: int = 1) -> ColmapCamera:
-    """An unbatched egogeom camera -> a COLMAP ``PINHOLE``, ``OPENCV_FISHEYE`` or ``EUCM``."""
+    """An unbatched egogeom camera -> a COLMAP ``PINHOLE``, ``OPENCV_FISHEYE``,
+    ``RAD_TAN_THIN_PRISM_FISHEYE`` (:class:`Fisheye624`) or ``EUCM``."""
     if not isinstance(camera, CameraModel) or tuple(camera.batch_shape) != ():
         raise ValueError("camera: expected one unbatched egogeom camera")
     prm = {n: t.detach().double() for n, t in camera.params().items()}
@@ -171,6 +176,9 @@ def camera_to_colmap(camera: CameraModel, camera_id: int = 1) -> ColmapCamera:
             raise ValueError("camera: COLMAP's OPENCV_FISHEYE has no skew")
         k = [float(v) for v in prm["k"].tolist()]
         return ColmapCamera(camera_id, "OPENCV_FISHEYE", W, H, (*f, *k))
+    if isinstance(camera, Fisheye624):
+        extra = [float(v) for n in ("k", "p", "s") for v in prm[n].tolist()]
+        return ColmapCamera(camera_id, "RAD_TAN_THIN_PRISM_FISHEYE", W, H, (*f, *extra))
     if isinstance(camera, EUCM):
         return ColmapCamera(camera_id, "EUCM", W, H, (*f, float(prm["alpha"]), float(prm["beta"])))
     if isinstance(camera, Pinhole):
