@@ -289,3 +289,43 @@ def test_killed_writer_leaves_consistent_state_and_resumes(tmp_path):
     assert not list(layout.action_dir(tmp_path, SEQ, ACT).rglob("*.tmp"))  # leftovers cleaned
     a = read_action(tmp_path, SEQ, ACT)
     assert a.n_frames == n + 2
+
+
+BAD_NAMES = ["../escaped_seq", "..", ".", "", "/abs/path", "a/b", "a\\b", "nul\0byte"]
+
+
+@pytest.mark.parametrize("name", BAD_NAMES)
+def test_names_that_would_leave_the_root_are_refused_everywhere(tmp_path, name):
+    import numpy as np
+
+    from egogeom.io import write_sequence_meta
+    from egogeom.skeleton import FRAME69
+
+    root = tmp_path / "root"
+    root.mkdir()
+    rng = np.random.default_rng(0)
+    rig = toy_rig(rng, 32, 24)
+    with pytest.raises(ValueError, match="not a folder name"):
+        write_sequence_meta(
+            root, name, rig["cameras"], rig["T_middle_cam"], FRAME69.to_index_tree()
+        )
+    arrays = toy_action(rng, rig, 3, len(FRAME69))
+    with pytest.raises(ValueError, match="not a folder name"):
+        write_action(root, name, "walk", **arrays)
+    with pytest.raises(ValueError, match="not a folder name"):
+        write_action(root, "actor00_seq1", name, **arrays)
+    reader = FrameReader(root)
+    with pytest.raises(ValueError, match="not a folder name"):
+        reader.action(name, "walk")
+    with pytest.raises(ValueError, match="not a folder name"):
+        reader.meta(name)
+    with pytest.raises(ValueError, match="not a folder name"):
+        reader.action("actor00_seq1", name)
+    # nothing was written anywhere: not in the root, not beside it
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["root"]
+    assert list(root.rglob("*")) == []
+
+
+def test_a_non_string_name_is_a_type_error(ds):
+    with pytest.raises(TypeError, match="sequence: expected a str"):
+        FrameReader(ds).meta(3)  # type: ignore[arg-type]

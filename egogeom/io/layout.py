@@ -27,6 +27,7 @@ __all__ = [
     "MIDDLE",
     "JPEG_SUFFIX",
     "view_name",
+    "check_name",
     "sequence_dir",
     "meta_dir",
     "intrinsics_path",
@@ -65,8 +66,26 @@ def view_name(view: str) -> str:
     return VIEW_ALIASES.get(view, view)
 
 
+def check_name(kind: str, name: str) -> str:
+    """``name`` if it is one plain folder name, so that ``root / name`` stays inside ``root``.
+
+    Raises:
+        TypeError: not a string.
+        ValueError: empty, ``.`` or ``..``, or holding a path separator or a NUL (``../x``,
+            ``/abs``, ``a/b`` would read or write outside the dataset root).
+    """
+    if not isinstance(name, str):
+        raise TypeError(f"{kind}: expected a str, got {type(name).__name__}")
+    if name in ("", ".", "..") or "/" in name or "\\" in name or "\0" in name:
+        raise ValueError(
+            f"{kind}: {name!r} is not a folder name (one path component: no '..', no '/' or "
+            "'\\', not empty); it would leave the dataset root"
+        )
+    return name
+
+
 def sequence_dir(root: Path | str, sequence: str) -> Path:
-    return Path(root) / sequence
+    return Path(root) / check_name("sequence", sequence)
 
 
 def meta_dir(root: Path | str, sequence: str) -> Path:
@@ -91,7 +110,7 @@ def actions_dir(root: Path | str, sequence: str) -> Path:
 
 
 def action_dir(root: Path | str, sequence: str, action: str) -> Path:
-    return actions_dir(root, sequence) / action
+    return actions_dir(root, sequence) / check_name("action", action)
 
 
 def n_frames_path(action_folder: Path) -> Path:

@@ -237,8 +237,9 @@ class ActionWriter:
         jpeg_quality: int = 95,
         overwrite: bool = False,
     ) -> None:
-        if layout.is_hidden(action) or "/" in action or not action:
-            raise ValueError(f"action: {action!r} is not a valid folder name")
+        layout.check_name("action", action)
+        if layout.is_hidden(action):  # readers skip hidden folders; the writer stages in them
+            raise ValueError(f"action: {action!r} is hidden: readers would never list it")
         if not 1 <= int(jpeg_quality) <= 100:
             raise ValueError(f"jpeg_quality: expected 1..100, got {jpeg_quality}")
         self.final = layout.action_dir(root, sequence, action)
