@@ -287,12 +287,20 @@ class CameraModel(ABC):
 
         Returns:
             uv: ``(..., N, 2)`` pixels; finite everywhere (placeholders where invalid).
-            valid: ``(..., N)`` bool, False for points outside the model's field of view or at the
-            camera centre. Pixels outside the image rectangle are still valid (see ``in_image``).
+            valid: ``(..., N)`` bool, False for points outside the model's field of view, at the
+            camera centre, or with a NaN or infinite coordinate (their pixel is 0 and their
+            gradient exactly 0). Pixels outside the image rectangle are still valid (see
+            ``in_image``).
         """
         check_floating("points", points)
         check_trailing("points", points, (None, 3))
-        return self._project(points.to(self.dtype))
+        p = points.to(self.dtype)
+        # where-before-compute: a non-finite point never reaches the kernel or autograd
+        finite = torch.isfinite(p).all(-1)
+        p = torch.where(finite[..., None], p, p.new_tensor((0.0, 0.0, 1.0)))
+        uv, valid = self._project(p)
+        ok = valid & finite & torch.isfinite(uv).all(-1)
+        return torch.where(ok[..., None], uv, 0.0), ok
 
     def unproject(self, uv: Tensor) -> tuple[Tensor, Tensor]:
         """Back-projects pixels to unit rays in the camera frame.
@@ -301,12 +309,19 @@ class CameraModel(ABC):
             uv: ``(..., N, 2)`` pixels.
 
         Returns:
-            rays: ``(..., N, 3)`` unit vectors (a placeholder unit vector where invalid).
-            valid: ``(..., N)`` bool, False outside the model's image domain (image circle).
+            rays: ``(..., N, 3)`` unit vectors (``(0, 0, 1)`` where invalid).
+            valid: ``(..., N)`` bool, False outside the model's image domain (image circle) and
+            for NaN or infinite pixels (their gradient is exactly 0).
         """
         check_floating("uv", uv)
         check_trailing("uv", uv, (None, 2))
-        return self._unproject(uv.to(self.dtype))
+        q = uv.to(self.dtype)
+        finite = torch.isfinite(q).all(-1)
+        centre = q.new_tensor(((self.width - 1) / 2, (self.height - 1) / 2))
+        q = torch.where(finite[..., None], q, centre)
+        rays, valid = self._unproject(q)
+        ok = valid & finite & torch.isfinite(rays).all(-1)
+        return torch.where(ok[..., None], rays, rays.new_tensor((0.0, 0.0, 1.0))), ok
 
     def unproject_depth(
         self, uv: Tensor, depth: Tensor, kind: DepthKind = "range"
@@ -327,6 +342,9 @@ class CameraModel(ABC):
         if kind not in ("range", "z"):
             raise ValueError(f"unproject_depth: kind must be 'range' or 'z', got {kind!r}")
         rays, valid = self.unproject(uv)
+        # a NaN or infinite depth is an invalid point at the origin (zero gradient), not a leak
+        finite_depth = torch.isfinite(depth)
+        depth = torch.where(finite_depth, depth, torch.zeros_like(depth))
         # depth is per pixel: its last dim aligns with the point axis N (size N, or 1 to share one
         # depth); a trailing 1 that would add a dim (depth (..., N, 1)) is refused as ambiguous.
         n = rays.shape[-2]
@@ -345,6 +363,7 @@ class CameraModel(ABC):
                 f"{tuple(rays.shape[:-1])}, got {tuple(depth.shape)}"
             )
         depth = depth.to(rays.dtype)
+        valid = valid & finite_depth
         if kind == "range":
             return rays * depth[..., None], valid
         z = rays[..., 2]
