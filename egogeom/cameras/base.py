@@ -295,12 +295,13 @@ class CameraModel(ABC):
         check_floating("points", points)
         check_trailing("points", points, (None, 3))
         p = points.to(self.dtype)
-        # where-before-compute: a non-finite point never reaches the kernel or autograd
-        finite = torch.isfinite(p).all(-1)
-        p = torch.where(finite[..., None], p, p.new_tensor((0.0, 0.0, 1.0)))
-        uv, valid = self._project(p)
-        ok = valid & finite & torch.isfinite(uv).all(-1)
-        return torch.where(ok[..., None], uv, 0.0), ok
+        # where-before-compute: a non-finite point becomes the camera centre, which every model
+        # maps to its invalid placeholder (pixel 0), so no NaN reaches the kernel or autograd. A
+        # row's sum is non-finite iff an entry is (or it overflows); a mat-vec is the cheapest
+        # reduction over the short last dim.
+        finite = torch.isfinite(p @ p.new_ones(3))
+        uv, valid = self._project(torch.where(finite[..., None], p, 0.0))
+        return uv, valid & finite
 
     def unproject(self, uv: Tensor) -> tuple[Tensor, Tensor]:
         """Back-projects pixels to unit rays in the camera frame.
@@ -316,11 +317,11 @@ class CameraModel(ABC):
         check_floating("uv", uv)
         check_trailing("uv", uv, (None, 2))
         q = uv.to(self.dtype)
-        finite = torch.isfinite(q).all(-1)
+        finite = torch.isfinite(q @ q.new_ones(2))
         centre = q.new_tensor(((self.width - 1) / 2, (self.height - 1) / 2))
         q = torch.where(finite[..., None], q, centre)
         rays, valid = self._unproject(q)
-        ok = valid & finite & torch.isfinite(rays).all(-1)
+        ok = valid & finite & torch.isfinite(rays @ rays.new_ones(3))
         return torch.where(ok[..., None], rays, rays.new_tensor((0.0, 0.0, 1.0))), ok
 
     def unproject_depth(
