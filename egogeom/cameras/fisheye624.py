@@ -33,11 +33,10 @@ from torch import Tensor
 
 from egogeom._checks import check_finite
 from egogeom.cameras.base import CameraModel, FocalIntrinsics, register_model
+from egogeom.cameras.kannala_brandt import first_fold, unit_ray
 
 __all__ = ["Fisheye624", "f624_project", "f624_unproject", "f624_theta_max"]
 
-_ROOT_SAMPLES = 2048
-_ROOT_BISECTIONS = 40
 _STEPS_2D = {torch.float32: 6, torch.float64: 10}
 _STEPS_1D = {torch.float32: 12, torch.float64: 20}
 
@@ -60,22 +59,7 @@ def _radial_derivative(t2: Tensor, k: Tensor) -> Tensor:
 
 def f624_theta_max(k: Tensor, theta_limit: Tensor | float = math.pi) -> Tensor:
     """``(*batch,)`` min(theta_limit, first root of d' in (0, pi]); no gradient, no host sync."""
-    with torch.no_grad():
-        k64 = k.detach().to(torch.float64)
-        grid = torch.linspace(0.0, math.pi, _ROOT_SAMPLES + 1, dtype=torch.float64, device=k.device)
-        grid = grid[1:].expand(*k64.shape[:-1], _ROOT_SAMPLES)
-        bad = _radial_derivative(grid * grid, k64) <= 0
-        first = bad.to(torch.uint8).argmax(-1)
-        step = math.pi / _ROOT_SAMPLES
-        hi = (first.to(torch.float64) + 1) * step
-        lo = hi - step
-        for _ in range(_ROOT_BISECTIONS):
-            mid = 0.5 * (lo + hi)
-            neg = _radial_derivative((mid * mid)[..., None], k64)[..., 0] <= 0
-            hi, lo = torch.where(neg, mid, hi), torch.where(neg, lo, mid)
-        root = torch.where(bad.any(-1), lo, torch.full_like(lo, math.pi))
-        limit = torch.as_tensor(theta_limit, dtype=torch.float64, device=k.device)
-        return torch.minimum(root, limit).to(k.dtype)
+    return first_fold(lambda th, kk: _radial_derivative(th * th, kk), k, theta_limit)
 
 
 def _tangential(mx: Tensor, my: Tensor, p: Tensor, s: Tensor) -> tuple[Tensor, Tensor]:
@@ -173,11 +157,7 @@ def f624_unproject(
         dprime = _radial_derivative(th * th, kd)
         dprime = torch.where(dprime > 0, dprime, 1.0)
     theta = th - (th * _radial(th * th, k) - td_c) / dprime
-    # sin(theta) / |m| = sinc(theta) / radial(theta) at the root: smooth through the centre
-    factor = torch.sinc(theta / math.pi) / _radial(theta * theta, k)
-    factor = torch.where(valid, factor, 0.0)
-    cz = torch.where(valid, torch.cos(theta), 1.0)
-    return torch.stack([mx * factor, my * factor, cz], -1), valid
+    return unit_ray(mx, my, theta, _radial(theta * theta, k), valid), valid
 
 
 @register_model

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import torch
@@ -75,14 +76,20 @@ def kb_distort_derivative(theta: Tensor, k: Tensor) -> Tensor:
     return 1 + t2 * (3 * k1 + t2 * (5 * k2 + t2 * (7 * k3 + t2 * (9 * k4))))
 
 
-def kb_theta_max(k: Tensor, theta_limit: Tensor | float = math.pi) -> Tensor:
-    """``(*batch,)`` min(theta_limit, first root of d' in (0, pi]); pi when d' > 0 on (0, pi].
+def first_fold(
+    derivative: Callable[[Tensor, Tensor], Tensor],
+    k: Tensor,
+    theta_limit: Tensor | float = math.pi,
+) -> Tensor:
+    """``(*batch,)`` min(theta_limit, first root in (0, pi] of ``derivative(theta, k)``); pi
+    when it stays positive on (0, pi]: the angle past which a radial polynomial folds back.
 
-    Vectorized and sync-free: dense samples of d' locate the first sign change, then bisection
-    refines it. Works in float64 and returns ``k``'s dtype; no gradient.
+    Vectorized and sync-free: dense samples locate the first sign change, then bisection refines
+    it. Works in float64 and returns ``k``'s dtype; no gradient.
 
     Args:
-        k: ``(*batch, 4)`` coefficients; theta_limit: ``(*batch,)`` or a float.
+        derivative: ``(theta (..., N), k (..., n)) -> (..., N)`` the polynomial's derivative.
+        k: ``(*batch, n)`` coefficients; theta_limit: ``(*batch,)`` or a float.
     """
     with torch.no_grad():
         k64 = k.detach().to(torch.float64)
@@ -90,7 +97,7 @@ def kb_theta_max(k: Tensor, theta_limit: Tensor | float = math.pi) -> Tensor:
             0.0, math.pi, _ROOT_SAMPLES + 1, dtype=torch.float64, device=k.device
         )[1:]
         grid = grid.expand(*k64.shape[:-1], _ROOT_SAMPLES)
-        bad = kb_distort_derivative(grid, k64) <= 0
+        bad = derivative(grid, k64) <= 0
         any_bad = bad.any(-1)
         first = bad.to(torch.uint8).argmax(-1)  # index of the first sample with d' <= 0
         step = math.pi / _ROOT_SAMPLES
@@ -98,12 +105,33 @@ def kb_theta_max(k: Tensor, theta_limit: Tensor | float = math.pi) -> Tensor:
         lo = hi - step
         for _ in range(_ROOT_BISECTIONS):  # fixed count: no data-dependent control flow
             mid = 0.5 * (lo + hi)
-            neg = kb_distort_derivative(mid[..., None], k64)[..., 0] <= 0
+            neg = derivative(mid[..., None], k64)[..., 0] <= 0
             hi = torch.where(neg, mid, hi)
             lo = torch.where(neg, lo, mid)
         root = torch.where(any_bad, lo, torch.full_like(lo, math.pi))
         limit = torch.as_tensor(theta_limit, dtype=torch.float64, device=k.device)
         return torch.minimum(root, limit).to(k.dtype)
+
+
+def kb_theta_max(k: Tensor, theta_limit: Tensor | float = math.pi) -> Tensor:
+    """``(*batch,)`` min(theta_limit, first root of d' in (0, pi]); pi when d' > 0 on (0, pi]
+    (:func:`first_fold` of :func:`kb_distort_derivative`).
+
+    Args:
+        k: ``(*batch, 4)`` coefficients; theta_limit: ``(*batch,)`` or a float.
+    """
+    return first_fold(kb_distort_derivative, k, theta_limit)
+
+
+def unit_ray(mx: Tensor, my: Tensor, theta: Tensor, radial: Tensor, valid: Tensor) -> Tensor:
+    """``(sin(theta) m / |m|, cos(theta))`` for a radial model ``|m| = theta radial(theta)``.
+
+    ``sin(theta) / |m| = sinc(theta) / radial(theta)`` at the root, smooth through ``m = 0``;
+    ``(0, 0, 1)`` where not ``valid``. All arguments ``(..., N)``; returns ``(..., N, 3)``.
+    """
+    factor = torch.where(valid, torch.sinc(theta * (1 / math.pi)) / radial, 0.0)
+    cz = torch.where(valid, torch.cos(theta), 1.0)
+    return torch.stack([mx * factor, my * factor, cz], -1)
 
 
 def kb_inverse_table(
@@ -281,11 +309,7 @@ def kb_unproject(
     # (dtheta/dtheta_d = 1/d', dtheta/dk = -(dd/dk)/d'), never back-propagating the iterations.
     k1, k2, k3, k4 = _coefs(k)
     theta = torch.addcdiv(th, th * _poly(th * th, k1, k2, k3, k4) - td, dprime, value=-1.0)
-    # sin(theta) / theta_d = sinc(theta) / poly(theta) at the root: smooth through theta_d = 0.
-    factor = torch.sinc(theta * (1 / math.pi)) / _poly(theta * theta, k1, k2, k3, k4)
-    factor = torch.where(valid, factor, 0.0)
-    cz = torch.where(valid, torch.cos(theta), 1.0)
-    return torch.stack([mx * factor, my * factor, cz], -1), valid
+    return unit_ray(mx, my, theta, _poly(theta * theta, k1, k2, k3, k4), valid), valid
 
 
 # ---------------------------------------------------------------------------------- wrapper
