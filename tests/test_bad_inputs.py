@@ -99,3 +99,26 @@ def test_kannala_brandt_nan_pixel_no_longer_crashes_and_inf_depth_is_invalid(dty
     pts[ok].sum().backward()
     assert torch.isfinite(depth.grad).all() and (depth.grad[:2] == 0).all()
     assert abs(float(pts[2].detach().norm()) - 2.0) < 1e-5
+
+
+def test_metrics_refuse_empty_input_and_non_finite_scalars():
+    from egogeom import metrics
+
+    empty_t = torch.zeros(0, 15, 3)
+    empty_j = torch.zeros(4, 0, 3)
+    for fn in (metrics.mpjpe, metrics.pa_mpjpe, metrics.pck):
+        for e in (empty_t, empty_j):
+            with pytest.raises(ValueError, match="empty"):
+                fn(e, e)
+    with pytest.raises(ValueError, match="empty"):
+        metrics.npp(empty_t)
+    g = torch.randn(8, 15, 3)
+    for bad in (NAN, INF):
+        with pytest.raises(ValueError, match="floor_height: expected a finite number"):
+            metrics.npp(g, floor_height=bad)
+        with pytest.raises(ValueError, match="floor_height"):
+            metrics.mpe(g, floor_height=bad)
+    with pytest.raises(TypeError, match="fps: expected a real number, got NoneType"):
+        metrics.jerk(g, fps=None)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="fps"):
+        metrics.jerk(g, fps=-30.0)

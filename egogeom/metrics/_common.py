@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Literal
 
 import torch
@@ -22,14 +23,33 @@ def check_reduction(reduction: str) -> None:
 
 
 def check_joints(name: str, joints: object, *, validate: bool = True) -> Tensor:
-    """Validates a ``(..., J, 3)`` floating tensor (``validate`` adds a NaN/inf check)."""
+    """Validates a non-empty ``(..., J, 3)`` floating tensor (``validate`` adds a NaN/inf check).
+
+    Empty input raises: a mean over no joints or no frames is undefined (it would be NaN).
+    """
     if not isinstance(joints, Tensor):
         joints = as_tensor(name, joints)
     check_floating(name, joints)
     check_trailing(name, joints, (None, 3))
+    if joints.numel() == 0:
+        raise ValueError(
+            f"{name}: empty (shape {tuple(joints.shape)}): a metric needs at least one frame "
+            "and one joint"
+        )
     if validate:
         check_finite(name, joints)
     return joints
+
+
+def check_scalar(name: str, value: object) -> float:
+    """A finite real number, as float (NaN, inf, bool, str and None raise naming ``name``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if not (isinstance(value, Tensor) and value.numel() == 1):
+            raise TypeError(f"{name}: expected a real number, got {type(value).__name__}")
+    v = float(value)  # type: ignore[arg-type]
+    if not math.isfinite(v):
+        raise ValueError(f"{name}: expected a finite number, got {v}")
+    return v
 
 
 def check_pair(pred: object, gt: object, *, validate: bool = True) -> tuple[Tensor, Tensor]:
@@ -61,8 +81,8 @@ def check_frames(name: str, joints: Tensor, needed: int, metric: str) -> None:
 
 
 def check_fps(fps: float) -> float:
-    fps = float(fps)
-    if not fps > 0 or fps != fps or fps == float("inf"):
+    fps = check_scalar("fps", fps)
+    if not fps > 0:
         raise ValueError(f"fps: expected a positive finite number, got {fps}")
     return fps
 
@@ -87,7 +107,7 @@ def signed_height(joints: Tensor, up: str | Tensor = "y", floor_height: float = 
         ``(..., J)`` heights in metres, negative below the floor.
     """
     u = up_vector(up, joints.dtype, joints.device)
-    return joints @ u - float(floor_height)
+    return joints @ u - check_scalar("floor_height", floor_height)
 
 
 def horizontal(v: Tensor, up: str | Tensor = "y") -> Tensor:
