@@ -46,7 +46,7 @@ def check_scalar(name: str, value: object) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         if not (isinstance(value, Tensor) and value.numel() == 1):
             raise TypeError(f"{name}: expected a real number, got {type(value).__name__}")
-    v = float(value)  # type: ignore[arg-type]
+    v = float(value)
     if not math.isfinite(v):
         raise ValueError(f"{name}: expected a finite number, got {v}")
     return v
