@@ -21,14 +21,15 @@ __all__ = ["load_cameras"]
 def _format(path: Path) -> str:
     if path.suffix == ".bin":
         return "colmap"
-    head = path.read_text(errors="replace")[:4096]
+    text = path.read_text(errors="replace")  # read once: sniffed here, parsed below for JSON
+    head = text[:4096]
     if path.suffix in (".yaml", ".yml"):
         # OpenCV FileStorage: a "%YAML" directive line and opencv-matrix tags; else Kalibr
         fs = head.startswith("%YAML") or "opencv-matrix" in head
         return "opencv" if fs else "kalibr"
     if path.suffix == ".json":
         try:
-            data = json.loads(path.read_text())
+            data = json.loads(text)
         except json.JSONDecodeError as err:
             raise ValueError(f"{path}: not valid JSON: {err}") from err
         keys = set(data) if isinstance(data, dict) else set()
