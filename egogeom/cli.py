@@ -4,6 +4,10 @@ Commands live in their own modules and are imported only when run, so ``egogeom 
 pulls in the synthetic-data stack. A command module provides ``add_arguments(parser)`` and
 ``run(args) -> int`` (the exit code). To add one, put a line in :data:`COMMANDS`, or call
 :func:`register_command` before :func:`main` (e.g. from a plugin).
+
+User errors (a ``ValueError`` or an ``OSError``: bad arguments, a missing or unreadable file, a
+dataset that fails its checks) print one line, ``egogeom: error: ...``, and exit with 2; pass
+``--debug`` (anywhere on the command line) for the full traceback.
 """
 
 from __future__ import annotations
@@ -12,10 +16,10 @@ import argparse
 import importlib
 import importlib.util
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
-__all__ = ["COMMANDS", "register_command", "build_parser", "main"]
+__all__ = ["COMMANDS", "register_command", "build_parser", "main", "report_user_errors"]
 
 #: command name -> (module path, one-line help). Modules not installed are not offered.
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -64,9 +68,23 @@ def build_parser(selected: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit code (``egogeom`` exits with it)."""
-    args_list = list(sys.argv[1:] if argv is None else argv)
+def report_user_errors(prog: str, argv: Sequence[str], run: Callable[[list[str]], int]) -> int:
+    """``run(argv)`` with ``--debug`` removed from ``argv``; a ``ValueError`` or ``OSError`` it
+    raises is printed as one line ``<prog>: error: <message>`` on stderr and gives exit code 2
+    (with ``--debug``: raised, full traceback)."""
+    args = list(argv)
+    debug = "--debug" in args
+    args = [a for a in args if a != "--debug"]
+    try:
+        return run(args)
+    except (ValueError, OSError) as e:
+        if debug:
+            raise
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2
+
+
+def _main(args_list: list[str]) -> int:
     selected = next((a for a in args_list if not a.startswith("-")), None)
     parser = build_parser(selected if selected in COMMANDS else None)
     args = parser.parse_args(args_list)
@@ -74,6 +92,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     return int(importlib.import_module(COMMANDS[args.command][0]).run(args))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit code (``egogeom`` exits with it)."""
+    return report_user_errors("egogeom", sys.argv[1:] if argv is None else argv, _main)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ Examples::
 
 Every field of :class:`~egogeom_models.config.TrainConfig` is a flag (``--optim.lr``,
 ``--data.test-actors actor08 actor09``, ...); ``<preset> --help`` lists them with the preset's
-values.
+values. User errors print one line and exit 2 (``--debug``: the traceback).
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Annotated, Literal
 
 import tyro
 
+from egogeom.cli import report_user_errors
 from egogeom_models.caching import cross_train_cache
 from egogeom_models.config import TrainConfig, train_presets
 from egogeom_models.data import split_sequences
@@ -108,16 +109,22 @@ def evaluate(args: Annotated[EvaluateArgs, tyro.conf.arg(name="")]) -> None:
         res.to_json(args.out)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``egogeom-models`` console script."""
+def _main(args: list[str]) -> int:
     tyro.extras.subcommand_cli_from_dict(
         {"train": train, "cache": cache, "evaluate": evaluate},
         prog="egogeom-models",
         description="Train, cache and evaluate the FRAME learners.",
-        args=list(sys.argv[1:] if argv is None else argv),
+        args=args,
         config=(tyro.conf.AvoidSubcommands,),
     )
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``egogeom-models`` console script: user errors (``ValueError``,
+    ``OSError``) print one line ``egogeom-models: error: ...`` and exit 2; ``--debug`` shows the
+    traceback."""
+    return report_user_errors("egogeom-models", sys.argv[1:] if argv is None else argv, _main)
 
 
 if __name__ == "__main__":

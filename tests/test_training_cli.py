@@ -113,3 +113,26 @@ def test_cache_offers_only_first_stages() -> None:
     text = out.getvalue()
     assert "cpu-stereo" in text and "tiny" in text
     assert "egoglass" not in text and "egoposeformer" not in text and "refiner" not in text
+
+
+def test_user_errors_print_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    root = toy_root(tmp_path, n_actors=2, n_frames=4)
+    common = ["--data.root", str(root), "--data.test-actors", "actor01"]
+    # a bad value is refused while parsing (tyro's error box, exit 2), before any work
+    with pytest.raises(SystemExit) as e:
+        main(["train", "tiny", *common, "--optim.batch-size", "0"])
+    assert e.value.code == 2
+    boxed = " ".join(capsys.readouterr().err.split())  # tyro wraps the box's lines
+    assert "optim.batch_size: expected an integer >= 1, got 0" in boxed
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    assert main(["train", "tiny", *common, "--out", str(afile)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("egogeom-models: error:") and str(afile) in err and "\n" not in err
+    missing = tmp_path / "none.pt"
+    assert main(["evaluate", "--checkpoint", str(missing)]) == 2
+    assert str(missing) in capsys.readouterr().err
+    with pytest.raises(ValueError, match="is a file"):
+        main(["train", "tiny", *common, "--out", str(afile), "--debug"])

@@ -21,7 +21,12 @@ from egogeom_models.base import PoseModel, target_left_cam
 from egogeom_models.config import preset
 from egogeom_models.data import ResumableSampler
 from egogeom_models.training import JSONLLogger, read_jsonl, train
-from egogeom_models.training.checkpoint import load_checkpoint, rng_state, set_rng_state
+from egogeom_models.training.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    rng_state,
+    set_rng_state,
+)
 from egogeom_models.training.evaluate import evaluate
 from egogeom_models.training.loop import split_sequences
 
@@ -310,3 +315,47 @@ def test_channels_last_changes_only_float_rounding(image_root: Path, tmp_path: P
     np.testing.assert_allclose(
         [h["loss"] for h in fast.history], [h["loss"] for h in plain.history], rtol=1e-4
     )
+
+
+def test_resume_refuses_changed_optimizer_unless_allowed(root: Path, tmp_path: Path) -> None:
+    """The optimizer and schedule are part of the run's identity (a changed batch size would
+    also change the epoch count); the evaluation batch is not."""
+    train(mlp_config(root, tmp_path / "r", max_steps=2))
+    cfg = mlp_config(root, tmp_path / "r", max_steps=4, resume=True)
+    for change in ({"lr": cfg.optim.lr * 10}, {"batch_size": 2}):
+        with pytest.raises(ValueError, match="allow-changed-optim") as e:
+            train(dataclasses.replace(cfg, optim=dataclasses.replace(cfg.optim, **change)))
+        assert str(list(change)) in str(e.value)
+    evb = dataclasses.replace(cfg, optim=dataclasses.replace(cfg.optim, eval_batch_size=3))
+    assert train(evb).global_step == 4
+    lr = dataclasses.replace(
+        cfg, max_steps=6, allow_changed_optim=True, optim=dataclasses.replace(cfg.optim, lr=0.5)
+    )
+    assert train(lr).global_step == 6
+
+
+def test_corrupt_last_checkpoint_falls_back_to_newest_epoch(root: Path, tmp_path: Path) -> None:
+    """A truncated last.pt names itself in a warning; the run resumes from the newest epoch
+    file that loads and reproduces the uninterrupted run bit for bit."""
+    full = train(mlp_config(root, tmp_path / "full", epochs=3))
+    train(mlp_config(root, tmp_path / "part", epochs=2))  # epoch_001, epoch_002, last (= 2)
+    ckpts = tmp_path / "part" / "checkpoints"
+    last = ckpts / "last.pt"
+    last.write_bytes(last.read_bytes()[:100])
+    (ckpts / "epoch_002.pt").write_bytes(b"garbage")
+    with pytest.warns(RuntimeWarning, match="last.pt cannot be read"):
+        rest = train(mlp_config(root, tmp_path / "part", epochs=3, resume=True))
+    assert rest.history[0]["global_step"] == 25  # from epoch_001
+    assert [h["loss"] for h in rest.history] == [h["loss"] for h in full.history[24:]]
+    with pytest.raises(CheckpointError, match="last.pt cannot be read"):
+        load_checkpoint(_truncated(ckpts))
+    for p in ckpts.iterdir():
+        p.write_bytes(b"x")
+    with pytest.raises(CheckpointError, match="no checkpoint loads"), pytest.warns(RuntimeWarning):
+        train(mlp_config(root, tmp_path / "part", epochs=4, resume=True))
+
+
+def _truncated(folder: Path) -> Path:
+    path = folder / "last.pt"
+    path.write_bytes(b"\x00" * 10)
+    return path

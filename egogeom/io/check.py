@@ -11,6 +11,7 @@ JPEG frames present for every frame, of one size, matching the intrinsics' image
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -264,6 +265,9 @@ def check_dataset(
         images: also check the JPEG frames.
         image_size: ``(W, H)`` of the images when neither the JSON nor a JPEG says it.
     """
+    for name, tol in (("px_tol", px_tol), ("cc_tol", cc_tol), ("rigid_tol", rigid_tol)):
+        if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol >= 0):
+            raise ValueError(f"{name}: expected a finite tolerance >= 0, got {tol!r}")
     path = Path(path)
     root, only = path, None
     if (path / "meta").is_dir() or (path / "actions").is_dir():  # a single sequence folder

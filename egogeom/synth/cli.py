@@ -14,6 +14,7 @@ outputs merge by copying folders into one root. See ``docs/data.md``.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 __all__ = ["add_arguments", "run", "HELP"]
@@ -34,6 +35,12 @@ def _frames(text: str) -> tuple[int, int]:
     return parts[0], parts[1]
 
 
+def _out(text: str) -> Path:
+    if not text.strip():  # Path("") is the current folder: never write there by accident
+        raise argparse.ArgumentTypeError("expected a folder path, got an empty string")
+    return Path(text)
+
+
 def _shard(text: str) -> tuple[int, int]:
     from egogeom.synth.plan import parse_shard
 
@@ -51,7 +58,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         f"{p.frames[0]}-{p.frames[1]} frames at {p.resolution} px"
         for p in PRESETS.values()
     )
-    parser.add_argument("--out", type=Path, required=True, help="dataset root to write (or resume)")
+    parser.add_argument("--out", type=_out, required=True, help="dataset root to write (or resume)")
     parser.add_argument(
         "--preset", choices=sorted(PRESETS), default="tiny", help=f"dataset size ({sizes})"
     )
@@ -99,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
         )
     except (ValueError, FileExistsError) as err:
-        print(f"egogeom synth: error: {err}")
+        print(f"egogeom synth: error: {err}", file=sys.stderr)
         return 2
     shard = "" if args.shard[1] == 1 else f" (shard {args.shard[0]}/{args.shard[1]})"
     print(

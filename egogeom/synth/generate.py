@@ -198,11 +198,16 @@ def generate_dataset(
     cfg = get_preset(preset, **overrides)
     if not (isinstance(workers, int) and workers >= 1):
         raise ValueError(f"workers: expected an integer >= 1, got {workers!r}")
-    root = Path(root)
-    root.mkdir(parents=True, exist_ok=True)
-    ensure_manifest(root, cfg, seed)
+    # every argument is checked before anything is written (a refused seed leaves no manifest)
     plan = plan_dataset(cfg, seed)
     mine = select_shard(plan, shard)
+    if isinstance(root, str) and not root.strip():  # Path("") would be the current folder
+        raise ValueError("root: expected a folder path, got an empty string")
+    root = Path(root)
+    if root.exists() and not root.is_dir():
+        raise ValueError(f"root: {root} exists and is not a folder")
+    root.mkdir(parents=True, exist_ok=True)
+    ensure_manifest(root, cfg, seed)
     for actor, session in dict.fromkeys((s.actor, s.session) for s in mine):
         ensure_sequence_meta(root, cfg, seed, actor, session)
     todo = [s for s in mine if not layout.action_dir(root, s.sequence, s.name).is_dir()]

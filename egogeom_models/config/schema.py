@@ -13,6 +13,7 @@ holds FRAME's three stages; the named presets are :mod:`egogeom_models.config.pr
 from __future__ import annotations
 
 import functools
+import math
 import operator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -105,6 +106,34 @@ class OptimConfig:
     schedule: Literal["constant", "cosine"] = "constant"
     warmup_steps: int = 0
 
+    def __post_init__(self) -> None:
+        for name in ("lr", "weight_decay"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"optim.{name}: expected a finite number >= 0, got {v!r}")
+        if not self.lr > 0:
+            raise ValueError(f"optim.lr: expected > 0, got {self.lr!r}")
+        for name in ("epochs", "batch_size", "eval_batch_size"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+                raise ValueError(f"optim.{name}: expected an integer >= 1, got {v!r}")
+        if not (isinstance(self.warmup_steps, int) and self.warmup_steps >= 0):
+            raise ValueError(
+                f"optim.warmup_steps: expected an integer >= 0, got {self.warmup_steps!r}"
+            )
+        if len(self.betas) != 2 or not all(0.0 <= b < 1.0 for b in self.betas):
+            raise ValueError(f"optim.betas: expected two numbers in [0, 1), got {self.betas!r}")
+        if self.grad_clip is not None and not (
+            math.isfinite(self.grad_clip) and self.grad_clip > 0
+        ):
+            raise ValueError(
+                f"optim.grad_clip: expected a finite number > 0, got {self.grad_clip!r}"
+            )
+        if self.schedule not in ("constant", "cosine"):
+            raise ValueError(
+                f"optim.schedule: expected 'constant' or 'cosine', got {self.schedule!r}"
+            )
+
 
 @dataclass
 class TrainConfig:
@@ -116,7 +145,10 @@ class TrainConfig:
         out: run folder (``config.json``, ``log.jsonl``, ``checkpoints/``, ``eval.json``).
         seed: seeds model init, data order and workers.
         device: ``"auto"``, ``"cpu"``, ``"cuda"``; under torchrun ``cuda:<LOCAL_RANK>``.
-        resume: continue from ``out/checkpoints/last.pt`` when it exists.
+        resume: continue from ``out/checkpoints/last.pt`` when it exists (or, when it does not
+            load, from the newest ``epoch_NNN.pt`` that does).
+        allow_changed_optim: on resume, accept optimizer or schedule settings that differ from
+            the checkpoint's (they are otherwise part of the run's identity).
         max_steps: stop (with a checkpoint) after this many optimizer steps in total.
         checkpoint_every: also checkpoint every N steps (0: at epoch ends only).
         log_every: steps between JSONL loss records.
@@ -140,6 +172,7 @@ class TrainConfig:
     seed: int = 0
     device: str = "auto"
     resume: bool = False
+    allow_changed_optim: bool = False
     max_steps: int | None = None
     checkpoint_every: int = 0
     log_every: int = 10

@@ -5,13 +5,18 @@ package versions, the progress counters (epoch, batch within the epoch, global s
 RNG states of torch (CPU and CUDA), numpy and ``random`` as tensors — only tensors, strings and
 numbers, so loading one never unpickles code. Files are written to a temp file in the same folder
 and moved into place with ``os.replace``: a killed run leaves the previous checkpoint intact.
+A file that does not load anyway (a disk fault, a copy cut short) raises :class:`CheckpointError`
+naming it; :func:`newest_valid_checkpoint` then falls back to the newest ``epoch_NNN.pt``.
 """
 
 from __future__ import annotations
 
 import json
+import pickle
 import platform
 import random
+import re
+import warnings
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -24,6 +29,8 @@ from egogeom.atomic import atomic_path
 
 __all__ = [
     "FORMAT",
+    "CheckpointError",
+    "newest_valid_checkpoint",
     "rng_state",
     "set_rng_state",
     "package_versions",
@@ -34,6 +41,10 @@ __all__ = [
 ]
 
 FORMAT = "egogeom_models.checkpoint/1"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file that cannot be read (truncated, garbage, another format)."""
 
 
 def rng_state() -> dict[str, Any]:
@@ -137,10 +148,46 @@ def load_checkpoint(path: Path | str, map_location: str | torch.device = "cpu") 
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint: no file {path}")
-    blob = torch.load(path, map_location=map_location, weights_only=True)
+    try:
+        blob = torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as e:  # torch raises RuntimeError, UnpicklingError, EOFError, ... by cause
+        if isinstance(e, pickle.UnpicklingError):
+            reason = "not a weights-only torch file: corrupt, or another kind of file"
+        else:  # torch's messages run over many lines: the first says what broke
+            lines = str(e).strip().splitlines() or [""]
+            reason = f"{type(e).__name__}: {lines[0][:160]}"
+        raise CheckpointError(f"checkpoint: {path} cannot be read ({reason})") from e
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        raise ValueError(f"checkpoint: {path} is not an {FORMAT} checkpoint")
+        raise CheckpointError(f"checkpoint: {path} is not an {FORMAT} checkpoint")
     return blob
+
+
+def newest_valid_checkpoint(
+    folder: Path | str, map_location: str | torch.device = "cpu"
+) -> tuple[Path, dict[str, Any]] | None:
+    """``(path, blob)`` of ``last.pt`` in ``folder``, or, when it does not load, of the newest
+    ``epoch_NNN.pt`` that does (each skipped file is named in a warning); ``None`` when the
+    folder holds no checkpoint. Raises :class:`CheckpointError` when none of them loads."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return None
+    epochs = [
+        (int(m.group(1)), p)
+        for p in folder.iterdir()
+        if (m := re.fullmatch(r"epoch_(\d+)\.pt", p.name)) and p.is_file()
+    ]
+    candidates = [folder / "last.pt"] if (folder / "last.pt").is_file() else []
+    candidates += [p for _, p in sorted(epochs, reverse=True)]
+    errors = []
+    for path in candidates:
+        try:
+            return path, load_checkpoint(path, map_location)
+        except CheckpointError as e:
+            errors.append(str(e))
+            warnings.warn(f"{e}; trying an older checkpoint", RuntimeWarning, stacklevel=2)
+    if errors:
+        raise CheckpointError("resume: no checkpoint loads: " + "; ".join(errors))
+    return None
 
 
 def checkpoint_config(blob: dict[str, Any]) -> dict[str, Any]:

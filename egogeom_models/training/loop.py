@@ -54,7 +54,7 @@ from egogeom_models.distributed import (
 from egogeom_models.registry import build_model
 from egogeom_models.training.checkpoint import (
     checkpoint_config,
-    load_checkpoint,
+    newest_valid_checkpoint,
     restore,
     save_checkpoint,
 )
@@ -130,8 +130,15 @@ def build_optimizer(
     return opt, torch.optim.lr_scheduler.LambdaLR(opt, factor)
 
 
-def _identity(d: dict[str, Any]) -> dict[str, Any]:
-    return learned_from(d, _RUN_IDENTITY)
+def _identity(d: dict[str, Any], optim: bool = True) -> dict[str, Any]:
+    """What a resumed run must share with its checkpoint: model, data, seed and (unless
+    ``allow_changed_optim``) the optimizer and schedule. ``epochs`` may grow (train longer; a
+    cosine schedule then stretches to the new end) and the evaluation batch may change."""
+    ident = learned_from(d, _RUN_IDENTITY)
+    if optim:
+        free = ("epochs", "eval_batch_size")
+        ident["optim"] = {k: v for k, v in (d.get("optim") or {}).items() if k not in free}
+    return ident
 
 
 def _default_factory(cfg: Any) -> Callable[[], PoseModel]:
@@ -191,6 +198,8 @@ def _train(
     dist_info: DistInfo | None,
 ) -> TrainResult:
     t_start = time.time()
+    if Path(cfg.out).exists() and not Path(cfg.out).is_dir():
+        raise ValueError(f"out: {cfg.out} is a file, expected a run folder")
     info = dist_info or init_distributed(cfg.device)
     device, main = info.device, info.is_main
     if train_sequences is None or cfg.data.val_actors:
@@ -245,17 +254,25 @@ def _train(
     logger = JSONLLogger(out / "log.jsonl", enabled=main)
     config = _config_dict(cfg)
     epoch, batch_in_epoch, global_step = 0, 0, 0
-    if cfg.resume and last.is_file():
-        blob = load_checkpoint(last, map_location=device)
+    resume_from = newest_valid_checkpoint(ckpt_dir) if cfg.resume else None
+    if resume_from is not None:
+        ckpt, blob = resume_from
         stored = checkpoint_config(blob)
-        if _identity(stored) != _identity(config):
-            a, b = _identity(stored), _identity(config)
-            diff = [k for k in _RUN_IDENTITY if a[k] != b[k]]
-            raise ValueError(f"resume: {last} belongs to another run (differs in {diff})")
+        check_optim = not cfg.allow_changed_optim
+        a, b = _identity(stored, check_optim), _identity(config, check_optim)
+        if a != b:
+            diff = [k for k in a if a[k] != b.get(k)]
+            if diff == ["optim"]:
+                changed = sorted(k for k in a["optim"] if a["optim"][k] != b["optim"].get(k))
+                raise ValueError(
+                    f"resume: {ckpt} was trained with other optimizer settings ({changed}); "
+                    "pass --allow-changed-optim to continue with the new ones"
+                )
+            raise ValueError(f"resume: {ckpt} belongs to another run (differs in {diff})")
         seen = blob.get("extra", {}).get("train_sequences")
         if seen is not None and sorted(seen) != sorted(train_sequences):
             # e.g. a cross-training fold re-run with another k: resuming would leak data
-            raise ValueError(f"resume: {last} was trained on other sequences ({sorted(seen)})")
+            raise ValueError(f"resume: {ckpt} was trained on other sequences ({sorted(seen)})")
         prog = restore(blob, module, opt, sched)
         epoch, batch_in_epoch, global_step = (
             int(prog["epoch"]),
@@ -304,7 +321,7 @@ def _train(
     )
     history: list[dict[str, float]] = []
     window: list[dict[str, float]] = []
-    last_ckpt: Path | None = last if cfg.resume and last.is_file() else None
+    last_ckpt: Path | None = resume_from[0] if resume_from is not None else None
     stop = global_step >= total_steps
     module.train()
     while epoch < cfg.optim.epochs and not stop:
