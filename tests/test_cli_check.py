@@ -52,6 +52,22 @@ def test_check_names_each_problem_and_fails(root, capsys):
     assert main(["check", str(root), "--no-images"]) == 1  # the pose is still broken
 
 
+def test_check_decodes_frames_and_catches_a_jpeg_cut_short(root, capsys):
+    act = layout.action_dir(root, "actor00_seq1", "walk")
+    cut = layout.frame_path(act, "right", 1)
+    data = cut.read_bytes()
+    cut.write_bytes(data[:-10])  # the header still reads
+    assert main(["check", str(root), "--no-decode"]) == 1
+    assert f"PROBLEM {cut}: JPEG cut short" in capsys.readouterr().out
+    # the end marker restored on a damaged body: only a full decode sees it
+    body = bytearray(data)
+    body[len(body) // 2 : len(body) - 2] = b"\xff" * (len(body) // 2 - 2)
+    cut.write_bytes(bytes(body))
+    assert main(["check", str(root), "--no-decode", "--quiet"]) == 0
+    assert main(["check", str(root)]) == 1
+    assert f"PROBLEM {cut}: corrupt or unreadable JPEG" in capsys.readouterr().out
+
+
 def test_help_and_console_script(root):
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
     exe = Path(sys.executable).with_name("egogeom")

@@ -32,6 +32,7 @@ from egogeom.io import (
     read_action,
     read_sequence_meta,
 )
+from egogeom.io.lock import FolderInUseError, folder_lock
 from egogeom.skeleton import FRAME69
 from egogeom.synth.action import (
     action_arrays,
@@ -402,6 +403,44 @@ def test_resume_reuses_staged_frames(dataset, tmp_path):
     report = generate_dataset(out, "tiny", SEED, progress=False, **CFG)
     assert report.n_generated == 1 and report.frames == 16 - 6
     _assert_same_tree(dataset, out)
+
+
+def test_resume_rewrites_a_staged_frame_cut_short(dataset, tmp_path):
+    """A staged JPEG truncated after the kill (a write lost at power failure) is not published:
+    the resume writes it again and the dataset equals the uninterrupted one."""
+    out = tmp_path / "cut"
+    shutil.copytree(dataset, out)
+    seq = "actor01_seq1"
+    action = list_actions(out, seq)[-1]
+    final = layout.action_dir(out, seq, action)
+    staging = final.with_name(f".{action}.partial")
+    shutil.copytree(final, staging)
+    shutil.rmtree(final)
+    for p in staging.rglob("*.npz"):
+        p.unlink()
+    (staging / "n_frames.txt").unlink()
+    cut = layout.frame_path(staging, "left", 3)
+    cut.write_bytes(cut.read_bytes()[: cut.stat().st_size // 2])
+    report = generate_dataset(out, "tiny", SEED, progress=False, **CFG)
+    assert report.n_generated == 1 and report.frames == 16 - 3
+    _assert_same_tree(dataset, out)
+
+
+def test_one_job_per_folder_and_stale_staging_removed(dataset, tmp_path):
+    out = tmp_path / "busy"
+    shutil.copytree(dataset, out)
+    with folder_lock(out, "a test"):
+        with pytest.raises(FolderInUseError, match=f"in use by PID {os.getpid()}"):
+            generate_dataset(out, "tiny", SEED, progress=False, **CFG)
+    seq = out / "actor01_seq1"
+    action = list_actions(out, seq.name)[0]
+    stale = [seq / ".meta.partial-0badc0de", seq / "actions" / f".{action}.partial"]
+    unfinished = seq / "actions" / ".never_planned.partial"  # no final folder: resume state
+    for p in (*stale, unfinished):
+        p.mkdir()
+    report = generate_dataset(out, "tiny", SEED, progress=False, **CFG)
+    assert report.n_generated == 0
+    assert not any(p.exists() for p in stale) and unfinished.is_dir()
 
 
 def test_shards_merge_into_the_unsharded_dataset(dataset, tmp_path):

@@ -5,7 +5,8 @@ consistent with ``n_frames.txt`` and the skeleton; values finite; rotations rigi
 pose consistent with the left camera and the rig; ``joints3D_cc == inv(T_world_cam) @
 joints_3D``; ``joints2D`` equal to the projection of ``joints_3D`` through the GT camera pose and
 the intrinsics wherever ``masks`` marks a joint visible (max pixel error reported per action);
-JPEG frames present for every frame, of one size, matching the intrinsics' image size.
+JPEG frames present for every frame, complete (end-of-image marker) and decodable, of one size,
+matching the intrinsics' image size.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from egogeom.io import layout
-from egogeom.io.files import DatasetError, jpeg_size
+from egogeom.io.files import DatasetError, decode_jpeg, jpeg_complete, jpeg_size
 from egogeom.io.meta import SequenceMeta, list_actions, list_sequences, read_sequence_meta
 from egogeom.io.reader import ActionArrays, read_action
 
@@ -103,6 +104,7 @@ def _check_action(
     cc_tol: float,
     rigid_tol: float,
     images: bool,
+    decode: bool,
 ) -> None:
     import torch
 
@@ -203,11 +205,16 @@ def _check_action(
         )
     )
     if images:
-        _check_images(report, folder, meta, a.n_frames, views)
+        _check_images(report, folder, meta, a.n_frames, views, decode)
 
 
 def _check_images(
-    report: CheckReport, folder: Path, meta: SequenceMeta, n: int, views: tuple[str, ...]
+    report: CheckReport,
+    folder: Path,
+    meta: SequenceMeta,
+    n: int,
+    views: tuple[str, ...],
+    decode: bool,
 ) -> None:
     for v in views:
         vdir = layout.video_dir(folder, v)
@@ -224,6 +231,10 @@ def _check_images(
             try:
                 s = jpeg_size(p)
                 sizes[s] = sizes.get(s, 0) + 1
+                if not jpeg_complete(p):  # the header reads fine on a file cut short
+                    report.add(p, "JPEG cut short (no end-of-image marker)")
+                elif decode:
+                    decode_jpeg(p)
             except DatasetError as err:
                 report.add(err.path, err.detail)
         for p in missing[:5]:
@@ -252,6 +263,7 @@ def check_dataset(
     cc_tol: float = 1e-5,
     rigid_tol: float = 1e-4,
     images: bool = True,
+    decode: bool = True,
     views: tuple[str, ...] = layout.VIEWS,
     image_size: tuple[int, int] | None = None,
 ) -> CheckReport:
@@ -262,7 +274,9 @@ def check_dataset(
             a few pixels).
         cc_tol: largest allowed error of ``joints3D_cc`` in metres.
         rigid_tol: largest allowed ``|R^T R - I|`` entry.
-        images: also check the JPEG frames.
+        images: also check the JPEG frames (present, complete, of the intrinsics' size).
+        decode: also decode every frame in full (what a training reader does); ``False`` keeps
+            the cheap checks of header and end-of-image marker.
         image_size: ``(W, H)`` of the images when neither the JSON nor a JPEG says it.
     """
     for name, tol in (("px_tol", px_tol), ("cc_tol", cc_tol), ("rigid_tol", rigid_tol)):
@@ -312,6 +326,7 @@ def check_dataset(
                 cc_tol=cc_tol,
                 rigid_tol=rigid_tol,
                 images=images,
+                decode=decode,
             )
     return report
 
@@ -335,6 +350,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-images", action="store_true", help="skip the JPEG checks")
     parser.add_argument(
+        "--no-decode",
+        action="store_true",
+        help="check JPEG headers and end markers only, without decoding every frame",
+    )
+    parser.add_argument(
         "--image-size",
         type=int,
         nargs=2,
@@ -351,6 +371,7 @@ def run(args: argparse.Namespace) -> int:
         cc_tol=args.cc_tol,
         rigid_tol=args.rigid_tol,
         images=not args.no_images,
+        decode=not args.no_decode,
         image_size=tuple(args.image_size) if args.image_size else None,
     )
     if not args.quiet:

@@ -131,6 +131,24 @@ def pil_or_error() -> Any:
     return Image
 
 
+def jpeg_complete(path: Path) -> bool:
+    """Whether ``path`` starts with the JPEG start-of-image marker and ends with the
+    end-of-image marker: a cheap test that catches a file cut short (a partial copy, a write
+    lost at power failure) without decoding it."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        if size < 4:
+            return False
+        with open(path, "rb") as f:
+            head = f.read(2)
+            f.seek(size - 2)
+            tail = f.read(2)
+    except OSError:
+        return False
+    return head == b"\xff\xd8" and tail == b"\xff\xd9"
+
+
 def jpeg_size(path: Path) -> tuple[int, int]:
     """``(width, height)`` from a JPEG header, without decoding the pixels."""
     Image = pil_or_error()

@@ -30,7 +30,7 @@ import numpy as np
 
 from egogeom.atomic import atomic_write_bytes as _atomic_write_bytes
 from egogeom.io import layout
-from egogeom.io.files import pil_or_error
+from egogeom.io.files import jpeg_complete, pil_or_error
 
 __all__ = [
     "write_sequence_meta",
@@ -252,9 +252,11 @@ class ActionWriter:
         self.staging.mkdir(parents=True, exist_ok=True)
 
     def frames_written(self) -> int:
-        """Number of leading frames whose JPEGs exist for every view (where to resume)."""
+        """Number of leading frames whose JPEGs exist, complete, for every view (where to
+        resume). A staged frame cut short (:func:`~egogeom.io.files.jpeg_complete` fails) ends
+        the count, so a resumed run writes it again instead of publishing it."""
         n = 0
-        while all(layout.frame_path(self.staging, v, n).is_file() for v in self.views):
+        while all(jpeg_complete(layout.frame_path(self.staging, v, n)) for v in self.views):
             n += 1
         return n
 

@@ -20,7 +20,10 @@ not exist yet. Actions are published atomically, so a killed run leaves complete
 staging folder per interrupted action, whose finished JPEG frames are reused. ``workers > 1``
 renders actions in spawned processes (each builds its own embree scenes); ``shard=(k, n)`` takes
 the actions whose global plan index ``i`` has ``i % n == k``, so shards run on several machines
-and merge by copying folders.
+and merge by copying folders. One job per folder: a run holds
+:func:`egogeom.io.lock.folder_lock` on its root (a second one fails at once, naming the holder's
+PID), checks every argument before writing anything, reuses only staged frames that are complete
+JPEGs, and on success removes the staging folders no resume needs.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import multiprocessing as mp
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -35,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from egogeom.io import layout
+from egogeom.io.lock import folder_lock
 from egogeom.io.meta import read_sequence_meta
 from egogeom.io.writer import atomic_write_bytes, write_sequence_meta
 from egogeom.skeleton import FRAME69
@@ -52,6 +57,7 @@ from egogeom.synth.workers import single_thread, single_threaded_children, worke
 
 __all__ = [
     "MANIFEST",
+    "remove_stale_staging",
     "ensure_manifest",
     "ensure_sequence_meta",
     "GenerationReport",
@@ -207,6 +213,19 @@ def generate_dataset(
     if root.exists() and not root.is_dir():
         raise ValueError(f"root: {root} exists and is not a folder")
     root.mkdir(parents=True, exist_ok=True)
+    with folder_lock(root, "egogeom synth"):
+        return _generate_locked(root, cfg, seed, plan, mine, workers, progress)
+
+
+def _generate_locked(
+    root: Path,
+    cfg: Preset,
+    seed: int,
+    plan: list[ActionSpec],
+    mine: list[ActionSpec],
+    workers: int,
+    progress: bool,
+) -> GenerationReport:
     ensure_manifest(root, cfg, seed)
     for actor, session in dict.fromkeys((s.actor, s.session) for s in mine):
         ensure_sequence_meta(root, cfg, seed, actor, session)
@@ -253,4 +272,24 @@ def generate_dataset(
         if bar is not None:
             bar.close()
     report.seconds = time.perf_counter() - t0
+    remove_stale_staging(root)
     return report
+
+
+def remove_stale_staging(root: Path) -> list[Path]:
+    """Removes the staging folders that no resume needs: ``actions/.<a>.partial`` of actions
+    that are complete, and ``.meta.partial-*`` left by an interrupted meta write (the meta is
+    written in one piece, never resumed). Staging of unfinished actions is kept. Returns the
+    folders removed."""
+    removed = []
+    for seq in sorted(p for p in root.iterdir() if p.is_dir() and not layout.is_hidden(p.name)):
+        stale = list(seq.glob(".meta.partial-*"))
+        acts = seq / "actions"
+        if acts.is_dir():
+            stale += [
+                p for p in acts.glob(".*.partial") if (acts / p.name[1 : -len(".partial")]).is_dir()
+            ]
+        for p in stale:
+            shutil.rmtree(p)
+            removed.append(p)
+    return removed
