@@ -160,3 +160,32 @@ def test_2d_targets_are_the_cameras_projection_never_the_stored_placeholder(batc
     b2 = {**b, "joints_2d": torch.full_like(stored, 5.0)}
     _, parts2 = m.loss(b2, out)
     assert parts["uv"] == parts2["uv"]
+
+
+def test_pose_branch_starts_as_the_heatmap_joint_and_can_take_over(batch):
+    """At initialisation the blend is sigmoid(3) x the heatmap joint (branch at the origin).
+    Training the branch alone (trunk and heatmap head frozen) moves the joints onto a target
+    the frozen heatmap joints are far from: the gate learns to hand them to the branch."""
+    torch.manual_seed(0)
+    plain = build_model(EgoWholeBodyConfig(**SMALL))
+    m = build_model(EgoWholeBodyConfig(**SMALL, pose_branch=True, branch_hidden=16))
+    m.load_state_dict(plain.state_dict(), strict=False)
+    with torch.no_grad():
+        g0 = torch.sigmoid(torch.tensor(3.0))
+        torch.testing.assert_close(
+            m(batch)["joints_cam"], g0 * plain(batch)["joints_cam"], rtol=1e-4, atol=1e-6
+        )
+    target = torch.tensor([0.1, 0.0, -0.4]).expand_as(batch["joints_cam"][:, -1, 0])
+    params = list(m.branch.parameters())
+    for p in m.parameters():
+        p.requires_grad_(any(p is q for q in params))
+    start = float((m(batch)["joints_cam"] - target).norm(dim=-1).mean())
+    opt = torch.optim.Adam(params, lr=1e-2)
+    for _ in range(200):
+        err = (m(batch)["joints_cam"] - target).norm(dim=-1).mean()
+        opt.zero_grad()
+        err.backward()
+        opt.step()
+    assert start > 0.3 and float(err) < 0.1 * start
+    with pytest.raises(ValueError, match="pose_branch"):
+        EgoWholeBody(EgoWholeBodyConfig(**SMALL, front_end="fisheye_vit", pose_branch=True))

@@ -424,6 +424,22 @@ class CameraModel(ABC):
     ) -> C:
         """The camera of pixels ``u' = sx u + ox``, ``v' = sy v + oy`` and a new image size."""
 
+    def mirrored(self: C) -> C:
+        """The camera of the left-right mirrored image, exact for every model.
+
+        Pixel ``(u, v)`` of this camera's image is pixel ``(W - 1 - u, v)`` of the mirrored
+        image, and a point ``(x, y, z)`` of this camera's frame is ``(-x, y, z)`` in the mirrored
+        camera's frame: ``mirrored().project(M X) = (W - 1 - u, v)`` with ``M = diag(-1, 1, 1)``
+        and ``(u, v) = project(X)``, with the same ``valid``. Mirroring twice gives this camera
+        back. A stereo rig's right image mirrored is what a left camera of the mirrored body
+        sees (:func:`egogeom.io.mirror_item`).
+        """
+        return self.replace(**self._mirror_changes())
+
+    def _mirror_changes(self) -> dict[str, Tensor]:
+        """The parameters that change under :meth:`mirrored` (see there)."""
+        raise NotImplementedError(f"{type(self).__name__}: no mirrored form")
+
     def scaled(self: C, sx: float, sy: float | None = None) -> C:
         """Multiplies the intrinsics by (sx, sy), as when scaling a K matrix: u' = sx * u.
 
@@ -517,6 +533,13 @@ class FocalIntrinsics:
         if "skew" in self.param_names():
             changes["skew"] = self.skew * sx
         return self.replace(width=width, height=height, **changes)
+
+    def _mirror_changes(self):
+        # radially symmetric distortion: mx(-x, y) = -mx(x, y), so u' = fx mx - skew my + W-1-cx
+        changes = {"cx": (self.width - 1) - self.cx}
+        if "skew" in self.param_names():
+            changes["skew"] = -self.skew
+        return changes
 
 
 def _check_positive(name: str, value: float) -> None:

@@ -183,6 +183,12 @@ class Fisheye624(FocalIntrinsics, CameraModel):
     if TYPE_CHECKING:
         _theta_max: Tensor = dataclasses.field(init=False)
 
+    def _mirror_changes(self) -> dict[str, Tensor]:
+        # m -> (-mx, my): p0 and the x prism terms s0, s1 change sign (the radial part does not)
+        sign_p = torch.tensor([-1.0, 1.0], dtype=self.dtype, device=self.device)
+        sign_s = torch.tensor([-1.0, -1.0, 1.0, 1.0], dtype=self.dtype, device=self.device)
+        return {"cx": (self.width - 1) - self.cx, "p": self.p * sign_p, "s": self.s * sign_s}
+
     def _validate_params(self) -> None:
         for n, t in self.params().items():
             check_finite(f"Fisheye624.{n}", t)

@@ -178,6 +178,10 @@ class OCam(CameraModel):
     model = "ocam"
     vector_params = {"poly_c2w": None, "poly_w2c": None}
 
+    def _mirror_changes(self) -> dict[str, Tensor]:
+        # u = c qx + d qy + xc, v = e qx + qy + yc with q -> (-qx, qy): d, e change sign
+        return {"xc": (self.width - 1) - self.xc, "d": -self.d, "e": -self.e}
+
     def _validate_params(self) -> None:
         for n, t in self.params().items():
             check_finite(f"OCam.{n}", t)

@@ -20,6 +20,13 @@ projected by the batch's left camera (:func:`~egogeom_models.base.projected_join
 joints that project inside the image. It
 supervises where each heatmap peaks directly, which a small network trained from scratch learns
 much more slowly from the 3D error alone.
+
+``pose_branch=True`` (beyond the paper, ``resnet`` front end) adds a branch for the joints the
+image cannot place: a soft-argmax can only put a joint on the image grid, but the neck and often
+the shoulders lie past a 190 degree lens's image circle. An MLP on the trunk's pooled features
+regresses every joint directly in L (``r_j``) and a per-joint gate ``g_j = sigmoid(.)`` from the
+same features blends the two: ``X_j = g_j X_heatmap_j + (1 - g_j) r_j``. The gate starts at
+sigmoid(3) = 0.953 on the heatmap and the branch at the origin, so training begins as without it.
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ from collections.abc import Mapping
 from typing import Any, ClassVar, Literal
 
 import torch
-from torch import Tensor
+from torch import Tensor, nn
 
 from egogeom.keypoints import LearnableSoftArgmax, Unproject25D, unproject_cells
 from egogeom_models.base import (
@@ -91,6 +98,9 @@ class EgoWholeBodyConfig:
         depth_kind: ``"range"`` (along the ray, any angle) or ``"z"`` (FRAME reference code).
         loss: ``"mse"`` or ``"l2"`` in the left camera frame.
         uv_weight: weight of the 2D soft-argmax term (0: the paper's 3D loss only).
+        pose_branch: add the pooled-feature regression branch and its per-joint gate (module
+            docstring; ``resnet`` front end only).
+        branch_hidden: width of the branch's hidden layer.
     """
 
     num_joints: int = 15
@@ -104,6 +114,37 @@ class EgoWholeBodyConfig:
     depth_kind: Literal["range", "z"] = "range"
     loss: Literal["mse", "l2"] = "mse"
     uv_weight: float = 0.0
+    pose_branch: bool = False
+    branch_hidden: int = 128
+
+
+#: Initial gate logit of the pose branch: sigmoid(3) = 0.953 of the heatmap joint.
+_GATE_INIT = 3.0
+
+
+class PoseBranch(nn.Module):
+    """Pooled features ``(B, C, h, w)`` -> per-joint direct estimate ``(B, J, 3)`` and gate
+    ``(B, J, 1)`` in (0, 1) (the weight of the heatmap joint)."""
+
+    def __init__(self, in_channels: int, num_joints: int, hidden: int) -> None:
+        super().__init__()
+        if isinstance(hidden, bool) or not isinstance(hidden, int) or hidden < 1:
+            raise ValueError(f"branch_hidden: expected a positive integer, got {hidden!r}")
+        self.num_joints = num_joints
+        self.net = nn.Sequential(
+            nn.Linear(in_channels, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, 4 * num_joints)
+        )
+        last = self.net[-1]
+        assert isinstance(last, nn.Linear)
+        nn.init.zeros_(last.weight)
+        with torch.no_grad():
+            last.bias.zero_()
+            last.bias[3 * num_joints :] = _GATE_INIT
+
+    def forward(self, features: Tensor) -> tuple[Tensor, Tensor]:
+        J = self.num_joints
+        out = self.net(features.mean((-2, -1)))
+        return out[:, : 3 * J].unflatten(-1, (J, 3)), torch.sigmoid(out[:, 3 * J :])[..., None]
 
 
 @register(EgoWholeBodyConfig, "egowholebody")
@@ -129,7 +170,11 @@ class EgoWholeBody(PoseModel):
                 self.trunk.out_channels, J, cfg.head_hidden, 1, cfg.depth_init, cfg.head_upsample
             )
             self.unproject = Unproject25D(J, cfg.init_beta, cfg.depth_kind)
+            if cfg.pose_branch:
+                self.branch = PoseBranch(self.trunk.out_channels, J, cfg.branch_hidden)
         else:
+            if cfg.pose_branch:
+                raise ValueError("pose_branch: only with front_end='resnet'")
             self.vit = FisheyeViT(cfg.vit, J, cfg.depth_init)
             self.soft_argmax = LearnableSoftArgmax(J, cfg.init_beta)
 
@@ -148,10 +193,14 @@ class EgoWholeBody(PoseModel):
             s = ResNetTrunk.stride
             if H % s or W % s:
                 raise ValueError(f"images: height and width must be multiples of {s}, got {H}x{W}")
-            maps = self.head(self.trunk(images))
+            features = self.trunk(images)
+            maps = self.head(features)
             heat, depth = maps.heatmaps[:, 0], maps.depthmaps[:, 0]  # (B, J, h, w)
             kp = self.unproject(cam, heat, depth)
             points, uv, d, valid = kp.points, kp.uv, kp.depth, kp.valid
+            if self.config.pose_branch:
+                direct, gate = self.branch(features)
+                points = gate * points + (1 - gate) * direct.to(points.dtype)
         else:
             vo = self.vit(images, cam)
             heat, depth = vo.heatmaps, vo.depthmaps
