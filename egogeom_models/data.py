@@ -24,13 +24,14 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset, Sampler
+from torch.utils.data import ConcatDataset, DataLoader, Dataset, Sampler
 
-from egogeom.io import DatasetError, FrameDataset, actor_of, collate, split_by_actor
+from egogeom.io import DatasetError, FrameDataset, actor_of, collate, mirror_item, split_by_actor
 from egogeom_models.cache_store import PREDICTIONS, cache_dir, read_cache
 
 __all__ = [
     "CachedPredictions",
+    "MirroredViews",
     "ResumableSampler",
     "build_dataset",
     "model_needs",
@@ -175,6 +176,19 @@ def model_needs(model: Any) -> dict[str, bool]:
     }
 
 
+class MirroredViews(Dataset[dict[str, Any]]):
+    """Items of a :class:`FrameDataset` mirrored left-right (:func:`egogeom.io.mirror_item`)."""
+
+    def __init__(self, frames: FrameDataset, joints: str) -> None:
+        self.frames, self.joints = frames, jointset_name(joints)
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        return mirror_item(self.frames[index], self.joints)
+
+
 def build_dataset(
     data: Any,
     sequences: Sequence[str] | None,
@@ -182,7 +196,8 @@ def build_dataset(
     images: bool,
     cached: bool = False,
     cameras: bool = True,
-) -> FrameDataset | CachedPredictions:
+    train: bool = False,
+) -> FrameDataset | CachedPredictions | ConcatDataset[dict[str, Any]]:
     """The training/evaluation dataset of a :class:`~egogeom_models.config.DataConfig`.
 
     Args:
@@ -191,25 +206,40 @@ def build_dataset(
         images: decode images (first-stage models); refiners do not need them.
         cached: add ``initial_cam``/``initial_views`` from the cache ``data.cache_name``.
         cameras: add the camera batch (models that do not read ``cameras`` skip its cost).
+        train: the training set: with ``data.mirror_right`` it also holds every right view
+            mirrored (:class:`MirroredViews` after the left views).
     """
     views = tuple(data.views)
     if not views or views[0] not in ("left", "egocam_left"):
         raise ValueError(f"data.views: view 0 must be the left camera, got {views}")
-    ds = FrameDataset(
-        data.root,
-        sequences=sequences,
-        window=data.window,
-        undersample=data.undersample,
-        stride=data.stride,
-        joints=data.joints,
-        views=views,
-        images=images,
-        image_size=tuple(data.image_size) if data.image_size is not None else None,
-        image_cache_mb=data.image_cache_mb,
-        cameras=cameras,
-    )
+    mirror = bool(getattr(data, "mirror_right", False)) and train
+    if mirror and (len(views) != 1 or cached):
+        raise ValueError(
+            "data.mirror_right: only for monocular first stages (views=('left',), no cache)"
+        )
+
+    def frames(views: tuple[str, ...], cams: bool) -> FrameDataset:
+        return FrameDataset(
+            data.root,
+            sequences=sequences,
+            window=data.window,
+            undersample=data.undersample,
+            stride=data.stride,
+            joints=data.joints,
+            views=views,
+            images=images,
+            image_size=tuple(data.image_size) if data.image_size is not None else None,
+            image_cache_mb=data.image_cache_mb,
+            cameras=cams,
+        )
+
+    ds = frames(views, cameras)
     if cached:
         return CachedPredictions(ds, data.cache_name, data.cache_root)
+    if mirror:
+        # joints_2d of the mirrored view flip with its camera's width: always load the cameras
+        left = ds if cameras else frames(views, True)
+        return ConcatDataset([left, MirroredViews(frames(("right",), True), data.joints)])
     return ds
 
 

@@ -65,12 +65,11 @@ def _cache_hash(cfg: TrainConfig) -> str:
 
 def test_pinned_hashes_of_the_cpu_presets() -> None:
     # A changed hash means caches and run folders of the earlier preset no longer resume: change
-    # these only with the preset (last: the run-control field allow_changed_optim; the cache
-    # hashes last changed with the augmentation fields channel_shuffle and cutout).
-    assert config_hash(to_dict(preset("cpu"))) == "942f2c39b8ce24fe"
-    assert _cache_hash(preset("cpu")) == "821e072afcb6aa5a"
-    assert _cache_hash(stereo_preset("cpu")) == "c0e7cc7a58f6a3e0"
-    assert _cache_hash(preset("tiny")) == "10808115a08fa60c"
+    # these only with the preset (last: the data field mirror_right).
+    assert config_hash(to_dict(preset("cpu"))) == "ac33bed5948e1eae"
+    assert _cache_hash(preset("cpu")) == "d0ba456e92863401"
+    assert _cache_hash(stereo_preset("cpu")) == "2ed4c40d3e9c70d5"
+    assert _cache_hash(preset("tiny")) == "f7db17e8cd4d8dc7"
 
 
 def test_presets_are_fresh_copies() -> None:

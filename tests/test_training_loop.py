@@ -359,3 +359,26 @@ def _truncated(folder: Path) -> Path:
     path = folder / "last.pt"
     path.write_bytes(b"\x00" * 10)
     return path
+
+
+def test_mirror_right_trains_on_both_views_and_only_in_training(
+    image_root: Path, tmp_path: Path
+) -> None:
+    """With mirror_right the training set holds the left views and the right views mirrored
+    (twice the steps per epoch); evaluation reads the left views as stored; resume is exact."""
+    base = preset("tiny")
+    data = dataclasses.replace(
+        base.data, root=image_root, test_actors=("actor02",), mirror_right=True
+    )
+    cfg = dataclasses.replace(base, data=data, out=tmp_path / "m")
+    full = train(cfg, eval_sequences=["actor02_seq1"])
+    assert len(full.history) == 2 * 16  # 2 epochs of (32 left + 32 mirrored) / batch 4
+    assert full.eval is not None and full.eval.num_frames == 2 * 8
+    train(dataclasses.replace(cfg, out=tmp_path / "part", max_steps=20))
+    rest = train(dataclasses.replace(cfg, out=tmp_path / "part", resume=True))
+    np.testing.assert_allclose(
+        [h["loss"] for h in rest.history], [h["loss"] for h in full.history[20:]], rtol=1e-6
+    )
+    stereo = dataclasses.replace(data, views=("left", "right"))
+    with pytest.raises(ValueError, match="mirror_right"):
+        train(dataclasses.replace(cfg, data=stereo, out=tmp_path / "s"))

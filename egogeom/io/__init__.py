@@ -27,6 +27,7 @@ from egogeom.io.meta import (
     read_sequence_meta,
     resolve_joints,
 )
+from egogeom.io.mirror import mirror_item, mirror_pose
 from egogeom.io.reader import ActionArrays, FrameReader, read_action
 from egogeom.io.writer import ActionWriter, write_action, write_frames, write_sequence_meta
 
@@ -49,6 +50,8 @@ __all__ = [
     "folds_by_actor",
     "list_actions",
     "list_sequences",
+    "mirror_item",
+    "mirror_pose",
     "num_windows",
     "read_action",
     "read_sequence_meta",

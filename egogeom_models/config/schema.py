@@ -62,6 +62,10 @@ class DataConfig:
             (:func:`egogeom_models.augment.shuffle_channels`).
         cutout: probability that a training image gets one occluding rectangle
             (:func:`egogeom_models.augment.cutout`).
+        mirror_right: (monocular first stages, ``views=("left",)``) also train on every right
+            view mirrored left-right (:func:`egogeom.io.mirror_item`): what the left camera
+            would see of the mirrored body, exact for any lens; doubles the training items (an
+            epoch is twice as long). Evaluation and caching never see mirrored items.
     """
 
     root: Path = Path("data/synth")
@@ -81,6 +85,7 @@ class DataConfig:
     photometric: float = 0.0
     channel_shuffle: float = 0.0
     cutout: float = 0.0
+    mirror_right: bool = False
 
 
 @dataclass

@@ -221,7 +221,7 @@ def _train(
     if getattr(cfg, "channels_last", False):
         module = module.to(memory_format=torch.channels_last)
     needs = model_needs(module)
-    train_ds = build_dataset(cfg.data, train_sequences, **needs)
+    train_ds = build_dataset(cfg.data, train_sequences, train=True, **needs)
 
     world = info.world_size
     if cfg.optim.batch_size % world:
