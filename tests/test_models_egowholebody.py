@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -10,6 +11,8 @@ import torch
 from egogeom.io import FrameDataset, collate
 from egogeom.io.toy import write_toy_dataset
 from egogeom_models.models import EgoWholeBody, EgoWholeBodyConfig
+from egogeom_models.models.egowholebody import heatmap_cross_entropy
+from egogeom_models.models.heatmap2d import gaussian_heatmaps
 from egogeom_models.nn import FisheyeViTConfig, TrunkConfig
 from egogeom_models.registry import build_model
 
@@ -189,3 +192,31 @@ def test_pose_branch_starts_as_the_heatmap_joint_and_can_take_over(batch):
     assert start > 0.3 and float(err) < 0.1 * start
     with pytest.raises(ValueError, match="pose_branch"):
         EgoWholeBody(EgoWholeBodyConfig(**SMALL, front_end="fisheye_vit", pose_branch=True))
+
+
+def test_skip_head_maps_at_stride_4_and_ce_term(batch):
+    """head_skips gives 16 x 16 maps at 64 px (stride 4); the cross-entropy term is finite, is
+    added to the loss with its weight, and is the smallest for maps peaked at the target."""
+    torch.manual_seed(0)
+    cfg = EgoWholeBodyConfig(**SMALL, head_skips=True, heatmap_ce_weight=0.5, uv_weight=1.0)
+    m = build_model(cfg)
+    out = m(batch)
+    assert out["heatmaps"].shape[-2:] == (16, 16) and torch.isfinite(out["joints_cam"]).all()
+    loss, parts = m.loss(batch, out)
+    assert math.isfinite(parts["ce"]) and parts["ce"] > 0
+    plain, _ = build_model(dataclasses.replace(cfg, heatmap_ce_weight=0.0)).loss(batch, out)
+    torch.testing.assert_close(loss, plain + 0.5 * parts["ce"], rtol=1e-5, atol=1e-6)
+    loss.backward()
+    assert all(torch.isfinite(p.grad).all() for p in m.parameters() if p.grad is not None)
+    # the term is least for the target's own Gaussian, more for one 3 cells away
+    target = torch.tensor([[[20.0, 30.0], [float("nan"), 0.0]]])  # joint 1 does not project
+
+    def dist(uv):
+        g = gaussian_heatmaps(uv, (16, 16), (64, 64), 1.0) + 1e-9
+        return g / g.sum((-2, -1), keepdim=True)
+
+    at = heatmap_cross_entropy(dist(target.nan_to_num()), target, (64, 64), 1.0)
+    off = heatmap_cross_entropy(dist(target.nan_to_num() + 12.0), target, (64, 64), 1.0)
+    assert at < off
+    with pytest.raises(ValueError, match="head_skips"):
+        EgoWholeBody(EgoWholeBodyConfig(**SMALL, front_end="fisheye_vit", head_skips=True))

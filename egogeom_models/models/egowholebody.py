@@ -21,6 +21,14 @@ joints that project inside the image. It
 supervises where each heatmap peaks directly, which a small network trained from scratch learns
 much more slowly from the 3D error alone.
 
+``head_skips=True`` (beyond the paper) uses :class:`~egogeom_models.nn.SkipHeatmapDepthHead`:
+maps at stride 4 with skip connections from the trunk's stride-8 and stride-4 features
+(``head_upsample`` is then unused). ``heatmap_ce_weight > 0`` adds the cross-entropy of each
+soft-argmax distribution ``softmax(beta H_j)`` to a normalised Gaussian of ``ce_sigma`` cells at
+the ground-truth pixel (:func:`~egogeom_models.models.heatmap2d.gaussian_heatmaps`), over the
+joints that project inside the image: dense supervision of where the mass goes, which the
+soft-argmax's mean alone leaves free.
+
 ``pose_branch=True`` (beyond the paper, ``resnet`` front end) adds a branch for the joints the
 image cannot place: a soft-argmax can only put a joint on the image grid, but the neck and often
 the shoulders lie past a 190 degree lens's image circle. An MLP on the trunk's pooled features
@@ -32,13 +40,14 @@ sigmoid(3) = 0.953 on the heatmap and the branch at the origin, so training begi
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping
 from typing import Any, ClassVar, Literal
 
 import torch
 from torch import Tensor, nn
 
-from egogeom.keypoints import LearnableSoftArgmax, Unproject25D, unproject_cells
+from egogeom.keypoints import LearnableSoftArgmax, Unproject25D, soft_argmax, unproject_cells
 from egogeom_models.base import (
     LEFT,
     PoseModel,
@@ -48,12 +57,44 @@ from egogeom_models.base import (
     projected_joints,
     target_left_cam,
 )
+from egogeom_models.models.heatmap2d import gaussian_heatmaps
 from egogeom_models.nn.fisheye_vit import FisheyeViT, FisheyeViTConfig
-from egogeom_models.nn.heads import HeatmapDepthHead
+from egogeom_models.nn.heads import HeatmapDepthHead, SkipHeatmapDepthHead
 from egogeom_models.nn.trunk import ResNetTrunk, TrunkConfig
 from egogeom_models.registry import register
 
-__all__ = ["EgoWholeBodyConfig", "EgoWholeBody", "uv_error"]
+__all__ = ["EgoWholeBodyConfig", "EgoWholeBody", "heatmap_cross_entropy", "uv_error"]
+
+
+def _inside(target: Tensor, image_size: tuple[int, int]) -> Tensor:
+    """``(..., J)`` the projected joint is finite and inside the image rectangle."""
+    W, H = image_size
+    return (
+        torch.isfinite(target).all(-1)
+        & (target[..., 0] > -0.5)
+        & (target[..., 0] < W - 0.5)
+        & (target[..., 1] > -0.5)
+        & (target[..., 1] < H - 0.5)
+    )
+
+
+def heatmap_cross_entropy(
+    probs: Tensor, target: Tensor, image_size: tuple[int, int], sigma: float = 1.0
+) -> Tensor:
+    """Mean cross-entropy of ``probs`` to normalised Gaussians at the target pixels, over the
+    joints that project inside the image (0 when there are none).
+
+    Args:
+        probs: ``(B, J, h, w)`` soft-argmax distributions (sum 1 over the map).
+        target: ``(B, J, 2)`` projected ground truth (pixels; NaN where it does not project).
+        image_size: ``(W, H)`` of the image the maps cover; sigma: Gaussian std in cells.
+    """
+    inside = _inside(target, image_size)
+    h, w = probs.shape[-2:]
+    g = gaussian_heatmaps(target.to(probs.dtype), (w, h), image_size, sigma, valid=inside)
+    g = g / g.sum((-2, -1), keepdim=True).clamp_min(1e-12)
+    ce = -(g * probs.clamp_min(1e-12).log()).sum((-2, -1))
+    return (ce * inside).sum() / inside.sum().clamp_min(1)
 
 
 def uv_error(uv: Tensor, target: Tensor, image_size: tuple[int, int]) -> Tensor:
@@ -68,15 +109,9 @@ def uv_error(uv: Tensor, target: Tensor, image_size: tuple[int, int]) -> Tensor:
     Returns:
         scalar ``mean |(uv - target) / W|^2`` over the inside joints (0 when there are none).
     """
-    W, H = image_size
+    W, _ = image_size
     t = target.to(uv.dtype)
-    inside = (
-        torch.isfinite(t).all(-1)
-        & (t[..., 0] > -0.5)
-        & (t[..., 0] < W - 0.5)
-        & (t[..., 1] > -0.5)
-        & (t[..., 1] < H - 0.5)
-    )
+    inside = _inside(t, image_size)
     t = torch.where(inside[..., None], t, uv.detach())  # no gradient from outside joints
     sq = ((uv - t) / W).square().sum(-1)
     return (sq * inside).sum() / inside.sum().clamp_min(1)
@@ -98,6 +133,9 @@ class EgoWholeBodyConfig:
         depth_kind: ``"range"`` (along the ray, any angle) or ``"z"`` (FRAME reference code).
         loss: ``"mse"`` or ``"l2"`` in the left camera frame.
         uv_weight: weight of the 2D soft-argmax term (0: the paper's 3D loss only).
+        head_skips: the stride-4 head with skip connections (``resnet`` front end only).
+        heatmap_ce_weight: weight of the heatmap cross-entropy term (0: none; ``resnet`` only).
+        ce_sigma: standard deviation (cells) of its Gaussian targets.
         pose_branch: add the pooled-feature regression branch and its per-joint gate (module
             docstring; ``resnet`` front end only).
         branch_hidden: width of the branch's hidden layer.
@@ -114,6 +152,9 @@ class EgoWholeBodyConfig:
     depth_kind: Literal["range", "z"] = "range"
     loss: Literal["mse", "l2"] = "mse"
     uv_weight: float = 0.0
+    head_skips: bool = False
+    heatmap_ce_weight: float = 0.0
+    ce_sigma: float = 1.0
     pose_branch: bool = False
     branch_hidden: int = 128
 
@@ -154,6 +195,9 @@ class EgoWholeBody(PoseModel):
 
     inputs: ClassVar[frozenset[str]] = frozenset({"images", "cameras"})
     targets: ClassVar[frozenset[str]] = frozenset({"joints_cam", "cameras"})
+    head: HeatmapDepthHead | SkipHeatmapDepthHead
+    vit: FisheyeViT
+    soft_argmax: LearnableSoftArgmax
 
     def __init__(self, config: EgoWholeBodyConfig | None = None) -> None:
         super().__init__()
@@ -166,17 +210,27 @@ class EgoWholeBody(PoseModel):
         J = cfg.num_joints
         if cfg.front_end == "resnet":
             self.trunk = ResNetTrunk(cfg.trunk)
-            self.head = HeatmapDepthHead(
-                self.trunk.out_channels, J, cfg.head_hidden, 1, cfg.depth_init, cfg.head_upsample
-            )
+            hidden, d0 = cfg.head_hidden, cfg.depth_init
+            if cfg.head_skips:
+                c4, c8, c16 = self.trunk.pyramid_channels
+                self.head = SkipHeatmapDepthHead((c4, c8, c16), J, hidden, 1, d0)
+            else:
+                c = self.trunk.out_channels
+                self.head = HeatmapDepthHead(c, J, hidden, 1, d0, cfg.head_upsample)
             self.unproject = Unproject25D(J, cfg.init_beta, cfg.depth_kind)
             if cfg.pose_branch:
                 self.branch = PoseBranch(self.trunk.out_channels, J, cfg.branch_hidden)
         else:
-            if cfg.pose_branch:
-                raise ValueError("pose_branch: only with front_end='resnet'")
+            if cfg.pose_branch or cfg.head_skips or cfg.heatmap_ce_weight:
+                raise ValueError(
+                    "pose_branch, head_skips, heatmap_ce_weight: only with front_end='resnet'"
+                )
             self.vit = FisheyeViT(cfg.vit, J, cfg.depth_init)
             self.soft_argmax = LearnableSoftArgmax(J, cfg.init_beta)
+        if not (math.isfinite(cfg.heatmap_ce_weight) and cfg.heatmap_ce_weight >= 0):
+            raise ValueError(f"heatmap_ce_weight: expected >= 0, got {cfg.heatmap_ce_weight!r}")
+        if not (math.isfinite(cfg.ce_sigma) and cfg.ce_sigma > 0):
+            raise ValueError(f"ce_sigma: expected > 0, got {cfg.ce_sigma!r}")
 
     def forward(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
         self.check_batch(batch)
@@ -193,8 +247,12 @@ class EgoWholeBody(PoseModel):
             s = ResNetTrunk.stride
             if H % s or W % s:
                 raise ValueError(f"images: height and width must be multiples of {s}, got {H}x{W}")
-            features = self.trunk(images)
-            maps = self.head(features)
+            pyramid = self.trunk.pyramid(images)
+            features = pyramid[-1]
+            if isinstance(self.head, SkipHeatmapDepthHead):
+                maps = self.head(*pyramid)
+            else:
+                maps = self.head(features)
             heat, depth = maps.heatmaps[:, 0], maps.depthmaps[:, 0]  # (B, J, h, w)
             kp = self.unproject(cam, heat, depth)
             points, uv, d, valid = kp.points, kp.uv, kp.depth, kp.valid
@@ -223,11 +281,20 @@ class EgoWholeBody(PoseModel):
         self, batch: Mapping[str, Any], out: Mapping[str, Tensor]
     ) -> tuple[Tensor, dict[str, float]]:
         loss, parts = joints_loss(out["joints_cam"], target_left_cam(batch), self.config.loss)
-        if self.config.uv_weight > 0:
+        cfg = self.config
+        if cfg.uv_weight > 0 or cfg.heatmap_ce_weight > 0:
             size = batch["images"].shape[-1], batch["images"].shape[-2]
-            uv_loss = uv_error(out["uv"], projected_joints(batch)[:, LEFT], size)
-            loss = loss + self.config.uv_weight * uv_loss
+            target = projected_joints(batch)[:, LEFT]
+        if cfg.uv_weight > 0:
+            uv_loss = uv_error(out["uv"], target, size)
+            loss = loss + cfg.uv_weight * uv_loss
             parts = {**parts, "loss": float(loss.detach()), "uv": float(uv_loss.detach())}
+        if cfg.heatmap_ce_weight > 0:
+            heat = out["heatmaps"]
+            _, probs = soft_argmax(heat, self.unproject.soft_argmax.beta.to(heat.dtype))
+            ce = heatmap_cross_entropy(probs, target, size, cfg.ce_sigma)
+            loss = loss + cfg.heatmap_ce_weight * ce
+            parts = {**parts, "loss": float(loss.detach()), "ce": float(ce.detach())}
         return loss, parts
 
     def predict_camera(self, batch: Mapping[str, Any], out: Mapping[str, Tensor]) -> Tensor:

@@ -10,7 +10,7 @@ from egogeom_models.nn.fisheye_vit import (
     tangent_patch_grid,
 )
 from egogeom_models.nn.fpn import FPNConfig, LightFPN
-from egogeom_models.nn.heads import HeatmapDepthHead, HeatmapsDepths
+from egogeom_models.nn.heads import HeatmapDepthHead, HeatmapsDepths, SkipHeatmapDepthHead
 from egogeom_models.nn.mlp import mlp
 from egogeom_models.nn.trunk import ResNetTrunk, TrunkConfig, load_state_dict_file
 
@@ -24,6 +24,7 @@ __all__ = [
     "sample_patches",
     "tangent_patch_grid",
     "HeatmapDepthHead",
+    "SkipHeatmapDepthHead",
     "HeatmapsDepths",
     "ResNetTrunk",
     "TrunkConfig",

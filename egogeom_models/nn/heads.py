@@ -12,15 +12,21 @@ so the maps come out at stride ``16 / 2**n``. On small images the stride-16 grid
 cells at 96 px, one cell ~30 degrees of a 190-degree fisheye); a finer grid makes localisation a
 matter of finding the joint rather than of regressing its position from a handful of cells. The
 soft-argmax and the 2.5D unprojection read the stride from the map size, so nothing else changes.
+
+:class:`SkipHeatmapDepthHead` goes one step further at little cost: the stride-16 features, one
+x2 stage, then 1x1 projections of the trunk's stride-8 and stride-4 maps added in (skip
+connections, as in a feature pyramid) and a 1x1 output layer, so the maps come out at stride 4
+(24 x 24 at 96 px) with the fine maps' own evidence of where edges are.
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
+import torch.nn.functional as F
 from torch import Tensor, nn
 
-__all__ = ["HeatmapDepthHead", "HeatmapsDepths"]
+__all__ = ["HeatmapDepthHead", "HeatmapsDepths", "SkipHeatmapDepthHead"]
 
 
 class HeatmapsDepths(NamedTuple):
@@ -95,3 +101,55 @@ class HeatmapDepthHead(nn.Module):
             f"num_joints={self.num_joints}, views={self.views}, depth_init={self.depth_init}, "
             f"upsample={self.upsample}"
         )
+
+
+class SkipHeatmapDepthHead(nn.Module):
+    """Trunk pyramid ``(f4, f8, f16)`` (strides 4, 8, 16) -> maps ``(B, V, J, h4, w4)`` at
+    stride 4 (module docstring).
+
+    Args:
+        channels: ``(C4, C8, C16)`` of the three maps (:attr:`ResNetTrunk.pyramid_channels`).
+        num_joints, hidden, views, depth_init: as :class:`HeatmapDepthHead`.
+    """
+
+    def __init__(
+        self,
+        channels: tuple[int, int, int],
+        num_joints: int,
+        hidden: int = 64,
+        views: int = 1,
+        depth_init: float = 1.0,
+    ) -> None:
+        super().__init__()
+        if len(channels) != 3:
+            raise ValueError(f"channels: expected (C4, C8, C16), got {channels!r}")
+        named = {"C4": channels[0], "C8": channels[1], "C16": channels[2]}
+        named.update(num_joints=num_joints, hidden=hidden, views=views)
+        for n, v in named.items():
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{n}: expected a positive integer, got {v!r}")
+        c4, c8, c16 = channels
+        self.num_joints, self.views, self.depth_init = num_joints, views, float(depth_init)
+        self.top = nn.Sequential(
+            nn.Conv2d(c16, hidden, 3, padding=1),
+            nn.ReLU(inplace=True),
+            nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False),
+            nn.Conv2d(hidden, hidden, 3, padding=1),
+            nn.ReLU(inplace=True),
+        )
+        self.lateral8 = nn.Conv2d(c8, hidden, 1)
+        self.lateral4 = nn.Conv2d(c4, hidden, 1)
+        self.out = nn.Conv2d(hidden, 2 * views * num_joints, 1)
+        nn.init.normal_(self.out.weight, std=1e-3)  # flat heatmaps, depths at depth_init
+        assert self.out.bias is not None
+        nn.init.zeros_(self.out.bias)
+
+    def forward(self, f4: Tensor, f8: Tensor, f16: Tensor) -> HeatmapsDepths:
+        m = self.top(f16)
+        m = F.interpolate(m, size=f8.shape[-2:], mode="bilinear", align_corners=False)
+        m = m + self.lateral8(f8)
+        m = F.interpolate(m, size=f4.shape[-2:], mode="bilinear", align_corners=False)
+        raw = self.out(F.relu(m + self.lateral4(f4)))
+        B, _, h, w = raw.shape
+        out = raw.view(B, 2, self.views, self.num_joints, h, w)
+        return HeatmapsDepths(out[:, 0], out[:, 1] + self.depth_init)

@@ -112,6 +112,8 @@ class ResNetTrunk(nn.Module):
             self.layer3 = self._make_layer(block, 4 * w, blocks[2], 2)
             self._init_weights()
         self.out_channels = 4 * cfg.width * expansion
+        #: channels of :meth:`pyramid`'s three maps (strides 4, 8, 16)
+        self.pyramid_channels = tuple(k * cfg.width * expansion for k in (1, 2, 4))
         if cfg.weights is not None:
             self.load_weights(cfg.weights)
 
@@ -165,6 +167,13 @@ class ResNetTrunk(nn.Module):
 
     def forward(self, images: Tensor) -> Tensor:
         """``images: (B, 3, H, W)`` normalized float -> ``(B, C, H/16, W/16)``."""
+        return self.pyramid(images)[-1]
+
+    def pyramid(self, images: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """The outputs of layer1, layer2 and layer3: strides 4, 8 and 16, channels
+        :attr:`pyramid_channels` (for heads with skip connections)."""
         if images.ndim != 4 or images.shape[1] != 3:
             raise ValueError(f"images: expected shape (B, 3, H, W), got {tuple(images.shape)}")
-        return self.layer3(self.layer2(self.layer1(self.stem(images))))
+        f4 = self.layer1(self.stem(images))
+        f8 = self.layer2(f4)
+        return f4, f8, self.layer3(f8)
