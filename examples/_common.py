@@ -82,15 +82,16 @@ class DataPreset:
 PRESETS: dict[str, DataPreset] = {
     # CI: 5 actors x 2 actions x 30 frames at 64 px (300 frames); 3 training actors, k = 2.
     "tiny": DataPreset("tiny", {"n_actors": 5, "actions": 2, "frames": (30, 30)}, 2, 2, 2, 1),
-    # The demo (29 min from a fresh clone on the shared 2-core machine, docs/results.md; the budget
-    # is 20): 60 actors (every one its own
-    # look and room) x 3 short actions of 45-55 frames at 96 px (~9k frames); 53 training
-    # actors, 7 test actors (~1,050 frames); k = 2 folds; runs two at a time. Many actors with
-    # few frames each: recipes barely moved the first stage on validation actors, the number of
-    # people it has seen is the lever left (examples/learning_curve.py measures it).
+    # The demo (about 20 min from a fresh clone on the 2-core machine, docs/results.md): 60 actors
+    # (every one its own look and room) x 18 very short actions of 8-10 frames at 96 px (~9.7k
+    # frames); 53 training actors, 7 test actors (~1,130 frames); k = 2 folds; runs two at a
+    # time. Many short actions: at the same number of rendered frames, 18 actions of 9 frames gave
+    # the first stage 213 mm (0.62 of the mean pose) on validation actors against 242 mm (0.69)
+    # for 9 of 17 and 290 mm (0.76) for 3 of 50: it generalizes from distinct poses, and
+    # consecutive frames of one action are nearly the same pose.
     "cpu": DataPreset(
         "small",
-        {"n_actors": 60, "sessions": 1, "actions": 3, "frames": (45, 55), "resolution": 96},
+        {"n_actors": 60, "sessions": 1, "actions": 18, "frames": (8, 10), "resolution": 96},
         7,
         2,
         3,
@@ -100,6 +101,19 @@ PRESETS: dict[str, DataPreset] = {
     # The generator's paper preset (20 actors x 3 sessions x 5 actions, 256 px).
     "paper": DataPreset("paper", {}, 2, 3, 3, 2),
 }
+
+
+#: Data for the tables with a temporal model (the STF reads windows of 20 steps at 15 Hz, 39
+#: stored frames): as :data:`PRESETS` but with the ``cpu`` preset's 3 actions of 45-55 frames.
+TEMPORAL_PRESETS: dict[str, DataPreset] = {
+    **PRESETS,
+    "cpu": dataclasses.replace(
+        PRESETS["cpu"],
+        synth_overrides={
+            "n_actors": 60, "sessions": 1, "actions": 3, "frames": (45, 55), "resolution": 96
+        },
+    ),
+}  # fmt: skip
 
 
 def log(msg: str) -> None:

@@ -276,7 +276,15 @@ def run(
     With ``paired_backbones`` every first stage is trained once per seed and second-stage seed
     k reads the caches of first-stage seed k, so that each row's spread includes the
     first stage's training noise (second-stage runs in ``runs/rows-paired``)."""
-    setup = common.prepare(preset_name, out, seeds, data, stages=5)
+    setup = common.prepare(
+        preset_name,
+        out,
+        seeds,
+        data,
+        stages=5,
+        data_preset=common.TEMPORAL_PRESETS[preset_name],
+        data_name="temporal",
+    )
     p, out, seed_list, timings = setup.preset, setup.out, setup.seed_list, setup.timings
     data_root, test_actors = setup.data_root, setup.test_actors
     train_seqs, test_seqs = setup.train_sequences, setup.test_sequences

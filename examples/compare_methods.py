@@ -155,7 +155,15 @@ def run(
     preset_name: str, out: Path, seeds: int | None = None, data: Path | None = None
 ) -> dict[str, Any]:
     """Runs the comparison; returns the ``results.json`` content."""
-    setup = common.prepare(preset_name, out, seeds, data, stages=6)
+    setup = common.prepare(
+        preset_name,
+        out,
+        seeds,
+        data,
+        stages=6,
+        data_preset=common.TEMPORAL_PRESETS[preset_name],
+        data_name="temporal",
+    )
     p, out, seed_list, timings = setup.preset, setup.out, setup.seed_list, setup.timings
     data_root, test = setup.data_root, setup.test_actors
     train_seqs, test_seqs = setup.train_sequences, setup.test_sequences

@@ -65,11 +65,12 @@ def _cache_hash(cfg: TrainConfig) -> str:
 
 def test_pinned_hashes_of_the_cpu_presets() -> None:
     # A changed hash means caches and run folders of the earlier preset no longer resume: change
-    # these only with the preset (last: the data field mirror_right).
-    assert config_hash(to_dict(preset("cpu"))) == "ac33bed5948e1eae"
-    assert _cache_hash(preset("cpu")) == "d0ba456e92863401"
-    assert _cache_hash(stereo_preset("cpu")) == "2ed4c40d3e9c70d5"
-    assert _cache_hash(preset("tiny")) == "f7db17e8cd4d8dc7"
+    # these only with the preset (last: the stride-4 head, heatmap cross-entropy,
+    # pose branch and mirrored right views of the cpu preset).
+    assert config_hash(to_dict(preset("cpu"))) == "0debd3dfa2db65f0"
+    assert _cache_hash(preset("cpu")) == "5e4f6c37a2a598d7"
+    assert _cache_hash(stereo_preset("cpu")) == "7545fd6534130e63"
+    assert _cache_hash(preset("tiny")) == "ba9f8af2d3c3807d"
 
 
 def test_presets_are_fresh_copies() -> None:

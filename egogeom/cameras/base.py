@@ -433,8 +433,20 @@ class CameraModel(ABC):
         and ``(u, v) = project(X)``, with the same ``valid``. Mirroring twice gives this camera
         back. A stereo rig's right image mirrored is what a left camera of the mirrored body
         sees (:func:`egogeom.io.mirror_item`).
+
+        Mirroring changes no validity (every derived cache, e.g. Kannala-Brandt's ``theta_max``
+        and inverse table, depends only on the radial terms), so the caches are carried over
+        instead of recomputed: a per-item augmentation costs microseconds.
         """
-        return self.replace(**self._mirror_changes())
+        changes = self._mirror_changes()
+        new = object.__new__(type(self))
+        for n in self.meta_fields:
+            object.__setattr__(new, n, getattr(self, n))
+        for n, t in self.params().items():
+            object.__setattr__(new, n, changes.get(n, t))
+        for n in self.derived:
+            object.__setattr__(new, n, getattr(self, n))
+        return new
 
     def _mirror_changes(self) -> dict[str, Tensor]:
         """The parameters that change under :meth:`mirrored` (see there)."""

@@ -71,18 +71,26 @@ def _cpu() -> Experiment:
     backbone = TrainConfig(
         # the 2D soft-argmax term (weight 3) and a x2 head (12 x 12 maps at 96 px): -30 mm on
         # validation actors at equal steps against the 3D loss alone (docs/results.md)
+        # the stride-4 head with skips + the heatmap cross-entropy (weight 0.05) and the pose
+        # branch: validation runs in docs/results.md ("Validation runs of the stand-alone loop")
         model=EgoWholeBodyConfig(
             trunk=TrunkConfig(arch="resnet18", width=16, blocks=(1, 1, 1)),
             head_hidden=64,
             head_upsample=1,
             uv_weight=3.0,
+            head_skips=True,
+            heatmap_ce_weight=0.05,
+            pose_branch=True,
         ),
-        # channel shuffling and cutout: 320 -> 301 mm on validation actors (egogeom_models.augment)
-        data=dataclasses.replace(data, photometric=0.5, channel_shuffle=1.0, cutout=0.5),
+        # channel shuffling and cutout: 320 -> 301 mm on validation actors (egogeom_models.augment);
+        # the right views mirrored double the training items: 3 epochs = the former 6 in steps
+        data=dataclasses.replace(
+            data, photometric=0.5, channel_shuffle=1.0, cutout=0.5, mirror_right=True
+        ),
         optim=OptimConfig(
             lr=1e-3,
             weight_decay=1e-5,
-            epochs=6,
+            epochs=3,
             batch_size=16,
             eval_batch_size=64,
             schedule="cosine",
