@@ -19,6 +19,24 @@ table in docs/results.md ("Validation runs of the stand-alone loop") came from:
     python docs/experiments/first_stage_loop.py --name l2 --loss l2 --aug strong
     python docs/experiments/first_stage_loop.py --name reg --reg 1 --aug strong
 
+The second table ("Motion diversity, mirrored views, the stride-4 head, the pose branch") came
+from, on packs of the demo's data and of two variants with more, shorter actions (``egogeom
+synth --preset small --actors 60 --sessions 1 --resolution 96 --seed 0`` with ``--actions 9
+--frames 15:19`` and ``--actions 18 --frames 8:10``; left and right views packed separately):
+
+    python docs/experiments/first_stage_loop.py --name mirror --aug libplus --mirror right96.npz
+    python docs/experiments/first_stage_loop.py --name flip05 --aug libplus --flip 0.5
+    python docs/experiments/first_stage_loop.py --name mirror_gate --aug libplus --gate 1 \
+        --mirror right96.npz
+    python docs/experiments/first_stage_loop.py --name mirror_fpn4lite_ce5 --aug libplus \
+        --head fpn4lite --cew 5 --mirror right96.npz
+    (the same with --data d9l.npz --mirror d9r.npz, and d18l.npz / d18r.npz)
+
+``--mirror R``: also train on the right views of pack ``R`` mirrored (image flipped, ``cx ->
+95 - cx``, joints ``x -> -x`` with left and right swapped); ``--flip p``: mirror the left image
+itself with probability ``p``; ``--gate 1``: the pose branch (pooled-feature regression around
+the training mean, per-joint gate); ``--head fpn4lite``: the stride-4 head with skips.
+
 ``--aug``: ``basic`` (gain, offset and channel gains), ``strong`` (basic + channel permutation,
 20 % grey, noise, cutout 0.5), ``lib`` (egogeom_models.augment.photometric_augment at 0.5, the
 preset's), ``libplus`` (lib + shuffle_channels 1.0 + cutout 0.5). Each run appends a JSON line to
@@ -63,6 +81,9 @@ p.add_argument("--rotp", type=float, default=1.0)
 p.add_argument("--loss", default="mse")
 p.add_argument("--split", default="actor")
 p.add_argument("--threads", type=int, default=1)
+p.add_argument("--mirror", default="")
+p.add_argument("--flip", type=float, default=0.0)
+p.add_argument("--gate", type=int, default=0)
 a = p.parse_args()
 torch.set_num_threads(a.threads)
 torch.manual_seed(0)
@@ -79,10 +100,26 @@ IM = torch.from_numpy(z["images"])
 JC = torch.from_numpy(z["joints"]).float()
 KK = torch.from_numpy(z["kk"]).float()
 DD = torch.from_numpy(z["dd"]).float()
+PERM = [0, 4, 5, 6, 1, 2, 3, 11, 12, 13, 14, 7, 8, 9, 10]
+N0 = len(act)
+if a.mirror:
+    zr = np.load(a.mirror)
+    IM = torch.cat([IM, torch.from_numpy(zr["images"][..., ::-1].copy())])
+    jr = torch.from_numpy(zr["joints"]).float()[:, PERM] * torch.tensor([-1.0, 1.0, 1.0])
+    JC = torch.cat([JC, jr])
+    kr = torch.from_numpy(zr["kk"]).float().clone()
+    kr[:, 2] = 95.0 - kr[:, 2]
+    KK = torch.cat([KK, kr])
+    DD = torch.cat([DD, torch.from_numpy(zr["dd"]).float()])
+    tr = np.concatenate([tr, tr])
+    ev = np.concatenate([ev, np.zeros_like(ev)])
 
 
-def cams(idx):
+def cams(idx, fl=None):
     k = KK[idx]
+    if fl is not None:
+        k = k.clone()
+        k[:, 2] = torch.where(fl, 95.0 - k[:, 2], k[:, 2])
     return KannalaBrandt(
         fx=k[:, 0],
         fy=k[:, 1],
@@ -97,7 +134,8 @@ def cams(idx):
 
 tri = np.nonzero(tr)[0]
 evi = np.nonzero(ev)[0]
-mean = JC[tri].mean(0)
+mean = JC[tri[tri < N0]].mean(0)
+MEAN = JC[tri].mean(0)
 mp = (JC[evi] - mean).norm(dim=-1).mean().item() * 1000
 # GT uv
 with torch.no_grad():
@@ -135,6 +173,16 @@ class Net(nn.Module):
                 nn.Conv2d(h, h, 3, padding=1),
                 nn.ReLU(True),
             )
+        if a.head == "fpn4lite":
+            s.h = nn.Sequential(
+                nn.Conv2d(c3, h, 3, padding=1),
+                nn.ReLU(True),
+                nn.Upsample(scale_factor=2, mode="bilinear"),
+                nn.Conv2d(h, h, 3, padding=1),
+                nn.ReLU(True),
+            )
+            s.l2 = nn.Conv2d(a.width * 2, h, 1)
+            s.l1 = nn.Conv2d(a.width, h, 1)
         elif a.head in ("fpn8", "fpn4"):
             c1 = a.width
             c2 = a.width * 2
@@ -143,10 +191,16 @@ class Net(nn.Module):
             s.l1 = nn.Conv2d(c1, h, 1)
             s.s2 = nn.Sequential(nn.Conv2d(h, h, 3, padding=1), nn.ReLU(True))
             s.s1 = nn.Sequential(nn.Conv2d(h, h, 3, padding=1), nn.ReLU(True))
-        s.out = nn.Conv2d(h, 2 * J, 3, padding=1)
+        s.out = nn.Conv2d(h, 2 * J, 1 if a.head == 'fpn4lite' else 3, padding=0 if a.head == 'fpn4lite' else 1)
         nn.init.normal_(s.out.weight, std=1e-3)
         nn.init.zeros_(s.out.bias)
         s.beta = nn.Parameter(torch.ones(J))
+        if a.gate:
+            s.gh = nn.Sequential(nn.Linear(c3, 128), nn.ReLU(True), nn.Linear(128, J * 4))
+            nn.init.zeros_(s.gh[-1].weight)
+            nn.init.zeros_(s.gh[-1].bias)
+            with torch.no_grad():
+                s.gh[-1].bias[J * 3 :] = 3.0
         if a.reg > 0:
             s.regh = nn.Sequential(nn.Linear(c3, 256), nn.ReLU(True), nn.Linear(256, J * 3))
             nn.init.zeros_(s.regh[-1].weight)
@@ -159,6 +213,9 @@ class Net(nn.Module):
         f3 = t.layer3(f2)
         if a.head == "up1":
             m = s.h(f3)
+        elif a.head == "fpn4lite":
+            m = s.h(f3) + s.l2(f2)
+            m = F.relu(F.interpolate(m, scale_factor=2, mode="bilinear") + s.l1(f1))
         else:
             m = F.relu(s.l3(f3))
             m = F.interpolate(m, scale_factor=2, mode="bilinear") + s.l2(f2)
@@ -175,6 +232,11 @@ class Net(nn.Module):
         d = integrate_depth(dep, pr)
         pts, _ = cam.unproject_depth(uv, d, kind="range")
         reg = s.regh(f3.mean((-2, -1))).view(-1, J, 3) if a.reg > 0 else None
+        if a.gate:
+            gg = s.gh(f3.mean((-2, -1)))
+            off = gg[:, : J * 3].view(-1, J, 3)
+            g = torch.sigmoid(gg[:, J * 3 :])[..., None]
+            pts = g * pts + (1 - g) * ((MEAN if a.gate == 1 else 0.0) + off)
         return pts, uv, pr, reg
 
 
@@ -264,12 +326,21 @@ for step in range(a.steps):
     idx = np.random.choice(tri, a.bs)
     x = prep(idx, True)
     gt = JC[idx]
+    if a.flip > 0:
+        fl_ = torch.from_numpy(np.random.rand(a.bs) < a.flip)
+        x = torch.where(fl_[:, None, None, None], x.flip(-1), x).contiguous(memory_format=torch.channels_last)
+        gt = torch.where(fl_[:, None, None], gt[:, PERM] * torch.tensor([-1.0, 1.0, 1.0]), gt)
     UVb = UV[idx]
     INSb = INS[idx]
+    fl = None
+    if a.flip > 0:
+        UVb = torch.where(fl_[:, None, None], UVb[:, PERM] * torch.tensor([-1.0, 1.0]) + torch.tensor([95.0, 0.0]), UVb)
+        INSb = torch.where(fl_[:, None], INSb[:, PERM], INSb)
+        fl = fl_
     if a.rot > 0:
         x, gt, UVb, INSb = rotate(x.contiguous(), idx, gt)
         x = x.contiguous(memory_format=torch.channels_last)
-    pts, uv, pr, reg = net(x, cams(idx))
+    pts, uv, pr, reg = net(x, cams(idx, fl))
     loss = (
         ((pts - gt) ** 2).sum(-1).mean()
         if a.loss == "mse"
@@ -313,6 +384,8 @@ res = dict(
     train_last=np.mean(hist[-200:]),
     sec=time.time() - t0,
     uv_med=torch.cat([u[0][u[1]] for u in U]).median().item(),
+    per_joint=[round(x * 1000, 1) for x in E.mean(0).tolist()],
+    mp_joint=[round(x * 1000, 1) for x in (JC[evi] - mean).norm(dim=-1).mean(0).tolist()],
 )
 if ER:
     res["reg_mpjpe"] = torch.cat(ER).mean().item() * 1000

@@ -1,8 +1,10 @@
 """Packs the left views of a FRAME-layout dataset at 96 px into one npz for first_stage_loop.py.
 
     python docs/experiments/pack_left_views.py data/ablation-cpu left96.npz
+    python docs/experiments/pack_left_views.py data/ablation-cpu right96.npz right
 
-Arrays: images (N, 3, 96, 96) uint8, joints (N, 15, 3) left-camera Mo2Cap2 joints (m), kk (N, 4)
+The optional third argument packs another view (``right``). Arrays: images (N, 3, 96, 96) uint8,
+joints (N, 15, 3) Mo2Cap2 joints in that camera's frame (m), kk (N, 4)
 fx fy cx cy, dd (N, 4) Kannala-Brandt k, actor (N,), action (N,) index within the sequence.
 """
 
@@ -15,8 +17,8 @@ from egogeom.io import actor_of, list_sequences
 from egogeom.io.dataset import FrameDataset, collate
 
 
-def main(root: str, out: str) -> None:
-    ds = FrameDataset(root, list_sequences(root), views=("left",), images=True, image_size=(96, 96))
+def main(root: str, out: str, view: str = "left") -> None:
+    ds = FrameDataset(root, list_sequences(root), views=(view,), images=True, image_size=(96, 96))
     loader = torch.utils.data.DataLoader(ds, batch_size=64, num_workers=2, collate_fn=collate)
     parts: dict[str, list] = {k: [] for k in ("images", "joints", "kk", "dd", "actor", "action")}
     for b in loader:
@@ -32,4 +34,4 @@ def main(root: str, out: str) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1], sys.argv[2])
+    main(*sys.argv[1:4])
