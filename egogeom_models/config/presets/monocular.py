@@ -7,9 +7,12 @@ preset     first stage (backbone)                         refiner
 paper      ResNet-50 trunk, 256 x 256, AdamW lr 3e-5,     MLP 512-512, AdamW lr 3e-4,
            wd 1e-5, 6 epochs, batch 16                    wd 1e-4, 2 epochs, batch 16
 cpu        ResNet-18 trunk at width 16, 1 block per       the same MLP, lr 1e-3, 3 epochs,
-           stage, 96 x 96, lr 1e-3 cosine, 6 epochs,      batch 64 (seconds on 2 cores)
-           batch 16, photometric 0.5, channel shuffle,
-           cutout 0.5, channels-last, k = 2
+           stage, 96 x 96, stride-4 head with skips,      batch 64 (seconds on 2 cores)
+           2D term + heatmap cross-entropy, pose
+           branch, lr 1e-3 cosine, 3 epochs of left +
+           mirrored right views, batch 16, photometric
+           0.5, channel shuffle, cutout 0.5,
+           channels-last, k = 2
 tiny       width-8 ResNet-18 trunk, 64 x 48, 2 epochs     MLP 64-64, 3 epochs (tests, CI)
 =========  =============================================  ====================================
 
@@ -31,7 +34,13 @@ measured 258 against 257 mm without them: no gain there); a +-30 degree roll of 
 instead of its square and a global regression branch did not help, and a stride-4 head with skip
 connections and a cross-entropy term to Gaussian targets helped (about -15 mm) at twice the time
 per step (not taken). Held-out actions of the training actors score 273 mm against 124 on the
-trained frames: the gap is new poses as much as new looks.
+trained frames: the gap is new poses as much as new looks. That pointed at the data. At about
+the same number of rendered frames (stand-alone loop, validation actors, ratio to the mean
+pose): 9 actions of 17 frames per actor instead of 3 of 50, 0.79 -> 0.71; plus the right views
+mirrored (an exact flip for any lens, egogeom.io.mirror_item) and the pose branch, 0.69; plus
+a cheaper stride-4 head (1x1 skips) with the cross-entropy term, 0.65 at 1.25x the time per
+step; 18 actions of 9 frames with the mirrored views and the branch, 0.62 (docs/results.md,
+"Motion diversity, mirrored views, the stride-4 head, the pose branch").
 """
 
 from __future__ import annotations
