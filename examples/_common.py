@@ -82,17 +82,17 @@ class DataPreset:
 PRESETS: dict[str, DataPreset] = {
     # CI: 5 actors x 2 actions x 30 frames at 64 px (300 frames); 3 training actors, k = 2.
     "tiny": DataPreset("tiny", {"n_actors": 5, "actions": 2, "frames": (30, 30)}, 2, 2, 2, 1),
-    # The demo (about 20 min from a fresh clone on the 2-core machine, docs/results.md): 60 actors
-    # (every one its own look and room) x 18 very short actions of 7-9 frames at 96 px (~8.6k
-    # frames); 53 training actors, 7 test actors (~1,000 frames); k = 2 folds; runs two at a
+    # The demo (about 19 min from a fresh clone on the 2-core machine, docs/results.md): 54 actors
+    # (every one its own look and room) x 18 very short actions of 7-9 frames at 96 px (7,808
+    # frames); 47 training actors, 7 test actors (1,012 frames); k = 2 folds; runs two at a
     # time. Many short actions: at about the same number of rendered frames, 18 actions of 9
     # frames gave the first stage 213 mm (0.62 of the mean pose) on validation actors against
     # 242 mm (0.69) for 9 of 17 and 290 mm (0.76) for 3 of 50: it generalizes from distinct
-    # poses, and consecutive frames of one action are nearly the same pose (7-9 frames: the
-    # budget of 20 minutes).
+    # poses, and consecutive frames of one action are nearly the same pose. (60 actors took
+    # 21.0 min: over the 20-minute budget.)
     "cpu": DataPreset(
         "small",
-        {"n_actors": 60, "sessions": 1, "actions": 18, "frames": (7, 9), "resolution": 96},
+        {"n_actors": 54, "sessions": 1, "actions": 18, "frames": (7, 9), "resolution": 96},
         7,
         2,
         3,
