@@ -383,9 +383,9 @@ def test_resume_after_sigkill_equals_uninterrupted_run(dataset, tmp_path):
     assert again.n_generated == 0 and again.n_skipped == 4
 
 
-def test_resume_reuses_staged_frames(dataset, tmp_path):
-    """A staging folder with some frames (a run killed mid-action) is completed, not restarted."""
-    out = tmp_path / "staged"
+def _staged_copy(dataset: Path, out: Path) -> Path:
+    """A copy of ``dataset`` whose last action of actor01 is back in its staging folder with its
+    frames but no arrays, as a run killed while rendering it leaves it; returns the staging."""
     shutil.copytree(dataset, out)
     seq = "actor01_seq1"
     action = list_actions(out, seq)[-1]
@@ -393,13 +393,20 @@ def test_resume_reuses_staged_frames(dataset, tmp_path):
     staging = final.with_name(f".{action}.partial")
     shutil.copytree(final, staging)
     shutil.rmtree(final)
+    for p in staging.rglob("*.npz"):
+        p.unlink()
+    (staging / "n_frames.txt").unlink()
+    return staging
+
+
+def test_resume_reuses_staged_frames(dataset, tmp_path):
+    """A staging folder with some frames (a run killed mid-action) is completed, not restarted."""
+    out = tmp_path / "staged"
+    staging = _staged_copy(dataset, out)
     for v in layout.VIEWS:  # keep frames 0..5 only, as a killed run would
         for p in layout.video_dir(staging, v).glob("*.jpg"):
             if int(p.stem.split("_")[1]) > 5:
                 p.unlink()
-    for p in staging.rglob("*.npz"):
-        p.unlink()
-    (staging / "n_frames.txt").unlink()
     report = generate_dataset(out, "tiny", SEED, progress=False, **CFG)
     assert report.n_generated == 1 and report.frames == 16 - 6
     _assert_same_tree(dataset, out)
@@ -409,16 +416,7 @@ def test_resume_rewrites_a_staged_frame_cut_short(dataset, tmp_path):
     """A staged JPEG truncated after the kill (a write lost at power failure) is not published:
     the resume writes it again and the dataset equals the uninterrupted one."""
     out = tmp_path / "cut"
-    shutil.copytree(dataset, out)
-    seq = "actor01_seq1"
-    action = list_actions(out, seq)[-1]
-    final = layout.action_dir(out, seq, action)
-    staging = final.with_name(f".{action}.partial")
-    shutil.copytree(final, staging)
-    shutil.rmtree(final)
-    for p in staging.rglob("*.npz"):
-        p.unlink()
-    (staging / "n_frames.txt").unlink()
+    staging = _staged_copy(dataset, out)
     cut = layout.frame_path(staging, "left", 3)
     cut.write_bytes(cut.read_bytes()[: cut.stat().st_size // 2])
     report = generate_dataset(out, "tiny", SEED, progress=False, **CFG)
