@@ -23,7 +23,7 @@ actors, mean pose 354 mm): after 4 epochs the plain preset gave 241 mm, a cosine
 photometric augmentation with a x2 upsampling head 244; after one epoch, two more blocks at
 stride 16 with a 128-channel head gave 272 against 273 (stopped there) and a 2D term
 (``uv_weight=1``) 314 (stopped). Recipes barely move it; the number of training actors does
-(examples/learning_curve.py). So the preset spends its time on data (60 actors), keeps the
+(examples/learning_curve.py). So the preset spends its time on data (54-60 actors), keeps the
 cheap trunk, and takes the cosine schedule and the augmentation for the longer run. The
 refiner's 3 epochs give about the optimizer steps its earlier 10 epochs had on a 3x smaller
 cache. On the demo's own data (training actors 0-45, validation actors 46-52, mean pose 384 mm,
