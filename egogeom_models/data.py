@@ -233,13 +233,12 @@ def build_dataset(
             cameras=cams,
         )
 
-    ds = frames(views, cameras)
+    # joints_2d of a mirrored view flip with its camera's width: mirroring always loads cameras
+    ds = frames(views, cameras or mirror)
     if cached:
         return CachedPredictions(ds, data.cache_name, data.cache_root)
     if mirror:
-        # joints_2d of the mirrored view flip with its camera's width: always load the cameras
-        left = ds if cameras else frames(views, True)
-        return ConcatDataset([left, MirroredViews(frames(("right",), True), data.joints)])
+        return ConcatDataset([ds, MirroredViews(frames(("right",), True), data.joints)])
     return ds
 
 

@@ -438,14 +438,9 @@ class CameraModel(ABC):
         and inverse table, depends only on the radial terms), so the caches are carried over
         instead of recomputed: a per-item augmentation costs microseconds.
         """
-        changes = self._mirror_changes()
-        new = object.__new__(type(self))
-        for n in self.meta_fields:
-            object.__setattr__(new, n, getattr(self, n))
-        for n, t in self.params().items():
-            object.__setattr__(new, n, changes.get(n, t))
-        for n in self.derived:
-            object.__setattr__(new, n, getattr(self, n))
+        new = self._rebuilt(lambda t, _: t)  # a copy sharing every tensor, not re-validated
+        for n, t in self._mirror_changes().items():
+            object.__setattr__(new, n, t)
         return new
 
     def _mirror_changes(self) -> dict[str, Tensor]:
