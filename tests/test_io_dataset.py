@@ -119,6 +119,15 @@ def test_split_by_actor_never_mixes_actors(root):
         split_by_actor(root, ["actor09"])
 
 
+def test_split_by_actor_numbers_match_any_padding(tmp_path):
+    # datasets of more than 100 actors pad to 3 digits: the number 7 is actor007 there
+    seqs = ("actor007_seq1", "actor070_seq1", "actor100_seq1")
+    write_toy_dataset(tmp_path, sequences=seqs, actions=("walk",), n_frames=3, image_size=(8, 8))
+    assert split_by_actor(tmp_path, [7, 100])[1] == ["actor007_seq1", "actor100_seq1"]
+    with pytest.raises(ValueError, match="actor08"):
+        split_by_actor(tmp_path, [8])
+
+
 def test_folds_by_actor_partition(root):
     folds = folds_by_actor(root, 3)
     assert sorted(s for f in folds for s in f) == sorted(SEQS)

@@ -6,7 +6,7 @@ import pytest
 from egogeom.synth.action import motion_draw
 from egogeom.synth.clips import CLIP_NAMES
 from egogeom.synth.motion_augment import UPRIGHT_CLIPS
-from egogeom.synth.plan import parse_shard, plan_dataset, select_shard
+from egogeom.synth.plan import actor_digits, parse_shard, plan_dataset, select_shard
 from egogeom.synth.presets import PRESETS, get_preset
 from egogeom.synth.seeds import seed_sequence
 
@@ -82,3 +82,15 @@ def test_generator_splices_and_augments_by_default(tmp_path):
     spec = next(s for s in plan_dataset(p, 3) if s.upper is not None)
     attempt, clearance = motion_draw(p, 3, spec)
     assert clearance >= p.min_clearance
+
+
+def test_actor_names_past_100_actors_sort_as_their_numbers():
+    # 2 digits up to 100 actors (the names of every dataset made so far), 3 beyond
+    assert actor_digits(1) == actor_digits(100) == 2 and actor_digits(101) == 3
+    plan = plan_dataset(get_preset("tiny", n_actors=150, actions=1), 0)
+    names = list(dict.fromkeys(s.sequence for s in plan))
+    assert names[:2] == ["actor000_seq1", "actor001_seq1"] and names[-1] == "actor149_seq1"
+    assert sorted(names) == names and len(set(names)) == 150
+    assert plan_dataset(get_preset("tiny", n_actors=12), 0)[-1].sequence == "actor11_seq1"
+    with pytest.raises(ValueError, match="n_actors"):
+        get_preset("tiny", n_actors=10_001)

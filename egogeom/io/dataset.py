@@ -8,8 +8,9 @@ than one window). All indices are frame numbers of the stored (original-rate) se
 
 from __future__ import annotations
 
+import re
 from collections import OrderedDict
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -300,8 +301,16 @@ def collate(items: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------------------- splits
-def _actor_key(actor: str | int) -> str:
-    return f"actor{actor:02d}" if isinstance(actor, (int, np.integer)) else str(actor)
+def _actor_key(actor: str | int, present: Collection[str]) -> str:
+    """An actor id as named in the dataset: a number matches ``actor<digits>`` of that value
+    whatever its zero padding (``3`` -> ``actor03``, or ``actor003`` past 100 actors)."""
+    if not isinstance(actor, (int, np.integer)):
+        return str(actor)
+    for name in present:
+        m = re.fullmatch(r"actor(\d+)", name)
+        if m is not None and int(m.group(1)) == int(actor):
+            return name
+    return f"actor{int(actor):02d}"
 
 
 def split_by_actor(
@@ -310,11 +319,13 @@ def split_by_actor(
     """``(train_sequences, test_sequences)``: every sequence of a test actor goes to test.
 
     Args:
-        test_actors: actor ids (``"actor03"``, ``"test_actor00"``) or numbers (3 -> ``"actor03"``).
+        test_actors: actor ids (``"actor03"``, ``"test_actor00"``) or numbers (3 -> ``"actor03"``,
+            or ``"actor003"`` in a dataset of more than 100 actors).
     """
     seqs = list_sequences(root)
     actors = {s: actor_of(s) for s in seqs}
-    wanted = {_actor_key(a) for a in test_actors}
+    present = set(actors.values())
+    wanted = {_actor_key(a, present) for a in test_actors}
     unknown = sorted(wanted - set(actors.values()))
     if unknown:
         raise ValueError(

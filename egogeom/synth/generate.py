@@ -47,6 +47,7 @@ from egogeom.synth.action import generate_action
 from egogeom.synth.actor_kit import actor_rig
 from egogeom.synth.plan import (
     ActionSpec,
+    actor_digits,
     plan_dataset,
     select_shard,
     sequence_actions,
@@ -82,7 +83,7 @@ def ensure_sequence_meta(
     what this one would write, else a ValueError names the file that differs.
     """
     root = Path(root)
-    seq = sequence_name(actor, session)
+    seq = sequence_name(actor, session, actor_digits(preset.n_actors))
     rig = actor_rig(preset, seed, actor)
     cams = {"egocam_left": rig.camera_left, "egocam_right": rig.camera_right}
     rig_T = {"egocam_left": rig.T_device_left, "egocam_right": rig.T_device_right}
@@ -171,9 +172,10 @@ class GenerationReport:
 def _task(
     args: tuple[str, Preset, int, tuple[ActionSpec, ...], tuple[ActionSpec, ...]],
 ) -> list[tuple[str, float, int]]:
-    """Renders actions of one sequence in a row (one worker keeps the actor's kit, the room
-    and the sequence's motions cached across them)."""
+    """Writes the sequence's meta, then renders actions of the sequence in a row (one worker
+    keeps the actor's kit, the room and the sequence's motions cached across them)."""
     root, preset, seed, specs, seq_specs = args
+    ensure_sequence_meta(root, preset, seed, specs[0].actor, specs[0].session)
     out = []
     for spec in specs:
         t0 = time.perf_counter()
@@ -229,9 +231,13 @@ def _generate_locked(
     progress: bool,
 ) -> GenerationReport:
     ensure_manifest(root, cfg, seed)
-    for actor, session in dict.fromkeys((s.actor, s.session) for s in mine):
-        ensure_sequence_meta(root, cfg, seed, actor, session)
     todo = [s for s in mine if not layout.action_dir(root, s.sequence, s.name).is_dir()]
+    # the metas of sequences with actions to render are written (or checked) by their tasks,
+    # in the workers; a complete sequence's meta is checked here
+    pending = {(s.actor, s.session) for s in todo}
+    for actor, session in dict.fromkeys((s.actor, s.session) for s in mine):
+        if (actor, session) not in pending:
+            ensure_sequence_meta(root, cfg, seed, actor, session)
     report = GenerationReport(root, len(mine), len(mine) - len(todo), 0, 0, 0.0)
     # one task per sequence (its actions in plan order), the longest first
     groups: dict[tuple[int, int], list[ActionSpec]] = {}

@@ -13,6 +13,7 @@ from egogeom.synth.seeds import Stream, stream_rng
 
 __all__ = [
     "ActionSpec",
+    "actor_digits",
     "sequence_name",
     "plan_dataset",
     "sequence_actions",
@@ -21,9 +22,15 @@ __all__ = [
 ]
 
 
-def sequence_name(actor: int, session: int) -> str:
-    """``actor03_seq2`` (``session`` counts from 1)."""
-    return f"actor{actor:02d}_seq{session}"
+def actor_digits(n_actors: int) -> int:
+    """Digits of the actor numbers of a dataset of ``n_actors``: 2 up to 100 actors, else enough
+    for the largest, so that the names sort as the numbers do (``actor007`` < ``actor100``)."""
+    return max(2, len(str(n_actors - 1)))
+
+
+def sequence_name(actor: int, session: int, digits: int = 2) -> str:
+    """``actor03_seq2`` (``session`` counts from 1; the actor zero-padded to ``digits``)."""
+    return f"actor{actor:0{digits}d}_seq{session}"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,7 +86,7 @@ def plan_dataset(preset: Preset, seed: int) -> list[ActionSpec]:
                         actor=a,
                         session=s,
                         slot=slot,
-                        sequence=sequence_name(a, s),
+                        sequence=sequence_name(a, s, actor_digits(preset.n_actors)),
                         name=name,
                         clips=tuple(clips),
                         n_frames=n,

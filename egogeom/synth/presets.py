@@ -76,10 +76,8 @@ class Preset:
                 )
         if self.frames[0] < 2:
             raise ValueError(f"Preset.frames: actions need at least 2 frames, got {self.frames}")
-        if self.n_actors > 100:
-            raise ValueError(
-                f"Preset.n_actors: at most 100 (names actor00..actor99), got {self.n_actors}"
-            )
+        if self.n_actors > 10_000:
+            raise ValueError(f"Preset.n_actors: at most 10000, got {self.n_actors}")
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"Preset.jpeg_quality: expected 1..100, got {self.jpeg_quality}")
         for name in ("sleeve", "trouser", "skin_tone"):
