@@ -31,6 +31,7 @@ from egogeom_models.cache_store import PREDICTIONS, cache_dir, read_cache
 
 __all__ = [
     "CachedPredictions",
+    "MemoizedItems",
     "MirroredViews",
     "ResumableSampler",
     "build_dataset",
@@ -240,6 +241,30 @@ def build_dataset(
     if mirror:
         return ConcatDataset([ds, MirroredViews(frames(("right",), True), data.joints)])
     return ds
+
+
+class MemoizedItems(Dataset[dict[str, Any]]):
+    """Each item of ``dataset`` built once and served from memory afterwards.
+
+    For image-free training sets (refiners, lifting): their items are a deterministic function
+    of the index, and building one (slicing the action's arrays, the cached predictions, the
+    windows) costs far more than the model's step on it, epoch after epoch. Items are small
+    tensors (joints, poses); the memory is about that of the arrays themselves. Image datasets
+    are not wrapped: their decoded frames have their own byte-bounded cache.
+    """
+
+    def __init__(self, dataset: Dataset[dict[str, Any]]) -> None:
+        self.dataset = dataset
+        self._items: dict[int, dict[str, Any]] = {}
+
+    def __len__(self) -> int:
+        return len(self.dataset)  # type: ignore[arg-type]
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        hit = self._items.get(index)
+        if hit is None:
+            hit = self._items[index] = self.dataset[index]
+        return dict(hit)  # a shallow copy: a consumer may add or replace keys
 
 
 class ResumableSampler(Sampler[int]):

@@ -224,3 +224,19 @@ def test_default_cache_holds_every_action_so_epochs_read_no_file_again(root, mon
     assert calls == []
     small = FrameDataset(root, window=2, cache_size=1)
     assert small.reader.cache_size == 1
+
+
+def test_readers_share_decoded_actions_until_a_file_changes(tmp_path):
+    from egogeom.io import layout
+    from egogeom.io.reader import FrameReader, shared_action
+
+    write_toy_dataset(tmp_path, sequences=("actor00_seq1",), actions=("walk",), n_frames=4)
+    a = FrameReader(tmp_path).action("actor00_seq1", "walk")
+    b = FrameReader(tmp_path).action("actor00_seq1", "walk")
+    assert a is b  # a second reader (a second run in the process) decodes nothing
+    assert not a.joints_3d.flags.writeable and not a.poses["egocam_left"].flags.writeable
+    path = layout.joints_3d_path(layout.action_dir(tmp_path, "actor00_seq1", "walk"))
+    moved = np.load(path)["translations"] + 1.0
+    np.savez(path, translations=moved)  # rewritten: a new modification time and the new values
+    c = shared_action(tmp_path, "actor00_seq1", "walk")
+    assert c is not a and np.array_equal(c.joints_3d, moved)

@@ -382,3 +382,24 @@ def test_mirror_right_trains_on_both_views_and_only_in_training(
     stereo = dataclasses.replace(data, views=("left", "right"))
     with pytest.raises(ValueError, match="mirror_right"):
         train(dataclasses.replace(cfg, data=stereo, out=tmp_path / "s"))
+
+
+def test_memoized_items_build_each_item_once() -> None:
+    from egogeom_models.data import MemoizedItems
+
+    calls: list[int] = []
+
+    class Counting(torch.utils.data.Dataset):
+        def __len__(self) -> int:
+            return 3
+
+        def __getitem__(self, i: int) -> dict:
+            calls.append(i)
+            return {"x": torch.full((2,), float(i))}
+
+    ds = MemoizedItems(Counting())
+    first = [ds[i] for i in range(3)]
+    first[0]["extra"] = 1  # a consumer's change stays in its copy
+    again = [ds[i] for i in (2, 0, 1)]
+    assert calls == [0, 1, 2] and len(ds) == 3 and "extra" not in again[1]
+    assert torch.equal(again[1]["x"], torch.zeros(2))

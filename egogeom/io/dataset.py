@@ -207,7 +207,8 @@ class FrameDataset(Dataset):
         meta = self.reader.meta(sequence)
         a = self.reader.action(sequence, action)
         idx = resolve_joints(self.joints, meta, self.joint_names)
-        t = lambda x: torch.from_numpy(np.ascontiguousarray(x)).to(self.dtype)  # noqa: E731
+        # a copy: the reader's arrays are read-only (shared between readers, reader.shared_action)
+        t = lambda x: torch.tensor(np.asarray(x), dtype=self.dtype)  # noqa: E731
         V = self.views
         rig = np.stack([meta.T_middle_cam[v] for v in V])
         gt_middle = a.poses.get(layout.MIDDLE)

@@ -27,7 +27,7 @@ from egogeom.io.files import (
 from egogeom.io.meta import SequenceMeta, list_actions, list_sequences, read_sequence_meta
 from egogeom.io.validate import action_problems
 
-__all__ = ["ActionArrays", "FrameReader", "read_action"]
+__all__ = ["ActionArrays", "FrameReader", "read_action", "shared_action"]
 
 
 # ---------------------------------------------------------------------------------- actions
@@ -124,6 +124,66 @@ def read_action(
     return arrays
 
 
+# ------------------------------------------------------------------- shared action arrays
+#: How many actions' arrays :func:`shared_action` keeps per process.
+SHARED_ACTIONS = 4096
+_shared: OrderedDict[tuple[str, tuple[str, ...], bool], tuple[tuple[Any, ...], ActionArrays]] = (
+    OrderedDict()
+)
+
+
+def _stamp(folder: Path, views: Sequence[str]) -> tuple[Any, ...]:
+    """(path, mtime_ns, size) of every file :func:`read_action` reads (absent: None)."""
+    cams = [*views, layout.MIDDLE]
+    paths = [layout.n_frames_path(folder), layout.joints_3d_path(folder)]
+    paths += [layout.joints_view_path(folder, v) for v in views]
+    paths += [layout.pose_path(folder, c) for c in cams]
+    paths += [layout.on_device_pose_path(folder, c) for c in cams]
+    out = []
+    for path in paths:
+        try:
+            st = path.stat()
+            out.append((path.name, st.st_mtime_ns, st.st_size))
+        except FileNotFoundError:
+            out.append((path.name, None))
+    return tuple(out)
+
+
+def _freeze(arrays: ActionArrays) -> ActionArrays:
+    for value in vars(arrays).values():
+        for arr in value.values() if isinstance(value, dict) else [value]:
+            if isinstance(arr, np.ndarray):
+                arr.setflags(write=False)
+    return arrays
+
+
+def shared_action(
+    root: Path | str,
+    sequence: str,
+    action: str,
+    views: Sequence[str] = layout.VIEWS,
+    *,
+    strict: bool = True,
+) -> ActionArrays:
+    """:func:`read_action` through a per-process cache shared by every reader: runs that train
+    one after another in a process (a refiner per seed and frame) decode each action's files
+    once. An entry is reused only while its files keep their modification time and size; its
+    arrays are read-only (a consumer that wants to change one copies it)."""
+    folder = layout.action_dir(root, sequence, action)
+    views = tuple(layout.view_name(v) for v in views)
+    key = (str(folder.resolve()), views, bool(strict))
+    stamp = _stamp(folder, views)
+    hit = _shared.get(key)
+    if hit is not None and hit[0] == stamp:
+        _shared.move_to_end(key)
+        return hit[1]
+    arrays = _freeze(read_action(root, sequence, action, views, strict=strict))
+    _shared[key] = (stamp, arrays)
+    while len(_shared) > SHARED_ACTIONS:
+        _shared.popitem(last=False)
+    return arrays
+
+
 # ---------------------------------------------------------------------------------- reader
 class FrameReader:
     """A FRAME-layout folder with cached metadata and a bounded LRU cache of action arrays.
@@ -188,7 +248,7 @@ class FrameReader:
         if hit is not None:
             self._actions.move_to_end(key)
             return hit
-        arrays = read_action(self.root, sequence, action, self.views, strict=self.strict)
+        arrays = shared_action(self.root, sequence, action, self.views, strict=self.strict)
         self._actions[key] = arrays
         while len(self._actions) > self.cache_size:
             self._actions.popitem(last=False)

@@ -204,7 +204,7 @@ def _in_view(
     (within 1 px) the stored ``uv (J, 2)`` (datasets store placeholders for unseen joints)."""
     import torch
 
-    p = torch.as_tensor(np.asarray(points_cam, dtype=np.float64))
+    p = torch.tensor(np.asarray(points_cam, dtype=np.float64))  # a copy: may be read-only
     proj, valid = camera.project(p)
     angle = torch.rad2deg(torch.atan2(p[..., :2].norm(dim=-1), p[..., 2]))
     close = np.linalg.norm(proj.numpy() - np.asarray(uv, dtype=np.float64), axis=-1) < 1.0

@@ -246,10 +246,11 @@ class MeanPose(InFrameModel):
                 meta = ds.reader.meta(s)
                 arrays = ds.reader.action(s, a)
                 idx = resolve_joints(ds.joints, meta, ds.joint_names)
+                # copies: the reader's arrays are read-only (shared between readers)
                 yield (
-                    torch.from_numpy(np.ascontiguousarray(arrays.joints_cam[left][:, idx])),
-                    torch.from_numpy(np.ascontiguousarray(arrays.on_device_poses[layout.MIDDLE])),
-                    torch.from_numpy(np.ascontiguousarray(meta.T_middle_cam[left])),
+                    torch.tensor(arrays.joints_cam[left][:, idx]),
+                    torch.tensor(arrays.on_device_poses[layout.MIDDLE]),
+                    torch.tensor(meta.T_middle_cam[left]),
                 )
 
         self.fit_arrays(chunks())

@@ -37,6 +37,7 @@ from egogeom_models.augment import augment_images
 from egogeom_models.base import PoseModel
 from egogeom_models.config import learned_from, to_dict
 from egogeom_models.data import (
+    MemoizedItems,
     ResumableSampler,
     build_dataset,
     jointset_name,
@@ -222,6 +223,10 @@ def _train(
         module = module.to(memory_format=torch.channels_last)
     needs = model_needs(module)
     train_ds = build_dataset(cfg.data, train_sequences, train=True, **needs)
+    if not needs["images"] and cfg.data.num_workers == 0:
+        # image-free items are the same every epoch: built once (with loader workers each
+        # process would fill its own copy, so those keep building them)
+        train_ds = MemoizedItems(train_ds)
 
     world = info.world_size
     if cfg.optim.batch_size % world:
