@@ -65,11 +65,10 @@ def _cache_hash(cfg: TrainConfig) -> str:
 
 def test_pinned_hashes_of_the_cpu_presets() -> None:
     # A changed hash means caches and run folders of the earlier preset no longer resume: change
-    # these only with the preset (last: the stride-4 head, heatmap cross-entropy,
-    # pose branch and mirrored right views of the cpu preset).
-    assert config_hash(to_dict(preset("cpu"))) == "0debd3dfa2db65f0"
-    assert _cache_hash(preset("cpu")) == "5e4f6c37a2a598d7"
-    assert _cache_hash(stereo_preset("cpu")) == "7545fd6534130e63"
+    # these only with the preset (last: width 32 and lr 2e-3 of the cpu first stage).
+    assert config_hash(to_dict(preset("cpu"))) == "734ba3d8bf187b0c"
+    assert _cache_hash(preset("cpu")) == "63aa27ac7ced1553"
+    assert _cache_hash(stereo_preset("cpu")) == "3095cb5a5b888349"
     assert _cache_hash(preset("tiny")) == "ba9f8af2d3c3807d"
 
 

@@ -6,10 +6,10 @@ preset     first stage (backbone)                         refiner
 =========  =============================================  ====================================
 paper      ResNet-50 trunk, 256 x 256, AdamW lr 3e-5,     MLP 512-512, AdamW lr 3e-4,
            wd 1e-5, 6 epochs, batch 16                    wd 1e-4, 2 epochs, batch 16
-cpu        ResNet-18 trunk at width 16, 1 block per       the same MLP, lr 1e-3, 3 epochs,
+cpu        ResNet-18 trunk at width 32, 1 block per       the same MLP, lr 1e-3, 3 epochs,
            stage, 96 x 96, stride-4 head with skips,      batch 64 (seconds on 2 cores)
            2D term + heatmap cross-entropy, pose
-           branch, lr 1e-3 cosine, 3 epochs of left +
+           branch, lr 2e-3 cosine, 3 epochs of left +
            mirrored right views, batch 16, photometric
            0.5, channel shuffle, cutout 0.5,
            channels-last, k = 2
@@ -40,7 +40,13 @@ pose): 9 actions of 17 frames per actor instead of 3 of 50, 0.79 -> 0.71; plus t
 mirrored (an exact flip for any lens, egogeom.io.mirror_item) and the pose branch, 0.69; plus
 a cheaper stride-4 head (1x1 skips) with the cross-entropy term, 0.65 at 1.25x the time per
 step; 18 actions of 9 frames with the mirrored views and the branch, 0.62 (docs/results.md,
-"Motion diversity, mirrored views, the stride-4 head, the pose branch").
+"Motion diversity, mirrored views, the stride-4 head, the pose branch"). With that data the
+first stage underfits rather than memorises (its error on training actors, 186 mm, is close to
+the 209 mm on validation actors), and the same frames spread over 181 actors instead of 40 gave
+the same 0.61: capacity and the learning rate pay now. Width 32 instead of 16 (1.2x the step
+time) took validation actors 40-46 from 209 to 195 mm, lr 2e-3 to 200, both to 187 mm (0.55 of
+the mean pose); lr 4e-3 (191), a 96-channel head (199) and the 2D term at weight 6 (194) did not
+help (docs/results.md, "Capacity and the learning rate").
 """
 
 from __future__ import annotations
@@ -83,7 +89,8 @@ def _cpu() -> Experiment:
         # the stride-4 head with skips + the heatmap cross-entropy (weight 0.05) and the pose
         # branch: validation runs in docs/results.md ("Validation runs of the stand-alone loop")
         model=EgoWholeBodyConfig(
-            trunk=TrunkConfig(arch="resnet18", width=16, blocks=(1, 1, 1)),
+            # width 32 and lr 2e-3: 209 -> 187 mm on validation actors (the model underfits)
+            trunk=TrunkConfig(arch="resnet18", width=32, blocks=(1, 1, 1)),
             head_hidden=64,
             head_upsample=1,
             uv_weight=3.0,
@@ -97,7 +104,7 @@ def _cpu() -> Experiment:
             data, photometric=0.5, channel_shuffle=1.0, cutout=0.5, mirror_right=True
         ),
         optim=OptimConfig(
-            lr=1e-3,
+            lr=2e-3,
             weight_decay=1e-5,
             epochs=3,
             batch_size=16,
