@@ -6,7 +6,7 @@ preset     first stage (backbone)                         refiner
 =========  =============================================  ====================================
 paper      ResNet-50 trunk, 256 x 256, AdamW lr 3e-5,     MLP 512-512, AdamW lr 3e-4,
            wd 1e-5, 6 epochs, batch 16                    wd 1e-4, 2 epochs, batch 16
-cpu        ResNet-18 trunk at width 32, 1 block per       the same MLP, lr 1e-3, 3 epochs,
+cpu        ResNet-18 trunk at width 16, 1 block per       the same MLP, lr 1e-3, 3 epochs,
            stage, 96 x 96, stride-4 head with skips,      batch 64 (seconds on 2 cores)
            2D term + heatmap cross-entropy, pose
            branch, lr 2e-3 cosine, 3 epochs of left +
@@ -43,10 +43,12 @@ step; 18 actions of 9 frames with the mirrored views and the branch, 0.62 (docs/
 "Motion diversity, mirrored views, the stride-4 head, the pose branch"). With that data the
 first stage underfits rather than memorises (its error on training actors, 186 mm, is close to
 the 209 mm on validation actors), and the same frames spread over 181 actors instead of 40 gave
-the same 0.61: capacity and the learning rate pay now. Width 32 instead of 16 (1.2x the step
-time) took validation actors 40-46 from 209 to 195 mm, lr 2e-3 to 200, both to 187 mm (0.55 of
-the mean pose); lr 4e-3 (191), a 96-channel head (199) and the 2D term at weight 6 (194) did not
-help (docs/results.md, "Capacity and the learning rate").
+the same 0.61: capacity and the learning rate pay now. On validation actors 40-46 lr 2e-3 took
+the first stage from 209 to 200 mm (taken); width 32 to 195, both to 187 / 197 mm (two seeds),
+but in the demo width 32 costs 1.47x the step (279 against 190 ms, two runs side by side) and
+took it to 22.3 minutes, past its 20; at two epochs (the demo's time) width 32 gave 202 / 204 mm.
+lr 4e-3, a 96-channel head and the 2D term at weight 6 did not help (docs/results.md, "Capacity
+and the learning rate").
 """
 
 from __future__ import annotations
@@ -89,8 +91,7 @@ def _cpu() -> Experiment:
         # the stride-4 head with skips + the heatmap cross-entropy (weight 0.05) and the pose
         # branch: validation runs in docs/results.md ("Validation runs of the stand-alone loop")
         model=EgoWholeBodyConfig(
-            # width 32 and lr 2e-3: 209 -> 187 mm on validation actors (the model underfits)
-            trunk=TrunkConfig(arch="resnet18", width=32, blocks=(1, 1, 1)),
+            trunk=TrunkConfig(arch="resnet18", width=16, blocks=(1, 1, 1)),
             head_hidden=64,
             head_upsample=1,
             uv_weight=3.0,
@@ -104,6 +105,7 @@ def _cpu() -> Experiment:
             data, photometric=0.5, channel_shuffle=1.0, cutout=0.5, mirror_right=True
         ),
         optim=OptimConfig(
+            # 2e-3: 209 -> 200 mm on validation actors (the first stage underfits)
             lr=2e-3,
             weight_decay=1e-5,
             epochs=3,
