@@ -139,7 +139,7 @@ def _stamp(folder: Path, views: Sequence[str]) -> tuple[Any, ...]:
     paths += [layout.joints_view_path(folder, v) for v in views]
     paths += [layout.pose_path(folder, c) for c in cams]
     paths += [layout.on_device_pose_path(folder, c) for c in cams]
-    out = []
+    out: list[tuple[Any, ...]] = []
     for path in paths:
         try:
             st = path.stat()

@@ -30,13 +30,16 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
+from torch.utils.data import ConcatDataset
 
+from egogeom.io import FrameDataset
 from egogeom.io.writer import atomic_write_bytes
 from egogeom.metrics import EvaluationResult
 from egogeom_models.augment import augment_images
 from egogeom_models.base import PoseModel
 from egogeom_models.config import learned_from, to_dict
 from egogeom_models.data import (
+    CachedPredictions,
     MemoizedItems,
     ResumableSampler,
     build_dataset,
@@ -70,6 +73,9 @@ __all__ = [
     "build_optimizer",
     "num_threads",
 ]
+
+#: What a run trains on: a dataset of :func:`build_dataset`, or its items memoized.
+TrainSet = FrameDataset | CachedPredictions | ConcatDataset[dict[str, Any]] | MemoizedItems
 
 # Fields whose change makes a checkpoint another run's (the rest may change on resume; so may
 # the data fields that only say where files live, config.LOCATION_FIELDS).
@@ -222,7 +228,7 @@ def _train(
     if getattr(cfg, "channels_last", False):
         module = module.to(memory_format=torch.channels_last)
     needs = model_needs(module)
-    train_ds = build_dataset(cfg.data, train_sequences, train=True, **needs)
+    train_ds: TrainSet = build_dataset(cfg.data, train_sequences, train=True, **needs)
     if not needs["images"] and cfg.data.num_workers == 0:
         # image-free items are the same every epoch: built once (with loader workers each
         # process would fill its own copy, so those keep building them)
