@@ -240,3 +240,15 @@ def test_readers_share_decoded_actions_until_a_file_changes(tmp_path):
     np.savez(path, translations=moved)  # rewritten: a new modification time and the new values
     c = shared_action(tmp_path, "actor00_seq1", "walk")
     assert c is not a and np.array_equal(c.joints_3d, moved)
+
+
+def test_shared_actions_stay_within_their_byte_budget(tmp_path, monkeypatch):
+    from egogeom.io import reader as reader_module
+
+    write_toy_dataset(tmp_path, sequences=("actor00_seq1",), actions=("walk", "jump"), n_frames=4)
+    walk = reader_module.shared_action(tmp_path, "actor00_seq1", "walk")
+    monkeypatch.setattr(reader_module, "SHARED_BYTES", 1)  # room for the newest action only
+    reader_module.shared_action(tmp_path, "actor00_seq1", "jump")
+    again = reader_module.shared_action(tmp_path, "actor00_seq1", "walk")
+    assert again is not walk and np.array_equal(again.joints_3d, walk.joints_3d)
+    assert reader_module._shared_bytes[0] == sum(a.nbytes for a in reader_module._arrays(again))

@@ -125,11 +125,22 @@ def read_action(
 
 
 # ------------------------------------------------------------------- shared action arrays
-#: How many actions' arrays :func:`shared_action` keeps per process.
-SHARED_ACTIONS = 4096
+#: Bytes of action arrays :func:`shared_action` keeps per process (least recently used go
+#: first; a DataLoader worker is a process and keeps its own).
+SHARED_BYTES = 256 * 2**20
 _shared: OrderedDict[tuple[str, tuple[str, ...], bool], tuple[tuple[Any, ...], ActionArrays]] = (
     OrderedDict()
 )
+_shared_bytes = [0]
+
+
+def _arrays(arrays: ActionArrays) -> list[np.ndarray]:
+    out = []
+    for value in vars(arrays).values():
+        for arr in value.values() if isinstance(value, dict) else [value]:
+            if isinstance(arr, np.ndarray):
+                out.append(arr)
+    return out
 
 
 def _stamp(folder: Path, views: Sequence[str]) -> tuple[Any, ...]:
@@ -147,14 +158,6 @@ def _stamp(folder: Path, views: Sequence[str]) -> tuple[Any, ...]:
         except FileNotFoundError:
             out.append((path.name, None))
     return tuple(out)
-
-
-def _freeze(arrays: ActionArrays) -> ActionArrays:
-    for value in vars(arrays).values():
-        for arr in value.values() if isinstance(value, dict) else [value]:
-            if isinstance(arr, np.ndarray):
-                arr.setflags(write=False)
-    return arrays
 
 
 def shared_action(
@@ -177,10 +180,17 @@ def shared_action(
     if hit is not None and hit[0] == stamp:
         _shared.move_to_end(key)
         return hit[1]
-    arrays = _freeze(read_action(root, sequence, action, views, strict=strict))
+    arrays = read_action(root, sequence, action, views, strict=strict)
+    for arr in _arrays(arrays):
+        arr.setflags(write=False)
+    old = _shared.pop(key, None)
+    if old is not None:
+        _shared_bytes[0] -= sum(a.nbytes for a in _arrays(old[1]))
     _shared[key] = (stamp, arrays)
-    while len(_shared) > SHARED_ACTIONS:
-        _shared.popitem(last=False)
+    _shared_bytes[0] += sum(a.nbytes for a in _arrays(arrays))
+    while _shared_bytes[0] > SHARED_BYTES and len(_shared) > 1:
+        _, (_, gone) = _shared.popitem(last=False)
+        _shared_bytes[0] -= sum(a.nbytes for a in _arrays(gone))
     return arrays
 
 
