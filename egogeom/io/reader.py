@@ -128,9 +128,10 @@ def read_action(
 #: Bytes of action arrays :func:`shared_action` keeps per process (least recently used go
 #: first; a DataLoader worker is a process and keeps its own).
 SHARED_BYTES = 256 * 2**20
-_shared: OrderedDict[tuple[str, tuple[str, ...], bool], tuple[tuple[Any, ...], ActionArrays]] = (
-    OrderedDict()
-)
+# key -> (stamp, arrays, their bytes)
+_shared: OrderedDict[
+    tuple[str, tuple[str, ...], bool], tuple[tuple[Any, ...], ActionArrays, int]
+] = OrderedDict()
 _shared_bytes = [0]
 
 
@@ -181,16 +182,17 @@ def shared_action(
         _shared.move_to_end(key)
         return hit[1]
     arrays = read_action(root, sequence, action, views, strict=strict)
-    for arr in _arrays(arrays):
+    parts = _arrays(arrays)
+    for arr in parts:
         arr.setflags(write=False)
     old = _shared.pop(key, None)
     if old is not None:
-        _shared_bytes[0] -= sum(a.nbytes for a in _arrays(old[1]))
-    _shared[key] = (stamp, arrays)
-    _shared_bytes[0] += sum(a.nbytes for a in _arrays(arrays))
+        _shared_bytes[0] -= old[2]
+    size = sum(a.nbytes for a in parts)
+    _shared[key] = (stamp, arrays, size)
+    _shared_bytes[0] += size
     while _shared_bytes[0] > SHARED_BYTES and len(_shared) > 1:
-        _, (_, gone) = _shared.popitem(last=False)
-        _shared_bytes[0] -= sum(a.nbytes for a in _arrays(gone))
+        _shared_bytes[0] -= _shared.popitem(last=False)[1][2]
     return arrays
 
 
