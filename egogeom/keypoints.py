@@ -51,12 +51,15 @@ class Keypoints25D(NamedTuple):
         depth: ``(..., J)`` integrated depths (range or z, as requested).
         valid: ``(..., J)`` bool: the camera back-projects ``uv`` validly (image circle, and z > 0
             for ``depth_kind="z"``) and the depth is positive.
+        probs: ``(..., J, h, w)`` the soft-argmax distributions the joints were read from (for
+            losses on the maps without a second softmax).
     """
 
     points: Tensor
     uv: Tensor
     depth: Tensor
     valid: Tensor
+    probs: Tensor | None = None
 
 
 # ---------------------------------------------------------------------------------- validation
@@ -295,7 +298,7 @@ def unproject_25d(
     batch = points.shape[:-1]
     # A non-positive range/z puts the joint behind the camera or at its centre.
     valid = (valid & (depth > 0)).expand(batch)
-    return Keypoints25D(points, uv.expand(*batch, 2), depth.expand(batch), valid)
+    return Keypoints25D(points, uv.expand(*batch, 2), depth.expand(batch), valid, probs)
 
 
 def unproject_cells(
@@ -339,7 +342,7 @@ def unproject_cells(
     uv = probs.flatten(-2) @ c.reshape(h * w, 2).to(probs.dtype)  # (..., J, 2)
     depth = integrate_depth(depthmaps, probs)
     points, valid = camera.unproject_depth(uv, depth, kind=depth_kind)
-    return Keypoints25D(points, uv, depth, valid & (depth > 0))
+    return Keypoints25D(points, uv, depth, valid & (depth > 0), probs)
 
 
 # ---------------------------------------------------------------------------------- modules

@@ -13,7 +13,8 @@ Per image (every frame and view drawn independently), with strength ``s`` in [0,
 * saturation ``exp(U(-0.6, 0.6) s)`` toward/away from the grey image, and grey entirely with
   probability ``0.1 s``;
 * gamma ``exp(U(-0.3, 0.3) s)``;
-* Gaussian noise of standard deviation ``U(0, 6 s)`` grey levels.
+* Gaussian noise of standard deviation ``U(0, 6 s)`` grey levels, one value per pixel for the
+  three channels (luminance noise).
 
 Black pixels outside the fisheye's image circle stay black (they carry no scene): the gains
 multiply, and the noise is masked to the circle. The draw is a pure function of ``seed`` and the
@@ -79,38 +80,64 @@ def photometric_augment(images: Tensor, strength: float, seed: int) -> Tensor:
         raise ValueError(f"strength: expected a value in [0, 1], got {strength!r}")
     if s == 0.0 or images.numel() == 0:
         return images
-    gen = torch.Generator().manual_seed(int(seed) & (2**63 - 1))
-    lead = tuple(images.shape[:-3])
-    one = (*lead, 1, 1, 1)
-    x = images.to(torch.float32) / 255.0
-    inside = (images.amax(dim=-3, keepdim=True) > 0).to(x.dtype)  # the image circle
-    area = inside.sum(dim=(-3, -2, -1), keepdim=True).clamp_min(1.0)
-    grey = x.mean(dim=-3, keepdim=True)
-    mean = (grey * inside).sum(dim=(-3, -2, -1), keepdim=True) / area
-    brightness = torch.exp(_uniform(gen, one, 0.4 * s))
-    contrast = torch.exp(_uniform(gen, one, 0.4 * s))
-    balance = torch.exp(_uniform(gen, (*lead, 3, 1, 1), 0.15 * s))
-    saturation = torch.exp(_uniform(gen, one, 0.6 * s))
-    to_grey = torch.rand(one, generator=gen) < 0.1 * s
-    saturation = torch.where(to_grey, torch.zeros_like(saturation), saturation)
-    gamma = torch.exp(_uniform(gen, one, 0.3 * s))
-    noise_std = torch.rand(one, generator=gen) * (6.0 * s / 255.0)
-    noise = torch.randn(images.shape, generator=gen, dtype=torch.float32)
+    draw = _draw_photometric(images.shape, s, seed)
+    H, W = images.shape[-2:]
+    n = math.prod(images.shape[:-3])
+    flat = images.reshape(n, 3, H * W)
+    x = flat.to(torch.float32).mul_(1.0 / 255.0)
+    inside = (flat.amax(dim=1, keepdim=True) > 0).to(torch.float32)  # (n, 1, HW) image circle
+    area = inside.sum(-1, keepdim=True).clamp_min(1.0)
+    mean = x.sum((1, 2), keepdim=True) / (3.0 * area)  # grey level of the circle (border is 0)
+    A, offset = colour_matrix(draw, mean)
     dev = images.device
-    brightness, contrast, balance = brightness.to(dev), contrast.to(dev), balance.to(dev)
-    saturation, gamma, noise_std, noise = (
-        saturation.to(dev),
-        gamma.to(dev),
-        noise_std.to(dev),
-        noise.to(dev),
-    )
-    x = x * balance
-    grey = x.mean(dim=-3, keepdim=True)
-    x = grey + (x - grey) * saturation
-    x = (mean + (x - mean) * contrast) * brightness
-    x = x.clamp(0.0, 1.0).pow(gamma)
-    x = (x + noise * noise_std) * inside
-    return (x.clamp(0.0, 1.0) * 255.0).round().to(torch.uint8)
+    x = torch.baddbmm(offset.to(dev), A.to(dev), x)  # balance, saturation, contrast, brightness
+    x = x.clamp_(0.0, 1.0).pow_(draw["gamma"].to(dev))
+    x = x.addcmul_(draw["noise"].to(dev), draw["noise_std"].to(dev)).mul_(inside)
+    out = x.clamp_(0.0, 1.0).mul_(255.0).round_().to(torch.uint8)
+    return out.reshape(images.shape)
+
+
+def _draw_photometric(
+    shape: tuple[int, ...] | torch.Size, s: float, seed: int
+) -> dict[str, Tensor]:
+    """The random draws of :func:`photometric_augment` for ``n`` images of ``H x W``: per image
+    ``brightness, contrast, saturation, gamma, noise_std (n, 1, 1)``, ``balance (n, 3)`` and the
+    noise ``(n, 1, H * W)`` (one value per pixel, shared by the channels: luminance noise)."""
+    gen = torch.Generator().manual_seed(int(seed) & (2**63 - 1))
+    n, HW = math.prod(shape[:-3]), shape[-2] * shape[-1]
+    one = (n, 1, 1)
+    saturation = torch.exp(_uniform(gen, one, 0.6 * s))
+    draw = {
+        "brightness": torch.exp(_uniform(gen, one, 0.4 * s)),
+        "contrast": torch.exp(_uniform(gen, one, 0.4 * s)),
+        "balance": torch.exp(_uniform(gen, (n, 3), 0.15 * s)),
+        "saturation": torch.where(torch.rand(one, generator=gen) < 0.1 * s, 0.0, saturation),
+        "gamma": torch.exp(_uniform(gen, one, 0.3 * s)),
+        "noise_std": torch.rand(one, generator=gen) * (6.0 * s / 255.0),
+        "noise": torch.randn((n, 1, HW), generator=gen, dtype=torch.float32),
+    }
+    return draw
+
+
+def colour_matrix(draw: dict[str, Tensor], mean: Tensor) -> tuple[Tensor, Tensor]:
+    """The linear part of the photometric change, ``x -> A x + offset`` per image.
+
+    White balance ``diag(b)``, then saturation ``S = sat I + (1 - sat) 11^T / 3`` (toward the
+    pixel's grey level), then contrast ``c`` about the image's mean grey ``m`` and brightness
+    ``g``: ``g (m + c (S diag(b) x - m))``, i.e. ``A = g c S diag(b)``, ``offset = g (1 - c) m``.
+
+    Args:
+        draw: the draws of ``_draw_photometric``; mean: ``(n, 1, 1)`` mean grey of the input.
+
+    Returns:
+        ``A (n, 3, 3)`` and ``offset (n, 1, 1)``.
+    """
+    sat = draw["saturation"]
+    S = sat * torch.eye(3) + (1.0 - sat) / 3.0
+    gain = draw["brightness"] * draw["contrast"]
+    A = gain * S * draw["balance"][:, None, :]  # S @ diag(b): scales the columns
+    offset = draw["brightness"] * (1.0 - draw["contrast"]) * mean
+    return A, offset
 
 
 def shuffle_channels(images: Tensor, p: float, seed: int) -> Tensor:

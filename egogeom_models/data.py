@@ -244,17 +244,21 @@ def build_dataset(
 
 
 class MemoizedItems(Dataset[dict[str, Any]]):
-    """Each item of ``dataset`` built once and served from memory afterwards.
+    """Each item of ``dataset`` built once and served from memory afterwards, up to a budget.
 
-    For image-free training sets (refiners, lifting): their items are a deterministic function
-    of the index, and building one (slicing the action's arrays, the cached predictions, the
-    windows) costs far more than the model's step on it, epoch after epoch. Items are small
-    tensors (joints, poses); the memory is about that of the arrays themselves. Image datasets
-    are not wrapped: their decoded frames have their own byte-bounded cache.
+    For training sets whose items are a deterministic function of the index (augmentation
+    happens on the batch, in the loop): building one (slicing the action's arrays, the cached
+    predictions, the windows; for image sets decoding, resizing and mirroring the frames) costs
+    a large share of a small model's step, epoch after epoch. Items are kept until their tensors
+    reach ``max_bytes``; later items are built on every request (``None``: no bound).
     """
 
-    def __init__(self, dataset: Dataset[dict[str, Any]]) -> None:
+    def __init__(self, dataset: Dataset[dict[str, Any]], max_bytes: int | None = None) -> None:
+        if max_bytes is not None and max_bytes < 0:
+            raise ValueError(f"max_bytes: expected >= 0 or None, got {max_bytes!r}")
         self.dataset = dataset
+        self.max_bytes = max_bytes
+        self.nbytes = 0
         self._items: dict[int, dict[str, Any]] = {}
 
     def __len__(self) -> int:
@@ -263,7 +267,10 @@ class MemoizedItems(Dataset[dict[str, Any]]):
     def __getitem__(self, index: int) -> dict[str, Any]:
         hit = self._items.get(index)
         if hit is None:
-            hit = self._items[index] = self.dataset[index]
+            hit = self.dataset[index]
+            size = sum(v.nbytes for v in hit.values() if isinstance(v, torch.Tensor))
+            if self.max_bytes is None or self.nbytes + size <= self.max_bytes:
+                self._items[index], self.nbytes = hit, self.nbytes + size
         return dict(hit)  # a shallow copy: a consumer may add or replace keys
 
 

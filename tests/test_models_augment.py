@@ -119,3 +119,22 @@ def test_augment_images_composes_the_steps():
     both = augment_images(img, 3, photometric=0.5, channel_shuffle=1.0, cutout_p=1.0)
     by_hand = cutout(shuffle_channels(photometric_augment(img, 0.5, 3), 1.0, 4), 1.0, 5)
     assert torch.equal(both, by_hand)
+
+
+@given(st.integers(0, 2**40), st.floats(0.05, 1.0))
+@settings(max_examples=25, deadline=None)
+def test_colour_matrix_equals_the_steps_one_after_another(seed, strength):
+    # balance, then saturation toward the pixel's grey, then contrast about the image mean and
+    # brightness, applied in turn, equal the single matrix + offset the augmentation applies
+    from egogeom_models.augment import _draw_photometric, colour_matrix
+
+    n = 6
+    draw = _draw_photometric((n, 3, 5, 7), strength, seed)
+    x = torch.rand((n, 3, 35), generator=torch.Generator().manual_seed(seed % 1000))
+    mean = x.mean((1, 2), keepdim=True)
+    y = x * draw["balance"][..., None]
+    grey = y.mean(1, keepdim=True)
+    y = grey + (y - grey) * draw["saturation"]
+    y = (mean + (y - mean) * draw["contrast"]) * draw["brightness"]
+    A, offset = colour_matrix(draw, mean)
+    torch.testing.assert_close(A @ x + offset, y, rtol=1e-5, atol=1e-6)

@@ -7,6 +7,8 @@ import math
 
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from egogeom.io import FrameDataset, collate
 from egogeom.io.toy import write_toy_dataset
@@ -220,3 +222,24 @@ def test_skip_head_maps_at_stride_4_and_ce_term(batch):
     assert at < off
     with pytest.raises(ValueError, match="head_skips"):
         EgoWholeBody(EgoWholeBodyConfig(**SMALL, front_end="fisheye_vit", head_skips=True))
+
+
+@given(st.integers(0, 2**31 - 1), st.floats(0.5, 3.0))
+@settings(max_examples=20, deadline=None)
+def test_heatmap_cross_entropy_equals_the_materialised_gaussian_targets(seed, sigma):
+    # the separable computation equals the cross-entropy to the (h, w) Gaussian maps normalised
+    # over the grid, border truncation, non-projecting and outside joints included
+    from egogeom_models.models.egowholebody import _inside
+
+    g = torch.Generator().manual_seed(seed)
+    probs = torch.softmax(torch.randn(3, 5, 12 * 10, generator=g, dtype=torch.float64), -1)
+    probs = probs.reshape(3, 5, 10, 12)
+    target = torch.rand(3, 5, 2, generator=g, dtype=torch.float64) * 60 - 6  # some outside
+    target[0, 1] = float("nan")
+    inside = _inside(target, (48, 40))
+    maps = gaussian_heatmaps(target, (12, 10), (48, 40), sigma, valid=inside)
+    maps = maps / maps.sum((-2, -1), keepdim=True).clamp_min(1e-12)
+    ce = -(maps * probs.log()).sum((-2, -1))
+    want = (ce * inside).sum() / inside.sum().clamp_min(1)
+    got = heatmap_cross_entropy(probs, target, (48, 40), sigma)
+    torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)

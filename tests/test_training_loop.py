@@ -403,3 +403,25 @@ def test_memoized_items_build_each_item_once() -> None:
     again = [ds[i] for i in (2, 0, 1)]
     assert calls == [0, 1, 2] and len(ds) == 3 and "extra" not in again[1]
     assert torch.equal(again[1]["x"], torch.zeros(2))
+
+
+def test_memoized_items_stop_keeping_items_at_the_byte_budget() -> None:
+    from egogeom_models.data import MemoizedItems
+
+    calls: list[int] = []
+
+    class Counting(torch.utils.data.Dataset):
+        def __len__(self) -> int:
+            return 4
+
+        def __getitem__(self, i: int) -> dict:
+            calls.append(i)
+            return {"x": torch.zeros(10, dtype=torch.uint8), "name": f"item{i}"}
+
+    ds = MemoizedItems(Counting(), max_bytes=25)  # room for two items of 10 bytes
+    for _ in range(2):
+        got = [ds[i] for i in range(4)]
+    assert calls == [0, 1, 2, 3, 2, 3] and ds.nbytes == 20
+    assert [g["name"] for g in got] == ["item0", "item1", "item2", "item3"]
+    with pytest.raises(ValueError, match="max_bytes"):
+        MemoizedItems(Counting(), max_bytes=-1)

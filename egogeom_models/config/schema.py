@@ -50,7 +50,8 @@ class DataConfig:
         joints: joint selection (``"mo2cap2"``: the 15 evaluated joints).
         views: cameras loaded; view 0 must be the left camera.
         image_size: ``(W, H)`` images are resized to (the cameras follow).
-        image_cache_mb: decoded-frame cache per worker.
+        image_cache_mb: decoded-frame cache per worker; a training set read in the main process
+            (``num_workers=0``) keeps its built items up to this budget instead.
         num_workers: data loader workers.
         fps: frame rate of the frame indices (temporal metrics).
         cache_name: name of the cross-training cache (``actions/<action>/cache/<name>/``).

@@ -47,7 +47,13 @@ from typing import Any, ClassVar, Literal
 import torch
 from torch import Tensor, nn
 
-from egogeom.keypoints import LearnableSoftArgmax, Unproject25D, soft_argmax, unproject_cells
+from egogeom.keypoints import (
+    LearnableSoftArgmax,
+    Unproject25D,
+    pixels_to_cells,
+    soft_argmax,
+    unproject_cells,
+)
 from egogeom_models.base import (
     LEFT,
     PoseModel,
@@ -57,7 +63,6 @@ from egogeom_models.base import (
     projected_joints,
     target_left_cam,
 )
-from egogeom_models.models.heatmap2d import gaussian_heatmaps
 from egogeom_models.nn.fisheye_vit import FisheyeViT, FisheyeViTConfig
 from egogeom_models.nn.heads import HeatmapDepthHead, SkipHeatmapDepthHead
 from egogeom_models.nn.trunk import ResNetTrunk, TrunkConfig
@@ -84,6 +89,10 @@ def heatmap_cross_entropy(
     """Mean cross-entropy of ``probs`` to normalised Gaussians at the target pixels, over the
     joints that project inside the image (0 when there are none).
 
+    The Gaussian target is separable, ``g(y, x) = g_y(y) g_x(x)``, and so is its normalisation
+    over the grid, so ``-sum g log p = -sum_y g_y(y) sum_x g_x(x) log p(y, x)`` needs only the
+    two 1D factors, never the ``(B, J, h, w)`` target maps.
+
     Args:
         probs: ``(B, J, h, w)`` soft-argmax distributions (sum 1 over the map).
         target: ``(B, J, 2)`` projected ground truth (pixels; NaN where it does not project).
@@ -91,9 +100,17 @@ def heatmap_cross_entropy(
     """
     inside = _inside(target, image_size)
     h, w = probs.shape[-2:]
-    g = gaussian_heatmaps(target.to(probs.dtype), (w, h), image_size, sigma, valid=inside)
-    g = g / g.sum((-2, -1), keepdim=True).clamp_min(1e-12)
-    ce = -(g * probs.clamp_min(1e-12).log()).sum((-2, -1))
+    t = torch.where(inside[..., None], target.to(probs.dtype), 0.0)  # NaN never enters
+    cells = pixels_to_cells(t, (w, h), image_size)  # (B, J, 2)
+
+    def factor(n: int, centre: Tensor) -> Tensor:  # (B, J, n) normalised 1D Gaussian
+        d2 = (torch.arange(n, dtype=probs.dtype, device=probs.device) - centre[..., None]).square()
+        g = torch.exp(d2 * (-0.5 / (sigma * sigma)))
+        return g / g.sum(-1, keepdim=True).clamp_min(1e-12)
+
+    gx, gy = factor(w, cells[..., 0]), factor(h, cells[..., 1])
+    log_p = probs.clamp_min(1e-12).log()
+    ce = -((log_p * gx[..., None, :]).sum(-1) * gy).sum(-1)  # (B, J)
     return (ce * inside).sum() / inside.sum().clamp_min(1)
 
 
@@ -255,7 +272,7 @@ class EgoWholeBody(PoseModel):
                 maps = self.head(features)
             heat, depth = maps.heatmaps[:, 0], maps.depthmaps[:, 0]  # (B, J, h, w)
             kp = self.unproject(cam, heat, depth)
-            points, uv, d, valid = kp.points, kp.uv, kp.depth, kp.valid
+            points, uv, d, valid, probs = kp.points, kp.uv, kp.depth, kp.valid, kp.probs
             if self.config.pose_branch:
                 direct, gate = self.branch(features)
                 points = gate * points + (1 - gate) * direct.to(points.dtype)
@@ -267,7 +284,7 @@ class EgoWholeBody(PoseModel):
             kp = unproject_cells(
                 cam, heat, depth, vo.grid.centre_uv, beta, depth_kind=self.config.depth_kind
             )
-            points, uv, d, valid = kp.points, kp.uv, kp.depth, kp.valid
+            points, uv, d, valid, probs = kp.points, kp.uv, kp.depth, kp.valid, kp.probs
         return {
             "joints_cam": points,
             "uv": uv,
@@ -275,6 +292,7 @@ class EgoWholeBody(PoseModel):
             "valid": valid,
             "heatmaps": heat,
             "depthmaps": depth,
+            "probs": probs,
         }
 
     def loss(
@@ -291,7 +309,9 @@ class EgoWholeBody(PoseModel):
             parts = {**parts, "loss": float(loss.detach()), "uv": float(uv_loss.detach())}
         if cfg.heatmap_ce_weight > 0:
             heat = out["heatmaps"]
-            _, probs = soft_argmax(heat, self.unproject.soft_argmax.beta.to(heat.dtype))
+            probs = out.get("probs")
+            if probs is None:  # outputs of another forward: the distributions again
+                _, probs = soft_argmax(heat, self.unproject.soft_argmax.beta.to(heat.dtype))
             ce = heatmap_cross_entropy(probs, target, size, cfg.ce_sigma)
             loss = loss + cfg.heatmap_ce_weight * ce
             parts = {**parts, "loss": float(loss.detach()), "ce": float(ce.detach())}

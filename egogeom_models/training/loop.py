@@ -121,8 +121,17 @@ def build_optimizer(
     """AdamW with the config's lr/weight decay/betas and a (warm-up +) constant or cosine
     schedule stepped once per optimizer step."""
     params = [p for p in model.parameters() if p.requires_grad]
+    # the fused kernel: one pass over all parameters (7.5 -> 1.2 ms a step for the cpu preset's
+    # 174k parameters on one core); it needs floating parameters on a device it supports
+    fused = bool(params) and all(
+        p.is_floating_point() and p.device.type in ("cpu", "cuda") for p in params
+    )
     opt = torch.optim.AdamW(
-        params, lr=optim.lr, weight_decay=optim.weight_decay, betas=tuple(optim.betas)
+        params,
+        lr=optim.lr,
+        weight_decay=optim.weight_decay,
+        betas=tuple(optim.betas),
+        fused=fused or None,
     )
     warm, total, kind = int(optim.warmup_steps), max(int(total_steps), 1), optim.schedule
 
@@ -228,11 +237,17 @@ def _train(
     if getattr(cfg, "channels_last", False):
         module = module.to(memory_format=torch.channels_last)
     needs = model_needs(module)
-    train_ds: TrainSet = build_dataset(cfg.data, train_sequences, train=True, **needs)
-    if not needs["images"] and cfg.data.num_workers == 0:
-        # image-free items are the same every epoch: built once (with loader workers each
-        # process would fill its own copy, so those keep building them)
-        train_ds = MemoizedItems(train_ds)
+    train_ds: TrainSet
+    if cfg.data.num_workers == 0 and (not needs["images"] or cfg.data.image_cache_mb > 0):
+        # the items are the same every epoch (augmentation acts on the batch): built once.
+        # Image items take the decoded-frame budget instead of the reader's frame cache, which
+        # would hold the same frames a second time. (With loader workers each process would
+        # fill its own copy, so those keep building them.)
+        budget = int(cfg.data.image_cache_mb * 2**20) if needs["images"] else None
+        data = dataclasses.replace(cfg.data, image_cache_mb=0.0) if needs["images"] else cfg.data
+        train_ds = MemoizedItems(build_dataset(data, train_sequences, train=True, **needs), budget)
+    else:
+        train_ds = build_dataset(cfg.data, train_sequences, train=True, **needs)
 
     world = info.world_size
     if cfg.optim.batch_size % world:
