@@ -65,10 +65,10 @@ def _cache_hash(cfg: TrainConfig) -> str:
 
 def test_pinned_hashes_of_the_cpu_presets() -> None:
     # A changed hash means caches and run folders of the earlier preset no longer resume: change
-    # these only with the preset (last: lr 2e-3 of the cpu first stage).
-    assert config_hash(to_dict(preset("cpu"))) == "42f3c90db633ffee"
-    assert _cache_hash(preset("cpu")) == "a8130f68c8f418af"
-    assert _cache_hash(stereo_preset("cpu")) == "2db62686608c566a"
+    # these only with the preset (last: width 24 of the cpu first stage).
+    assert config_hash(to_dict(preset("cpu"))) == "ab623ea1f9dbe0d8"
+    assert _cache_hash(preset("cpu")) == "0497bc053f72015b"
+    assert _cache_hash(stereo_preset("cpu")) == "948edb9c01b15070"
     assert _cache_hash(preset("tiny")) == "ba9f8af2d3c3807d"
 
 

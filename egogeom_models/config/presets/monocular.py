@@ -6,7 +6,7 @@ preset     first stage (backbone)                         refiner
 =========  =============================================  ====================================
 paper      ResNet-50 trunk, 256 x 256, AdamW lr 3e-5,     MLP 512-512, AdamW lr 3e-4,
            wd 1e-5, 6 epochs, batch 16                    wd 1e-4, 2 epochs, batch 16
-cpu        ResNet-18 trunk at width 16, 1 block per       the same MLP, lr 1e-3, 3 epochs,
+cpu        ResNet-18 trunk at width 24, 1 block per       the same MLP, lr 1e-3, 3 epochs,
            stage, 96 x 96, stride-4 head with skips,      batch 64 (seconds on 2 cores)
            2D term + heatmap cross-entropy, pose
            branch, lr 2e-3 cosine, 3 epochs of left +
@@ -48,7 +48,10 @@ the first stage from 209 to 200 mm (taken); width 32 to 195, both to 187 / 197 m
 but in the demo width 32 costs 1.47x the step (279 against 190 ms, two runs side by side) and
 took it to 22.3 minutes, past its 20; at two epochs (the demo's time) width 32 gave 202 / 204 mm.
 lr 4e-3, a 96-channel head and the 2D term at weight 6 did not help (docs/results.md, "Capacity
-and the learning rate").
+and the learning rate"). Cheaper steps (the augmentation as one colour matrix, memoized training
+items, fused AdamW: 190 -> 128 ms a step side by side) then paid for width: on the same split
+width 16 gave 204 mm, width 24 193 (185 ms a step) and width 32 191 (217 ms, past the demo's
+20 minutes); 64 px images instead of 96 gave 210 (resolution is not the lever).
 """
 
 from __future__ import annotations
@@ -91,7 +94,8 @@ def _cpu() -> Experiment:
         # the stride-4 head with skips + the heatmap cross-entropy (weight 0.05) and the pose
         # branch: validation runs in docs/results.md ("Validation runs of the stand-alone loop")
         model=EgoWholeBodyConfig(
-            trunk=TrunkConfig(arch="resnet18", width=16, blocks=(1, 1, 1)),
+            # width 24: 204 -> 193 mm on validation actors (width 32: 191 at 1.2x its time)
+            trunk=TrunkConfig(arch="resnet18", width=24, blocks=(1, 1, 1)),
             head_hidden=64,
             head_upsample=1,
             uv_weight=3.0,

@@ -12,7 +12,7 @@ paper      ResNet-50, 256 x 256, lr 3e-5,      512-512, lr 3e-4,       8 layers,
            wd 1e-5, 6 epochs, batch 16         wd 1e-4, 2 epochs       ff 512, 32 heads, T = 20;
                                                                        lr 3e-4, wd 1e-4, 2 epochs
 cpu        the monocular cpu trunk and head    the cpu refiner's       4 layers, width 128,
-           (width 16, 96 x 96), 4 epochs       settings                ff 256, 8 heads, T = 20;
+           (width 24, 96 x 96), 4 epochs       settings                ff 256, 8 heads, T = 20;
                                                                        lr 5e-4, 10 epochs
 tiny       the monocular tiny trunk, 64 x 48   64-64, 3 epochs         1 layer, width 32, 4
                                                                        heads, T = 8 (tiny
