@@ -438,16 +438,19 @@ def main(
     return run(*fixed, **args)
 
 
-def count_windows(cfg: Any, sequences: Sequence[str]) -> int:
-    """Windows of ``sequences`` under ``cfg.data`` (window, undersample, stride): the items of
-    an epoch, without reading any image."""
+def count_windows(cfg: Any, sequences: Sequence[str], train: bool = False) -> int:
+    """Windows of ``sequences`` under ``cfg.data`` (window, undersample, stride), without reading
+    any image: the items of an evaluation epoch, or with ``train`` those of a training epoch
+    (with ``data.mirror_right`` the training set holds every window twice: the left view and
+    the right view mirrored)."""
     reader = FrameReader(cfg.data.root)
     d = cfg.data
-    return sum(
+    n = sum(
         num_windows(reader.n_frames(s, a), d.window, d.undersample, d.stride)
         for s in sequences
         for a in reader.actions(s)
     )
+    return 2 * n if train and getattr(d, "mirror_right", False) else n
 
 
 def run_parallel(fn: Callable[[Any], Any], jobs: Sequence[Any], n_jobs: int) -> list[Any]:

@@ -96,7 +96,11 @@ def base_config(preset_name: str, data_root: Path, out: Path, test_actors: Seque
 
 def run_config(base: TrainConfig, steps: int, n_windows: int, count: int, seed: int) -> Any:
     """The run of point ``count``: ``steps`` optimizer steps whatever the data size (epochs
-    rounded up, ``max_steps`` caps them; ``steps = 0``: the base config's own epochs)."""
+    rounded up, ``max_steps`` caps them; ``steps = 0``: the base config's own epochs).
+
+    ``n_windows``: the items of one training epoch. The schedule (cosine) spans the epochs, so
+    it ends within one epoch after ``steps``; counting fewer items than an epoch holds would
+    stop the run with the learning rate still high."""
     if steps:
         per_epoch = max(n_windows // base.optim.batch_size, 1)
         optim = dataclasses.replace(base.optim, epochs=math.ceil(steps / per_epoch))
@@ -208,7 +212,7 @@ def run(
         actors = set(train_actors[:n])
         seen = [s for s in setup.train_sequences if actor_of(s) in actors]
         seen_of[n] = seen
-        n_windows = common.count_windows(base, seen)
+        n_windows = common.count_windows(base, seen, train=True)
         for seed in seed_list:
             cfg = run_config(base, steps, n_windows, n, seed)
             jobs_list.append((cfg, seen, list(test_seqs)))

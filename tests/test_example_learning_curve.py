@@ -71,3 +71,30 @@ def test_rerun_resumes_and_gives_the_same_numbers(curve) -> None:
         assert again[n]["first stage"]["metrics"] == doc[n]["first stage"]["metrics"]
     with pytest.raises(SystemExit):
         mod["main"]([*argv, "--jobs", "x"])
+
+
+def test_epochs_count_the_mirrored_views_so_the_schedule_ends_with_the_steps(curve) -> None:
+    # with mirrored right views an epoch holds twice the windows; counting only the left ones
+    # made the cosine schedule span twice the run's steps (it stopped with the lr still high)
+    import dataclasses
+    import sys
+
+    tmp, _, mod, _ = curve
+    sys.path.insert(0, str(EXAMPLE.parent))
+    import _common as common
+
+    from egogeom.io import list_sequences
+    from egogeom_models.data import build_dataset
+
+    root = tmp / "data"  # --data: the dataset root itself
+    base = mod["base_config"]("tiny", root, tmp / "sched", ())
+    base = dataclasses.replace(base, data=dataclasses.replace(base.data, mirror_right=True))
+    seqs = list_sequences(root)[:2]
+    items = len(build_dataset(base.data, seqs, images=False, train=True))
+    assert common.count_windows(base, seqs, train=True) == items
+    assert common.count_windows(base, seqs) == items // 2
+    steps = 7
+    cfg = mod["run_config"](base, steps, items, 2, 0)
+    per_epoch = items // base.optim.batch_size
+    assert steps <= cfg.optim.epochs * per_epoch < steps + per_epoch
+    assert cfg.max_steps == steps
