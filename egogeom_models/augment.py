@@ -107,7 +107,7 @@ def _draw_photometric(
     n, HW = math.prod(shape[:-3]), shape[-2] * shape[-1]
     one = (n, 1, 1)
     saturation = torch.exp(_uniform(gen, one, 0.6 * s))
-    draw = {
+    return {
         "brightness": torch.exp(_uniform(gen, one, 0.4 * s)),
         "contrast": torch.exp(_uniform(gen, one, 0.4 * s)),
         "balance": torch.exp(_uniform(gen, (n, 3), 0.15 * s)),
@@ -116,7 +116,6 @@ def _draw_photometric(
         "noise_std": torch.rand(one, generator=gen) * (6.0 * s / 255.0),
         "noise": torch.randn((n, 1, HW), generator=gen, dtype=torch.float32),
     }
-    return draw
 
 
 def colour_matrix(draw: dict[str, Tensor], mean: Tensor) -> tuple[Tensor, Tensor]:
