@@ -20,6 +20,7 @@ from egogeom.io import (
     read_sequence_meta,
     write_action,
     write_frames,
+    write_sequence_meta,
 )
 from egogeom.io.toy import toy_action, toy_images, toy_rig, write_toy_dataset
 
@@ -169,8 +170,16 @@ def test_missing_meta_files(ds):
     intr.write_text(json.dumps({"K": [[1, 0, 0], [0, 1, 0]], "d": [0, 0, 0, 0]}))
     with pytest.raises(DatasetError, match=r"egocam_right.json: K: expected shape \(3, 3\)"):
         read_sequence_meta(ds, SEQ)
-    intr.unlink()
-    assert _problems(ds) == [f"{intr}: missing file"]
+    intr.unlink()  # the actions still hold right views: not a one-camera recording
+    assert _problems(ds) == [f"{intr}: missing file (the actions hold this view)"]
+    with pytest.raises(DatasetError, match=r"stores the views \['egocam_left'\] only"):
+        read_sequence_meta(ds, SEQ)
+    for act in (ACT, "jump"):
+        shutil.rmtree(layout.video_dir(layout.action_dir(ds, SEQ, act), "right"))
+        layout.joints_view_path(layout.action_dir(ds, SEQ, act), "right").unlink()
+    assert _problems(ds) == []  # now it is one: the left view is checked alone
+    (problem,) = _problems(ds, views=("left", "right"))  # both asked for: the hint is given
+    assert problem.startswith(f"{intr}: missing file (the sequence stores the views")
     tr = layout.transform_path(ds, SEQ, "left")
     tr.unlink()
     with pytest.raises(DatasetError, match="egocam_left_to_egocam_middle.npz: missing file"):
@@ -205,6 +214,21 @@ def _arrays(n=5, seed=0):
     rng = np.random.default_rng(seed)
     rig = toy_rig(rng, 32, 24)
     return rng, rig, toy_action(rng, rig, n)
+
+
+def test_one_view_meta_has_the_camera_as_its_middle_frame(tmp_path):
+    rig = toy_rig(np.random.default_rng(0))
+    left, right = (rig["cameras"][v] for v in layout.VIEWS)
+    tree = [[None, "a"]]
+    path = write_sequence_meta(tmp_path, SEQ, [left], [np.eye(4)], tree, views=("left",))
+    assert sorted(p.name for p in (path / "intrinsics").iterdir()) == ["egocam_left.json"]
+    seq = "actor01_seq1"
+    T = rig["T_middle_cam"][layout.VIEWS[0]]
+    with pytest.raises(ValueError, match="middle frame is its camera"):
+        write_sequence_meta(tmp_path, seq, [left], [T], tree, views=("left",))
+    with pytest.raises(ValueError, match="views: expected"):
+        write_sequence_meta(tmp_path, seq, [right], [np.eye(4)], tree, views=("right",))
+    assert not layout.sequence_dir(tmp_path, "actor01_seq1").exists()
 
 
 def test_writer_validates_input_and_leaves_nothing(tmp_path):

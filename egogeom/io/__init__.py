@@ -26,6 +26,7 @@ from egogeom.io.meta import (
     list_sequences,
     read_sequence_meta,
     resolve_joints,
+    stored_views,
 )
 from egogeom.io.mirror import mirror_item, mirror_pose
 from egogeom.io.reader import ActionArrays, FrameReader, read_action
@@ -58,6 +59,7 @@ __all__ = [
     "resolve_joints",
     "split_by_action",
     "split_by_actor",
+    "stored_views",
     "write_action",
     "write_frames",
     "write_sequence_meta",

@@ -20,7 +20,13 @@ import numpy as np
 
 from egogeom.io import layout
 from egogeom.io.files import DatasetError, decode_jpeg, jpeg_complete, jpeg_size
-from egogeom.io.meta import SequenceMeta, list_actions, list_sequences, read_sequence_meta
+from egogeom.io.meta import (
+    SequenceMeta,
+    list_actions,
+    list_sequences,
+    read_sequence_meta,
+    stored_views,
+)
 from egogeom.io.reader import ActionArrays, read_action
 from egogeom.io.validate import mask_problems, real_problems, rigid_problems
 
@@ -188,6 +194,26 @@ def _check_action(
         _check_images(report, folder, meta, a.n_frames, views, decode)
 
 
+def _check_unstored_views(
+    report: CheckReport, root: Path, seq: str, views: tuple[str, ...]
+) -> None:
+    """A view without intrinsics whose data the actions hold: a lost calibration, not a
+    one-camera recording."""
+    try:
+        actions = list_actions(root, seq)
+    except DatasetError:
+        return  # reported with the actions
+    for v in layout.VIEWS:
+        folders = (layout.action_dir(root, seq, a) for a in actions)
+        if v not in views and any(
+            layout.video_dir(f, v).exists() or layout.joints_view_path(f, v).exists()
+            for f in folders
+        ):
+            report.add(
+                layout.intrinsics_path(root, seq, v), "missing file (the actions hold this view)"
+            )
+
+
 def _check_images(
     report: CheckReport,
     folder: Path,
@@ -244,7 +270,7 @@ def check_dataset(
     rigid_tol: float = 1e-4,
     images: bool = True,
     decode: bool = True,
-    views: tuple[str, ...] = layout.VIEWS,
+    views: tuple[str, ...] | None = None,
     image_size: tuple[int, int] | None = None,
 ) -> CheckReport:
     """Validates a dataset folder (or one sequence folder) and collects every problem found.
@@ -257,6 +283,8 @@ def check_dataset(
         images: also check the JPEG frames (present, complete, of the intrinsics' size).
         decode: also decode every frame in full (what a training reader does); ``False`` keeps
             the cheap checks of header and end-of-image marker.
+        views: the views to check; ``None``: each sequence's stored views (both, or the left
+            one of a one-camera recording), with files of any other view reported.
         image_size: ``(W, H)`` of the images when neither the JSON nor a JPEG says it.
     """
     for name, tol in (("px_tol", px_tol), ("cc_tol", cc_tol), ("rigid_tol", rigid_tol)):
@@ -274,9 +302,12 @@ def check_dataset(
         return report
     if not seqs:
         report.add(root, "no sequence folders (expected root/<sequence>/meta and actions)")
-    views = tuple(layout.view_name(v) for v in views)
+    asked = None if views is None else tuple(layout.view_name(v) for v in views)
     for s in seqs:
         report.n_sequences += 1
+        views = asked or stored_views(root, s)
+        if asked is None:
+            _check_unstored_views(report, root, s, views)
         try:
             meta = read_sequence_meta(root, s, views, image_size, strict=False)
         except DatasetError as err:

@@ -28,9 +28,17 @@ from egogeom.atomic import atomic_write_bytes
 from egogeom.io import layout
 from egogeom.io.writer import write_action, write_sequence_meta
 
-__all__ = ["convert_unrealego", "FORMATS", "add_arguments", "run"]
+__all__ = [
+    "convert_unrealego",
+    "convert_sceneego",
+    "up_rotation",
+    "FORMATS",
+    "add_arguments",
+    "run",
+]
 
-FORMATS = ("unrealego",)
+FORMATS = ("unrealego", "sceneego")
+_AXES = {"x": 0, "y": 1, "z": 2}
 
 _SAFE = re.compile(r"[^A-Za-z0-9_.-]+")
 
@@ -140,6 +148,176 @@ def convert_unrealego(
     return record
 
 
+# ---------------------------------------------------------------------------------- SceneEgo
+def up_rotation(up: str) -> np.ndarray:
+    """``(3, 3)`` the rotation that takes a world whose up axis is ``up`` (``"+z"``, ``"-y"``, ...)
+    to this library's y-up world (det +1: the other two axes keep their handedness)."""
+    if not (isinstance(up, str) and len(up) == 2 and up[0] in "+-" and up[1] in _AXES):
+        raise ValueError(f"up: expected one of +x -x +y -y +z -z, got {up!r}")
+    u = np.zeros(3)
+    u[_AXES[up[1]]] = 1.0 if up[0] == "+" else -1.0
+    a = np.zeros(3)
+    a[(_AXES[up[1]] + 1) % 3] = 1.0  # the next axis cyclically becomes x
+    return np.stack([a, u, np.cross(a, u)])
+
+
+def _body_up(joints: np.ndarray) -> str:
+    """The world axis nearest to the bodies' mean neck-above-ankles direction (Mo2Cap2 order)."""
+    d = joints[:, 0] - joints[:, [9, 13]].mean(1)
+    d = d.mean(0) / max(float(np.linalg.norm(d.mean(0))), 1e-12)
+    k = int(np.argmax(np.abs(d)))
+    if abs(d[k]) < np.cos(np.radians(30.0)):
+        raise ValueError(
+            f"up: the bodies' neck-above-ankles direction {np.round(d, 3).tolist()} is more than "
+            "30 deg from every axis of the mocap frame; pass up='+y' (or the right axis)"
+        )
+    return ("+" if d[k] > 0 else "-") + "xyz"[k]
+
+
+def _runs(ids: np.ndarray) -> list[slice]:
+    """Runs of consecutive ids (an action is a run of consecutive frames)."""
+    cut = np.flatnonzero(np.diff(ids) != 1) + 1
+    edges = [0, *cut.tolist(), len(ids)]
+    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+
+
+def convert_sceneego(
+    src: Path | str,
+    out: Path | str,
+    calibration: Path | str,
+    *,
+    up: str = "auto",
+    floor_height: float | None = None,
+    tolerance_m: float = 1e-3,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Converts SceneEgo sequences (:mod:`egogeom.io.formats.sceneego`) to one-view FRAME data.
+
+    SceneEgo's mocap frame is rotated to y up and shifted to put the floor at y = 0. Its up axis
+    is ``up`` (``"auto"``: the axis nearest to the bodies' neck-above-ankles direction, refused if
+    none is within 30 deg); the floor is ``floor_height`` along up in the source frame (metres;
+    ``None``: the lowest toe height seen, the 1st percentile of each frame's lower toe, an
+    estimate from the motion). Each source folder is an action of the actor named by the
+    folder without its trailing digits (``diogo1``, ``diogo2`` -> one actor); a gap in the
+    annotated mocap ids splits it into actions ``<folder>-<k>``. The tracked device pose is the
+    ground truth (SceneEgo has no separate tracking); the camera is the middle frame M.
+
+    Returns:
+        the ``convert.json`` record: source, the world map, per action its source and frames.
+    """
+    import torch
+
+    from egogeom.cameras import OCam
+    from egogeom.io.files import DatasetError
+    from egogeom.io.formats import sceneego as se
+    from egogeom.skeleton import MO2CAP2_EGOWHOLEBODY as JOINTS
+
+    src, out = Path(src), Path(out)
+    folders = se.find_sequences(src)
+    if not folders:
+        raise ValueError(f"src: no SceneEgo sequence (a pose pickle beside syn.json) under {src}")
+    camera = OCam.from_json(Path(calibration), dtype=torch.float64)
+    people = {f: re.sub(r"\d+$", "", f.name) or f.name for f in folders}
+    actors = sorted(set(people.values()))
+    tree = _name_tree(JOINTS.names, JOINTS.parents)
+    out.mkdir(parents=True, exist_ok=True)
+    record: dict[str, Any] = {
+        "format": "sceneego", "source": str(src), "tracking": "ground truth", "actions": {}
+    }  # fmt: skip
+    left = layout.VIEWS[0]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(folders), unit="sequence", desc="convert sceneego")
+    for folder in folders:
+        seq_name = f"actor{actors.index(people[folder]):02d}_seq1"
+        if not layout.meta_dir(out, seq_name).is_dir():
+            write_sequence_meta(
+                out, seq_name, {left: camera}, {left: np.eye(4)}, tree, views=(left,)
+            )
+        data = se.read_sequence(folder, tolerance_m)
+        axis = _body_up(data.joints_world) if up == "auto" else up
+        C = up_rotation(axis)
+        world = data.joints_world @ C.T
+        floor = (
+            float(np.percentile(world[:, [10, 14], 1].min(1), 1.0))
+            if floor_height is None
+            else float(floor_height)
+        )
+        shift = np.array([0.0, floor, 0.0])
+        world = world - shift
+        T = data.T_world_cam.copy()
+        T[:, :3, :3] = C @ T[:, :3, :3]
+        T[:, :3, 3] = T[:, :3, 3] @ C.T - shift
+        runs = _runs(data.ext_ids)
+        for k, run in enumerate(runs):
+            action = _safe(folder.name if len(runs) == 1 else f"{folder.name}-{k + 1}")
+            rows = range(run.start, run.stop)
+            for i in rows:
+                if not data.image_path(i).is_file():
+                    raise DatasetError(
+                        data.image_path(i), "missing file (an annotated frame's image)"
+                    )
+            if not layout.action_dir(out, seq_name, action).is_dir():
+                _write_one_view(out, seq_name, action, world[run], T[run], camera, data, rows)
+            record["actions"][f"{seq_name}/{action}"] = {
+                "source": str(folder),
+                "source_frames": [int(data.ext_ids[run][0]), int(data.ext_ids[run][-1])],
+                "images": [data.image_path(run.start).name, data.image_path(run.stop - 1).name],
+                "n_frames": run.stop - run.start,
+                "up": axis,
+                "floor_height_m": floor,
+                "pose_error_m": data.pose_error_m,
+            }
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    text = json.dumps(record, indent=2, sort_keys=True) + "\n"
+    atomic_write_bytes(out / "convert.json", text.encode())
+    return record
+
+
+def _write_one_view(
+    out: Path,
+    seq: str,
+    action: str,
+    world: np.ndarray,
+    T: np.ndarray,
+    camera: Any,
+    data: Any,
+    rows: range,
+) -> None:
+    from egogeom.io.files import pil_or_error
+
+    Image = pil_or_error()
+    R, t = T[:, None, :3, :3], T[:, None, :3, 3]
+    pc = np.einsum("nkji,nkj->nki", R, world - t)
+    uv, vis = _project(camera, pc)
+    left = layout.VIEWS[0]
+    poses = {left: T.astype(np.float32), layout.MIDDLE: T.astype(np.float32)}
+
+    def images() -> Any:
+        for i in rows:
+            with Image.open(data.image_path(i)) as im:
+                yield (np.asarray(im.convert("RGB")),)
+
+    write_action(
+        out,
+        seq,
+        action,
+        joints_3d=world.astype(np.float32),
+        joints_2d={left: np.where(np.isfinite(uv), uv, -1.0).astype(np.float32)},
+        joints_cam={left: pc.astype(np.float32)},
+        masks={left: vis},
+        poses=poses,
+        on_device_poses=poses,
+        images=images(),
+        views=(left,),
+    )
+
+
 def _project(camera: Any, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     import torch
 
@@ -200,7 +378,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--calibration",
         type=Path,
         required=True,
-        help="the source's camera calibration (UnrealEgo: fisheye_calibration_UEP.json)",
+        help="the source's camera calibration (UnrealEgo: fisheye_calibration_UEP.json; "
+        "SceneEgo: fisheye.calibration_05_08.json)",
     )
     parser.add_argument(
         "--tolerance",
@@ -208,24 +387,53 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=1e-3,
         help="largest allowed error of the stored camera-frame joints, metres (default 1e-3)",
     )
+    parser.add_argument(
+        "--up",
+        default="auto",
+        help="SceneEgo: the mocap frame's up axis (+x ... -z; default auto: from the bodies)",
+    )
+    parser.add_argument(
+        "--floor-height",
+        type=float,
+        default=None,
+        help="SceneEgo: the floor's height along up in the source frame, metres "
+        "(default: the lowest toe height seen)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
-    record = convert_unrealego(
-        args.src,
-        args.out,
-        args.calibration,
-        tolerance_m=args.tolerance,
-        progress=not args.no_progress,
-    )
+    if args.fmt == "unrealego":
+        record = convert_unrealego(
+            args.src,
+            args.out,
+            args.calibration,
+            tolerance_m=args.tolerance,
+            progress=not args.no_progress,
+        )
+    else:
+        record = convert_sceneego(
+            args.src,
+            args.out,
+            args.calibration,
+            up=args.up,
+            floor_height=args.floor_height,
+            tolerance_m=args.tolerance,
+            progress=not args.no_progress,
+        )
     acts = record["actions"].values()
     frames = sum(a["n_frames"] for a in acts)
-    worst3 = max((a["pts3d_error_m"] for a in acts), default=0.0)
-    worst2 = max((a["pts2d_error_px"] for a in acts), default=0.0)
-    print(
-        f"{args.out}: {len(record['actions'])} actions, {frames} frames from {args.fmt}; "
-        f"stored camera-frame joints within {worst3:.2g} m, stored 2D joints within "
-        f"{worst2:.3g} px of the converted ones (convert.json)"
-    )
+    summary = f"{args.out}: {len(record['actions'])} actions, {frames} frames from {args.fmt}"
+    if args.fmt == "unrealego":
+        worst3 = max((a["pts3d_error_m"] for a in acts), default=0.0)
+        worst2 = max((a["pts2d_error_px"] for a in acts), default=0.0)
+        summary += (
+            f"; stored camera-frame joints within {worst3:.2g} m, stored 2D joints within "
+            f"{worst2:.3g} px of the converted ones"
+        )
+    else:
+        worst = max((a["pose_error_m"] for a in acts), default=0.0)
+        ups = sorted({a["up"] for a in acts})
+        summary += f"; up {'/'.join(ups)}, camera poses within {worst:.2g} m of the joints"
+    print(summary + " (convert.json)")
     return 0

@@ -27,6 +27,7 @@ __all__ = [
     "SequenceMeta",
     "list_sequences",
     "list_actions",
+    "stored_views",
     "actor_of",
     "parse_intrinsics",
     "parse_index_tree",
@@ -60,6 +61,14 @@ def list_actions(root: Path | str, sequence: str) -> list[str]:
     if not folder.is_dir():
         raise DatasetError(folder, "missing folder")
     return sorted(p.name for p in folder.iterdir() if p.is_dir() and not layout.is_hidden(p.name))
+
+
+def stored_views(root: Path | str, sequence: str) -> tuple[str, ...]:
+    """The views whose intrinsics the sequence stores, in layout order: both for a stereo rig,
+    ``("egocam_left",)`` for a one-camera recording; both when it stores none (so that a reader
+    reports the missing files)."""
+    found = tuple(v for v in layout.VIEWS if layout.intrinsics_path(root, sequence, v).is_file())
+    return found or layout.VIEWS
 
 
 def actor_of(sequence: str) -> str:
@@ -308,6 +317,13 @@ def read_sequence_meta(
     rig: dict[str, np.ndarray] = {}
     for v in map(layout.view_name, views):
         path = layout.intrinsics_path(root, sequence, v)
+        stored = stored_views(root, sequence)
+        if not path.is_file() and v not in stored and len(stored) < len(layout.VIEWS):
+            raise DatasetError(
+                path,
+                f"missing file (the sequence stores the views {list(stored)} only; a one-camera "
+                "recording is read with views=('left',))",
+            )
         data = load_json(path)
         size = None
         if not (isinstance(data, dict) and "width" in data and "height" in data):

@@ -156,6 +156,16 @@ def _intrinsics_json(view: str, cam: Any, normalized: bool) -> dict[str, Any]:
     return {"K": K.tolist(), "d": d.tolist(), "width": W, "height": H}
 
 
+def _stored_views(views: Sequence[str]) -> tuple[str, ...]:
+    """Full view names in layout order: both views or the left one alone."""
+    full = tuple(layout.view_name(v) for v in views)
+    if full not in (layout.VIEWS, layout.VIEWS[:1]):
+        raise ValueError(
+            f"views: expected {layout.VIEWS} or {layout.VIEWS[:1]}, got {tuple(views)}"
+        )
+    return full
+
+
 def _by_view(name: str, value: Any, views: Sequence[str]) -> dict[str, Any]:
     """A mapping keyed by (short or full) view names, or a sequence in ``views`` order."""
     if isinstance(value, Mapping):
@@ -180,6 +190,7 @@ def write_sequence_meta(
     T_middle_cams: Mapping[str, Any] | Sequence[Any],
     index_tree: Sequence[Sequence[Any]],
     *,
+    views: Sequence[str] = layout.VIEWS,
     normalized: bool = False,
     overwrite: bool = False,
 ) -> Path:
@@ -188,17 +199,25 @@ def write_sequence_meta(
     Args:
         cameras: per view a Kannala-Brandt camera (``.K`` (3,3), ``.d`` (4,), ``width``,
             ``height``) or a dict with those keys (FRAME's form), or any other egogeom camera
-            (written as its ``to_dict()`` JSON); a mapping by view or a (left, right) pair.
+            (written as its ``to_dict()`` JSON); a mapping by view or a sequence in ``views``
+            order.
         T_middle_cams: per view ``(4, 4)`` ``T_middle_<view>`` (view points -> middle frame).
         index_tree: ``[[parent|None, joint], ...]`` (joint names or indices), written verbatim.
+        views: the views the sequence stores: both (a stereo rig) or ``("left",)`` for a
+            one-camera recording, whose middle frame M is the camera itself
+            (``T_middle_left = I``).
         normalized: write K in FRAME's normalized form instead of pixels.
 
     Returns:
         The ``meta`` folder.
     """
-    views = layout.VIEWS
+    views = _stored_views(views)
     cams = _by_view("cameras", cameras, views)
     rig = _by_view("T_middle_cams", T_middle_cams, views)
+    if len(views) == 1 and not np.allclose(
+        _np("T_middle_cams", rig[views[0]]), np.eye(4), atol=1e-9
+    ):
+        raise ValueError("T_middle_cams: a one-view sequence's middle frame is its camera (I)")
     tree = [list(r) for r in index_tree]
     if not tree or any(len(r) != 2 for r in tree):
         raise ValueError("index_tree: expected a non-empty list of [parent|None, joint] pairs")
@@ -267,7 +286,7 @@ class ActionWriter:
             raise ValueError(f"jpeg_quality: expected 1..100, got {jpeg_quality}")
         self.final = layout.action_dir(root, sequence, action)
         self.staging = self.final.with_name(f".{action}.partial")
-        self.views = tuple(layout.view_name(v) for v in views)
+        self.views = _stored_views(views)
         self.quality = int(jpeg_quality)
         self.overwrite = overwrite
         if self.final.exists() and not overwrite:

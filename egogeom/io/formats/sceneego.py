@@ -17,12 +17,14 @@ naming it, never executed. The camera pose is checked against the two joint sets
 (``inv(ego_camera_matrix) @ ext_pose_gt`` must equal ``ego_pose_gt``): it is served as
 ``T_world_cam`` only where it does.
 
-One camera, not a stereo rig: the sequences are read here, not converted to the FRAME layout.
+One camera, not a stereo rig: ``egogeom convert --from sceneego`` writes the sequences as
+one-view FRAME-layout data (``views=("left",)``, the middle frame M the camera itself).
 """
 
 from __future__ import annotations
 
 import io
+import json
 import pickle
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +35,14 @@ import numpy as np
 from egogeom.io.files import DatasetError, load_json, numeric_field
 from egogeom.io.validate import rigid_problems
 
-__all__ = ["SceneEgoSequence", "safe_load_pickle", "read_sequence", "write_fixture", "POSE_FILES"]
+__all__ = [
+    "SceneEgoSequence",
+    "safe_load_pickle",
+    "find_sequences",
+    "read_sequence",
+    "write_fixture",
+    "POSE_FILES",
+]
 
 #: Pose pickle names, in the order they are looked for.
 POSE_FILES = ("local_pose_gt.pkl", "annotation.pkl")
@@ -165,29 +174,103 @@ def read_sequence(folder: Path | str, tolerance_m: float = 1e-3) -> SceneEgoSequ
     )
 
 
-def write_fixture(folder: Path | str, n_frames: int = 4, seed: int = 0) -> Path:
-    """A small sequence folder in SceneEgo's layout (for tests): a pickle of per-frame dicts
-    (the first item None, as in the released files) and ``syn.json``. Returns the folder."""
+def find_sequences(root: Path | str) -> list[Path]:
+    """Sequence folders under ``root`` (holding a pose pickle and ``syn.json``), sorted; ``root``
+    itself when it is one."""
+    root = Path(root)
+    if not root.is_dir():
+        raise DatasetError(root, "not a folder")
+    found = [
+        p.parent for n in POSE_FILES for p in root.rglob(n) if (p.parent / "syn.json").is_file()
+    ]
+    return sorted(set(found))
+
+
+# A standing body in Mo2Cap2/EgoWholeBody order, metres, y up, facing +z (its right side at -x).
+_STANDING = np.array(
+    [
+        [0.0, 1.50, 0.0],  # neck
+        [-0.18, 1.45, 0.0], [-0.22, 1.18, 0.05], [-0.20, 0.95, 0.15],  # right arm
+        [0.18, 1.45, 0.0], [0.22, 1.18, 0.05], [0.20, 0.95, 0.15],  # left arm
+        [-0.10, 0.95, 0.0], [-0.11, 0.52, 0.05], [-0.12, 0.08, 0.0], [-0.12, 0.03, 0.14],  # r. leg
+        [0.10, 0.95, 0.0], [0.11, 0.52, 0.05], [0.12, 0.08, 0.0], [0.12, 0.03, 0.14],  # l. leg
+    ]
+)  # fmt: skip
+
+#: World rotations of the fixture: its mocap frame with ``up`` along +y or +z.
+_FIXTURE_WORLD = {"y": np.eye(3), "z": np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])}
+
+
+def write_fixture(
+    folder: Path | str,
+    n_frames: int = 4,
+    seed: int = 0,
+    *,
+    size: tuple[int, int] = (80, 64),
+    up: str = "y",
+    images: bool = True,
+) -> Path:
+    """A small sequence folder in SceneEgo's layout (for tests and examples). Returns the folder.
+
+    A standing body walking in a mocap frame whose up axis is ``up`` (``"y"`` or ``"z"``), the
+    floor 0.25 m below the origin, seen by a head-mounted camera at the neck looking forward and
+    down: the pose pickle (per-frame dicts, the first item None as in the released files),
+    ``syn.json`` and, with ``images``, noise frames ``imgs/img_%06d.jpg`` of ``size`` (w, h) and
+    the calibration ``fisheye.calibration.json`` in the folder (SceneEgo's lens scaled to
+    ``size``).
+    """
+    from egogeom.io.files import pil_or_error
+
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
+    C = _FIXTURE_WORLD[up]  # our y-up coordinates -> the fixture's mocap frame
+    heading = rng.uniform(-np.pi, np.pi)
+    start = np.r_[rng.uniform(-2, 2), -0.25, rng.uniform(-2, 2)]
+    pitch = np.radians(55.0)  # the camera looks forward and down
     items: list[dict[str, Any] | None] = [None]
     for i in range(n_frames):
-        a = rng.uniform(-np.pi, np.pi)
+        a = heading + 0.05 * i
+        Ry = np.array([[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]])
+        origin = start + Ry @ np.r_[0.0, 0.0, 0.04 * i]
+        body = (_STANDING + rng.normal(0.0, 0.01, _STANDING.shape)) @ Ry.T + origin
+        # camera axes in body coordinates (columns): x the body's right, z forward and down
+        cp, sp = np.cos(pitch), np.sin(pitch)
+        R_cam = Ry @ np.array([[-1.0, 0.0, 0.0], [0.0, -cp, -sp], [0.0, -sp, cp]])
         T = np.eye(4)
-        T[:3, :3] = [[np.cos(a), 0.0, np.sin(a)], [0.0, 1.0, 0.0], [-np.sin(a), 0.0, np.cos(a)]]
-        T[:3, 3] = rng.uniform(-2, 2, 3)
-        local = np.c_[rng.uniform(-0.4, 0.4, (15, 2)), rng.uniform(0.2, 1.5, 15)]
+        T[:3, :3] = C @ R_cam
+        T[:3, 3] = C @ (origin + Ry @ np.r_[0.0, 1.62, 0.1])
+        world = body @ C.T
+        local = (world - T[:3, 3]) @ T[:3, :3]
         items.append(
             {
                 "ext_id": 1000 + i,
                 "calib_board_pose": np.eye(4),
                 "ego_pose_gt": local,
-                "ext_pose_gt": local @ T[:3, :3].T + T[:3, 3],
+                "ext_pose_gt": world,
                 "image_name": f"img_{400 + i:06d}.jpg",
                 "ego_camera_matrix": T,
             }
         )
     (folder / POSE_FILES[0]).write_bytes(pickle.dumps(items))
     (folder / "syn.json").write_text('{"ego": 400, "ext": 1000}')
+    if images:
+        W, H = size
+        k = H / 1024.0
+        c2w = np.array([-292.41 * k, 0.0, 1.25e-3 / k])  # a 188 deg lens
+        rho = np.linspace(0.0, 512.0 * k, 200)
+        elevation = np.arctan2(np.polynomial.polynomial.polyval(rho, c2w), rho)
+        w2c = np.polynomial.polynomial.polyfit(elevation, rho, 8)  # its inverse, fitted
+        calibration = {
+            "name": "fixture", "size": [W, H], "imageCircleRadius": 512.0 * k,
+            "intrinsic": [[1, 0, 614.932 * k + (W - 1280 * k) / 2, 0], [0, 1, 527.535 * k, 0],
+                          [0, 0, 1, 0], [0, 0, 0, 1]],
+            "polynomialC2W": c2w.tolist(), "polynomialW2C": w2c.tolist(), "affine": [1, 0, 0],
+        }  # fmt: skip
+        (folder / "fisheye.calibration.json").write_text(json.dumps(calibration))
+        Image = pil_or_error()
+        (folder / "imgs").mkdir(exist_ok=True)
+        for i in range(n_frames):
+            pixels = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+            Image.fromarray(pixels).save(folder / "imgs" / f"img_{400 + i:06d}.jpg", quality=90)
     return folder
