@@ -3,7 +3,8 @@
 Models: :class:`KannalaBrandt` (OpenCV fisheye, the FRAME dataset's model; :func:`equidistant`),
 :class:`Fisheye624` (Project Aria),
 :class:`OCam` (Scaramuzza OCamCalib), :class:`DoubleSphere`, :class:`UCM`, :class:`EUCM`,
-:class:`Pinhole`. :func:`fit` converts any model to another by least squares;
+:class:`Pinhole`. :func:`fit` converts any model to another by least squares; :func:`resect`
+fits a lens and its pose to 3D points and their pixels;
 :func:`rotate_view` resamples an image into the view of the camera turned about its centre.
 """
 
@@ -15,6 +16,7 @@ from egogeom.cameras.fit import fit
 from egogeom.cameras.kannala_brandt import KannalaBrandt, equidistant
 from egogeom.cameras.ocam import OCam
 from egogeom.cameras.pinhole import Pinhole
+from egogeom.cameras.resection import Resection, resect
 from egogeom.cameras.rotate_view import roll_rotation, rotate_view, rotated_view_grid
 from egogeom.cameras.ucm import UCM
 
@@ -27,11 +29,13 @@ __all__ = [
     "KannalaBrandt",
     "OCam",
     "Pinhole",
+    "Resection",
     "UCM",
     "camera_from_dict",
     "equidistant",
     "fit",
     "register_model",
+    "resect",
     "roll_rotation",
     "rotate_view",
     "rotated_view_grid",

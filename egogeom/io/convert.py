@@ -31,13 +31,14 @@ from egogeom.io.writer import write_action, write_sequence_meta
 __all__ = [
     "convert_unrealego",
     "convert_sceneego",
+    "convert_egobody3m",
     "up_rotation",
     "FORMATS",
     "add_arguments",
     "run",
 ]
 
-FORMATS = ("unrealego", "sceneego")
+FORMATS = ("unrealego", "sceneego", "egobody3m")
 _AXES = {"x": 0, "y": 1, "z": 2}
 
 _SAFE = re.compile(r"[^A-Za-z0-9_.-]+")
@@ -318,6 +319,196 @@ def _write_one_view(
     )
 
 
+# ---------------------------------------------------------------------------------- EgoBody3M
+def _fit_rig(
+    data: Any, cameras: tuple[int, int], size: dict[int, tuple[int, int]], fit_frames: int
+) -> dict[int, Any]:
+    """Per camera a :class:`~egogeom.cameras.resection.Resection` in the device frame, from up
+    to ``fit_frames`` evenly spaced frames' joints in front of it."""
+    from egogeom.cameras.resection import resect
+
+    rows = np.unique(
+        np.linspace(0, len(data.frames) - 1, min(fit_frames, len(data.frames))).round()
+    )
+    rows = rows.astype(np.int64)
+    T = data.T_world_device[rows]
+    local = np.einsum("nji,nkj->nki", T[:, :3, :3], data.joints_world[rows] - T[:, None, :3, 3])
+    fits = {}
+    for c in cameras:
+        front = data.in_front[rows, c]
+        if front.sum() < 12:
+            raise ValueError(
+                f"{data.folder}: camera {c} sees {int(front.sum())} joints in front of it in "
+                f"{len(rows)} frames; at least 12 are needed to fit it"
+            )
+        W, H = size[c]
+        fits[c] = resect(
+            local[front], data.joints_2d[rows, c][front], width=W, height=H,
+            depth=data.depth[rows, c][front],
+        )  # fmt: skip
+    return fits
+
+
+def convert_egobody3m(
+    src: Path | str,
+    out: Path | str,
+    *,
+    cameras: tuple[int, int] = (0, 3),
+    image_size: tuple[int, int] | None = None,
+    fit_frames: int = 200,
+    tolerance_px: float = 0.05,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Converts EgoBody3M sequences (:mod:`egogeom.io.formats.egobody3m`) to the FRAME layout.
+
+    EgoBody3M publishes each camera's projections of the joints but no calibration, so each
+    sequence's two ``cameras`` (left view, right view; default 0 and 3, the two that look down
+    at the body) are fitted first: a Fisheye624 lens and its pose in the device frame from the
+    joints and their stored pixels and depths (:func:`~egogeom.cameras.resection.resect`), on up
+    to ``fit_frames`` frames. A fit whose reprojection error exceeds ``tolerance_px`` (RMS) is
+    refused. The headset pose in OpenCV axes is the rig's middle frame M (``T_world_device``);
+    it is both the ground truth and the tracked pose. Each sequence is an actor of its own
+    (``actorNN_seq1``, in sorted order of the ids); a gap in the frame numbers splits it into
+    actions ``<id>-<k>``. ``image_size`` (w, h) is needed only when the images are absent.
+
+    Returns:
+        the ``convert.json`` record: per sequence the fitted cameras' errors, per action its
+        source frames and the stored 2D joints' largest distance from the converted ones.
+    """
+    from egogeom.io.files import DatasetError, jpeg_size
+    from egogeom.io.formats import egobody3m as eb
+    from egogeom.skeleton import EGOBODY3M26
+
+    src, out = Path(src), Path(out)
+    if len(cameras) != 2 or len(set(cameras)) != 2 or not set(cameras) <= set(range(eb.N_CAMERAS)):
+        raise ValueError(f"cameras: expected two different cameras of 0..3, got {cameras!r}")
+    folders = eb.find_sequences(src)
+    if not folders:
+        raise ValueError(f"src: no EgoBody3M sequence (frame%04d.json) under {src}")
+    tree = _name_tree(EGOBODY3M26.names, EGOBODY3M26.parents)
+    out.mkdir(parents=True, exist_ok=True)
+    record: dict[str, Any] = {
+        "format": "egobody3m", "source": str(src), "cameras": list(cameras),
+        "tracking": "the headset pose (ground truth and tracked)", "sequences": {}, "actions": {},
+    }  # fmt: skip
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(folders), unit="sequence", desc="convert egobody3m")
+    views = layout.VIEWS
+    for idx, folder in enumerate(folders):
+        seq = f"actor{idx:02d}_seq1"
+        data = eb.read_sequence(folder)
+        size = {}
+        for c in cameras:
+            jpg = data.image_path(0, c)
+            if jpg.is_file():
+                size[c] = jpeg_size(jpg)
+            elif image_size is not None:
+                size[c] = (int(image_size[0]), int(image_size[1]))
+            else:
+                raise DatasetError(jpg, "missing file (pass image_size when there are no images)")
+        if size[cameras[0]] != size[cameras[1]]:
+            raise ValueError(
+                f"{folder}: cameras {cameras} have images of different sizes {size}: the two "
+                "views of the layout share one size"
+            )
+        fits = _fit_rig(data, cameras, size, fit_frames)
+        for c, f in fits.items():
+            if not f.rms_px <= tolerance_px:
+                raise DatasetError(
+                    folder,
+                    f"camera {c}: the fitted Fisheye624 lens reprojects the stored joints with "
+                    f"{f.rms_px:.3g} px RMS (tolerance {tolerance_px:g}): not a central "
+                    "fisheye of that model",
+                )
+        rig = {v: np.linalg.inv(fits[c].T_cam_body) for v, c in zip(views, cameras, strict=True)}
+        cams = {v: fits[c].camera for v, c in zip(views, cameras, strict=True)}
+        if not layout.meta_dir(out, seq).is_dir():
+            write_sequence_meta(out, seq, cams, rig, tree)
+        record["sequences"][seq] = {
+            "source": str(folder),
+            "cameras": {
+                v: {"source_camera": c, "rms_px": fits[c].rms_px, "max_px": fits[c].max_px,
+                    "n_points": fits[c].n_points, "image_size": list(size[c])}
+                for v, c in zip(views, cameras, strict=True)
+            },
+        }  # fmt: skip
+        runs = _runs(data.frames)
+        for k, run in enumerate(runs):
+            action = folder.name if len(runs) == 1 else f"{folder.name}-{k + 1}"
+            action = _safe(action)
+            T_dev = data.T_world_device[run]
+            poses = {layout.MIDDLE: T_dev}
+            joints_cam, joints_2d, masks, px = {}, {}, {}, 0.0
+            world = data.joints_world[run]
+            for v, c in zip(views, cameras, strict=True):
+                T = T_dev @ rig[v]
+                poses[v] = T
+                pc = np.einsum("nji,nkj->nki", T[:, :3, :3], world - T[:, None, :3, 3])
+                uv, vis = _project(cams[v], pc)
+                joints_cam[v], joints_2d[v], masks[v] = pc, np.where(vis[..., None], uv, -1.0), vis
+                front = data.in_front[run, c]
+                if front.any():
+                    stored = data.joints_2d[run, c]
+                    px = max(
+                        px,
+                        float(np.linalg.norm(uv - stored, axis=-1)[front & vis].max(initial=0.0)),
+                    )
+            if not layout.action_dir(out, seq, action).is_dir():
+                write_action(
+                    out,
+                    seq,
+                    action,
+                    joints_3d=world.astype(np.float32),
+                    joints_2d={v: a.astype(np.float32) for v, a in joints_2d.items()},
+                    joints_cam={v: a.astype(np.float32) for v, a in joints_cam.items()},
+                    masks=masks,
+                    poses={n: a.astype(np.float32) for n, a in poses.items()},
+                    on_device_poses={n: a.astype(np.float32) for n, a in poses.items()},
+                    images=_egobody3m_images(data, range(run.start, run.stop), cameras),
+                )
+            record["actions"][f"{seq}/{action}"] = {
+                "source": str(folder),
+                "source_frames": [int(data.frames[run][0]), int(data.frames[run][-1])],
+                "n_frames": run.stop - run.start,
+                "pts2d_error_px": px,
+            }
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    text = json.dumps(record, indent=2, sort_keys=True) + "\n"
+    atomic_write_bytes(out / "convert.json", text.encode())
+    return record
+
+
+def _egobody3m_images(data: Any, rows: range, cameras: tuple[int, int]) -> Any:
+    """Per frame the two cameras' images, or None when the action has no image file at all (a
+    partial set is an error naming the first missing image)."""
+    from egogeom.io.files import DatasetError, pil_or_error
+
+    if not any(data.image_path(i, c).is_file() for i in rows for c in cameras):
+        return None
+    Image = pil_or_error()
+
+    def frames() -> Any:
+        for i in rows:
+            pair = []
+            for c in cameras:
+                path = data.image_path(i, c)
+                if not path.is_file():
+                    raise DatasetError(
+                        path, "missing file (the sequence's other frames have images)"
+                    )
+                with Image.open(path) as im:
+                    pair.append(np.asarray(im.convert("RGB")))
+            yield tuple(pair)
+
+    return frames()
+
+
 def _project(camera: Any, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     import torch
 
@@ -377,9 +568,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--calibration",
         type=Path,
-        required=True,
         help="the source's camera calibration (UnrealEgo: fisheye_calibration_UEP.json; "
-        "SceneEgo: fisheye.calibration_05_08.json)",
+        "SceneEgo: fisheye.calibration_05_08.json; EgoBody3M has none: its cameras are fitted)",
     )
     parser.add_argument(
         "--tolerance",
@@ -399,11 +589,44 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="SceneEgo: the floor's height along up in the source frame, metres "
         "(default: the lowest toe height seen)",
     )
+    parser.add_argument(
+        "--cameras",
+        type=int,
+        nargs=2,
+        default=(0, 3),
+        metavar=("LEFT", "RIGHT"),
+        help="EgoBody3M: the cameras written as the left and right views (default 0 3: the two "
+        "that look down at the body)",
+    )
+    parser.add_argument(
+        "--image-size",
+        type=int,
+        nargs=2,
+        metavar=("W", "H"),
+        help="EgoBody3M: the cameras' image size when the images are absent",
+    )
+    parser.add_argument(
+        "--fit-tolerance",
+        type=float,
+        default=0.05,
+        help="EgoBody3M: largest RMS reprojection error of a fitted camera, px (default 0.05)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.fmt == "unrealego":
+    if args.fmt in ("unrealego", "sceneego") and args.calibration is None:
+        raise ValueError(f"--calibration: required for --from {args.fmt}")
+    if args.fmt == "egobody3m":
+        record = convert_egobody3m(
+            args.src,
+            args.out,
+            cameras=tuple(args.cameras),
+            image_size=tuple(args.image_size) if args.image_size else None,
+            tolerance_px=args.fit_tolerance,
+            progress=not args.no_progress,
+        )
+    elif args.fmt == "unrealego":
         record = convert_unrealego(
             args.src,
             args.out,
@@ -430,6 +653,13 @@ def run(args: argparse.Namespace) -> int:
         summary += (
             f"; stored camera-frame joints within {worst3:.2g} m, stored 2D joints within "
             f"{worst2:.3g} px of the converted ones"
+        )
+    elif args.fmt == "egobody3m":
+        fits = [c["rms_px"] for q in record["sequences"].values() for c in q["cameras"].values()]
+        worst2 = max((a["pts2d_error_px"] for a in acts), default=0.0)
+        summary += (
+            f"; cameras fitted to {max(fits):.2g} px RMS, stored 2D joints within {worst2:.3g} px "
+            "of the converted ones"
         )
     else:
         worst = max((a["pose_error_m"] for a in acts), default=0.0)

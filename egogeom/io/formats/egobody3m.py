@@ -38,6 +38,7 @@ __all__ = [
     "EgoBody3MSequence",
     "find_sequences",
     "read_sequence",
+    "fixture_cameras",
     "write_fixture",
 ]
 
@@ -57,7 +58,9 @@ class EgoBody3MSequence:
         folder: the sequence folder; frames: ``(N,)`` the stored frame indices (the images'
             numbers); annotation_level: ``(N,)``; joints_world: ``(N, 26, 3)`` metres;
         T_world_headset, T_world_device: ``(N, 4, 4)``; joints_2d: ``(N, C, 26, 2)`` pixels;
-        in_front: ``(N, C, 26)`` the joint is in front of camera ``c`` (positive depth).
+        depth: ``(N, C, 26)`` metres, the joint's z in camera ``c``'s frame (the third value of
+        the projections, centimetres in the files: checked against the samples, where it is an
+        affine function of the headset-frame joint with a unit-norm axis); in_front: ``depth > 0``.
     """
 
     folder: Path
@@ -67,6 +70,7 @@ class EgoBody3MSequence:
     T_world_headset: np.ndarray
     T_world_device: np.ndarray
     joints_2d: np.ndarray
+    depth: np.ndarray
     in_front: np.ndarray
 
     def image_path(self, i: int, camera: int) -> Path:
@@ -143,17 +147,77 @@ def read_sequence(folder: Path | str) -> EgoBody3MSequence:
         T_world_headset=T_world_headset,
         T_world_device=T_world_headset @ HEADSET_TO_DEVICE,
         joints_2d=proj[..., :2],
+        depth=proj[..., 2] / 100.0,
         in_front=proj[..., 2] > 0,
     )
 
 
-def write_fixture(folder: Path | str, n_frames: int = 3, seed: int = 0, start: int = 10) -> Path:
-    """A small sequence folder in EgoBody3M's layout (for tests and examples): a person standing
-    on the floor of a y-up world, the headset at the head, 26 joints, four projections (some
-    joints behind a camera: negative depth). Returns the folder."""
+#: The fixture's cameras in the device frame (OpenCV axes): optical axis, centre (m). Their
+#: directions are those fitted to EgoBody3M's sample sequence: 0 looks left and down, 3 right and
+#: down (the two that see the body), 1 and 2 forward and down.
+_FIXTURE_CAMERAS = (
+    ((-0.88, 0.47, 0.05), (-0.08, 0.01, 0.0)),
+    ((-0.01, 0.34, 0.94), (-0.04, -0.02, 0.05)),
+    ((0.01, 0.34, 0.94), (0.04, -0.02, 0.05)),
+    ((0.88, 0.48, 0.03), (0.08, 0.01, 0.0)),
+)
+
+
+def fixture_cameras(size: tuple[int, int] = (160, 120)) -> tuple[list[Any], np.ndarray]:
+    """The fixture's four Fisheye624 cameras (float64, ``size`` (w, h)) and ``T_device_cam``
+    ``(4, 4, 4)``: EgoBody3M's sample lens (fitted) scaled to ``size``."""
+    import torch
+
+    from egogeom.cameras import Fisheye624
+
+    W, H = size
+    k = W / 640.0
+    f64 = torch.float64
+    cams, poses = [], []
+    for c, (axis, centre) in enumerate(_FIXTURE_CAMERAS):
+        z = np.asarray(axis) / np.linalg.norm(axis)
+        x = np.cross([0.0, 1.0, 0.0], z)
+        x /= np.linalg.norm(x)
+        T = np.eye(4)
+        T[:3, :3] = np.stack([x, np.cross(z, x), z], -1)
+        T[:3, 3] = centre
+        poses.append(T)
+        cams.append(
+            Fisheye624(
+                fx=torch.tensor(241.0 * k + c, dtype=f64),
+                fy=torch.tensor(240.4 * k + c, dtype=f64),
+                cx=torch.tensor(317.5 * k, dtype=f64),
+                cy=torch.tensor(241.5 * k, dtype=f64),
+                k=torch.tensor([-0.028, 0.122, -0.120, 0.060, -0.020, 0.003], dtype=f64),
+                p=torch.tensor([-0.002, 0.003], dtype=f64),
+                s=torch.zeros(4, dtype=f64),
+                width=W,
+                height=H,
+            )
+        )
+    return cams, np.stack(poses)
+
+
+def write_fixture(
+    folder: Path | str,
+    n_frames: int = 3,
+    seed: int = 0,
+    start: int = 10,
+    *,
+    size: tuple[int, int] = (160, 120),
+    images: bool = False,
+) -> Path:
+    """A small sequence folder in EgoBody3M's layout (for tests and examples): a person on the
+    floor of a y-up world, the headset at the head, 26 joints seen by the four cameras of
+    :func:`fixture_cameras` (their projections exact, joints behind a camera with a negative
+    depth) and, with ``images``, noise frames ``frame%04d_cam{c}.jpg`` of ``size``. Returns the
+    folder."""
+    import torch
+
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
+    cams, T_device_cam = fixture_cameras(size)
     for i in range(n_frames):
         yaw = rng.uniform(-np.pi, np.pi)
         c, s = np.cos(yaw), np.sin(yaw)
@@ -164,7 +228,7 @@ def write_fixture(folder: Path | str, n_frames: int = 3, seed: int = 0, start: i
             [
                 rng.uniform(-50, 50, N_JOINTS),
                 rng.uniform(-150, 0, N_JOINTS),
-                rng.uniform(-20, 20, N_JOINTS),
+                rng.uniform(-20, 30, N_JOINTS),
             ],
             -1,
         )  # headset axes: x left, y up, z forward (cm)
@@ -175,9 +239,20 @@ def write_fixture(folder: Path | str, n_frames: int = 3, seed: int = 0, start: i
             "annotation_level": 0,
             "joint_positions_world_cm": world.tolist(),
         }
+        device = local / 100.0 @ HEADSET_TO_DEVICE[:3, :3]  # (diagonal: its own inverse)
         for cam in range(N_CAMERAS):
-            depth = local[:, 2] + (10.0 if cam < 2 else -10.0) + rng.uniform(-1, 1, N_JOINTS)
-            uv = 320.0 + 200.0 * local[:, :2] / np.maximum(np.abs(depth[:, None]), 1.0)
-            data[f"projected_joint_positions_cam{cam}_px"] = np.c_[uv, depth].tolist()
+            R, t = T_device_cam[cam, :3, :3], T_device_cam[cam, :3, 3]
+            pc = (device - t) @ R
+            uv, _ = cams[cam].project(torch.from_numpy(pc))
+            data[f"projected_joint_positions_cam{cam}_px"] = np.c_[
+                uv.numpy(), 100 * pc[:, 2]
+            ].tolist()
         (folder / f"frame{start + i:04d}.json").write_text(json.dumps(data))
+        if images:
+            from egogeom.io.files import pil_or_error
+
+            Image = pil_or_error()
+            for cam in range(N_CAMERAS):
+                pixels = rng.integers(0, 256, (size[1], size[0], 3), dtype=np.uint8)
+                Image.fromarray(pixels).save(folder / f"frame{start + i:04d}_cam{cam}.jpg")
     return folder
