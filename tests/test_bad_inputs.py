@@ -7,19 +7,21 @@ import torch
 
 from egogeom.cameras import (
     EUCM,
+    FOV,
     UCM,
     DoubleSphere,
     Fisheye624,
     KannalaBrandt,
     OCam,
     Pinhole,
+    ThinPrismFisheye,
 )
 
 F64 = torch.float64
 NAN, INF = float("nan"), float("inf")
 
 
-NAMES = ["kb", "pinhole", "ds", "ucm", "eucm", "f624", "ocam"]
+NAMES = ["kb", "pinhole", "ds", "ucm", "eucm", "f624", "prism", "fov", "ocam"]
 
 
 def make(name):
@@ -44,6 +46,12 @@ def make(name):
         k6, p, s = t([0.02, -0.004, 0, 0, 0, 0], [1e-4, 0.0], [0.0] * 4)
         cam = Fisheye624(fx=fx, fy=fy, cx=cx, cy=cy, k=k6, p=p, s=s, width=W, height=H)
         return cam, [fx, k6, p, s]
+    if name == "fov":
+        return FOV(fx, fy, cx, cy, omega=alpha, width=W, height=H), [fx, alpha]
+    if name == "prism":
+        p, s = t([1e-4, 0.0], [2e-4, -1e-4])
+        cam = ThinPrismFisheye(fx=fx, fy=fy, cx=cx, cy=cy, k=k, p=p, s=s, width=W, height=H)
+        return cam, [fx, k, p, s]
     xc, yc, c, d, e, a, b, r = t(
         63.5, 63.0, 1.0, 0.0, 0.0, [-50.0, 0.0, 1e-3], [40.0, 30.0, 2.0], 64.0
     )

@@ -7,7 +7,17 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from egogeom.cameras import EUCM, UCM, DoubleSphere, Fisheye624, KannalaBrandt, OCam, Pinhole
+from egogeom.cameras import (
+    EUCM,
+    FOV,
+    UCM,
+    DoubleSphere,
+    Fisheye624,
+    KannalaBrandt,
+    OCam,
+    Pinhole,
+    ThinPrismFisheye,
+)
 
 F64 = torch.float64
 W, H = 128, 120
@@ -38,13 +48,18 @@ def camera(name):
     if name == "f624":
         k, p, s = _t([0.02, -0.004, 1e-3, 0, 0, 0], [2e-3, -1e-3], [1e-3, -5e-4, 8e-4, 2e-4])
         return Fisheye624(fx=fx, fy=fy, cx=cx, cy=cy, k=k, p=p, s=s, width=W, height=H)
+    if name == "fov":
+        return FOV(fx, fy, cx, cy, *_t(0.9), width=W, height=H)
+    if name == "prism":
+        k, p, s = _t([0.02, -0.004, 1e-3, 0], [2e-3, -1e-3], [1e-3, -5e-4])
+        return ThinPrismFisheye(fx=fx, fy=fy, cx=cx, cy=cy, k=k, p=p, s=s, width=W, height=H)
     xc, yc, c, d, e, a, b, r = _t(
         61.2, 58.4, 1.02, 0.015, -0.01, [-50.0, 0.0, 1e-3], [40.0, 30.0, 2.0], 64.0
     )
     return OCam(xc=xc, yc=yc, c=c, d=d, e=e, poly_c2w=a, poly_w2c=b, radius=r, width=W, height=H)
 
 
-NAMES = ["kb", "pinhole", "ds", "ucm", "eucm", "f624", "ocam"]
+NAMES = ["kb", "pinhole", "ds", "ucm", "eucm", "f624", "prism", "fov", "ocam"]
 coords = st.floats(-1.0, 1.0, allow_nan=False)
 
 

@@ -10,7 +10,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from egogeom.cameras import EUCM, DoubleSphere, Fisheye624, KannalaBrandt, Pinhole
+from egogeom.cameras import EUCM, DoubleSphere, Fisheye624, KannalaBrandt, Pinhole, ThinPrismFisheye
 from egogeom.io.formats import (
     ColmapCamera,
     camera_from_colmap,
@@ -29,8 +29,11 @@ EXACT = {
     "SIMPLE_RADIAL": (300.0, 320.0, 240.0, 0.0),
     "OPENCV_FISHEYE": (190.0, 192.0, 321.0, 241.0, 0.02, -0.004, 5e-4, -4e-5),
     "SIMPLE_RADIAL_FISHEYE": (190.0, 320.0, 240.0, 0.03),
+    "FOV": (250.0, 252.0, 320.5, 240.5, 0.9),
     "RADIAL_FISHEYE": (190.0, 320.0, 240.0, 0.03, -0.002),
-    "THIN_PRISM_FISHEYE": (190.0, 191.0, 320.0, 240.0, 0.02, -0.004, 0.0, 0.0, 5e-4, -4e-5, 0, 0),
+    "THIN_PRISM_FISHEYE": (
+        (190.0, 191.0, 320.0, 240.0, 0.02, -0.004, 2e-3, -3e-3, 5e-4, -4e-5) + (1.5e-3, -2.5e-3)
+    ),
     "RAD_TAN_THIN_PRISM_FISHEYE": (
         (190.0, 191.0, 320.0, 240.0, 0.02, -0.004, 5e-4, -4e-5, 2e-6, -1e-7)
         + (1e-4, -2e-4, 3e-4, -1e-5, -2e-4, 2e-5)
@@ -116,11 +119,17 @@ def test_write_then_read_egogeom_cameras_exactly(tmp_path):
         F64,
     )
     assert isinstance(f624, Fisheye624)
-    models = (kb, eucm, pin, f624)
+    prism = camera_from_colmap(
+        ColmapCamera(5, "THIN_PRISM_FISHEYE", W, H, EXACT["THIN_PRISM_FISHEYE"]), F64
+    )
+    assert isinstance(prism, ThinPrismFisheye)
+    fov = camera_from_colmap(ColmapCamera(6, "FOV", W, H, EXACT["FOV"]), F64)
+    models = (kb, eucm, pin, f624, prism, fov)
     cams = {i: camera_to_colmap(c, i) for i, c in enumerate(models, start=1)}
     write_colmap_cameras(tmp_path / "cameras.bin", cams)
     back = read_colmap_cameras(tmp_path / "cameras.bin")
     assert back[4].params == EXACT["RAD_TAN_THIN_PRISM_FISHEYE"]
+    assert back[5].params == EXACT["THIN_PRISM_FISHEYE"]
     for i, c in enumerate(models, start=1):
         got = camera_from_colmap(back[i], F64)
         assert type(got) is type(c)
@@ -131,12 +140,8 @@ def test_write_then_read_egogeom_cameras_exactly(tmp_path):
 def test_what_egogeom_cannot_represent_is_refused():
     with pytest.raises(ValueError, match="radial-tangential"):
         camera_from_colmap(ColmapCamera(1, "OPENCV", W, H, (300, 300, 320, 240, 0.1, 0, 0, 0)))
-    with pytest.raises(ValueError, match="thin-prism"):
-        p = list(EXACT["THIN_PRISM_FISHEYE"])
-        p[6] = 1e-4
-        camera_from_colmap(ColmapCamera(1, "THIN_PRISM_FISHEYE", W, H, tuple(p)))
-    with pytest.raises(ValueError, match="FOV model has no egogeom model"):
-        camera_from_colmap(ColmapCamera(1, "FOV", W, H, (300, 300, 320, 240, 0.9)))
+    with pytest.raises(ValueError, match="SIMPLE_DIVISION model has no egogeom model"):
+        camera_from_colmap(ColmapCamera(1, "SIMPLE_DIVISION", W, H, (300, 320, 240, 0.1)))
     ds = DoubleSphere(200.0, 200.0, 320.0, 240.0, xi=-0.1, alpha=0.6, width=W, height=H)
     with pytest.raises(ValueError, match="fit a KannalaBrandt"):
         camera_to_colmap(ds)

@@ -15,9 +15,10 @@ COLMAP model                    id      parameters                      egogeom 
 ``SIMPLE_PINHOLE``              0       f, cx, cy                       :class:`Pinhole`
 ``PINHOLE``                     1       fx, fy, cx, cy                  :class:`Pinhole`
 ``OPENCV_FISHEYE``              5       fx, fy, cx, cy, k1..k4          :class:`KannalaBrandt`
+``FOV``                         7       fx, fy, cx, cy, omega           :class:`FOV`
 ``SIMPLE_RADIAL_FISHEYE``       8       f, cx, cy, k                    KB, k = (k, 0, 0, 0)
 ``RADIAL_FISHEYE``              9       f, cx, cy, k1, k2               KB, k = (k1, k2, 0, 0)
-``THIN_PRISM_FISHEYE``          10      fx, fy, cx, cy, k1, k2, p1,     KB when p and s are 0
+``THIN_PRISM_FISHEYE``          10      fx, fy, cx, cy, k1, k2, p1,     :class:`ThinPrismFisheye`
                                         p2, k3, k4, sx1, sy1
 ``RAD_TAN_THIN_PRISM_FISHEYE``  11      fx, fy, cx, cy, k0..k5, p0,     :class:`Fisheye624`
                                         p1, s0..s3
@@ -28,10 +29,11 @@ COLMAP model                    id      parameters                      egogeom 
 
 The radial(-tangential) pinhole models (``SIMPLE_RADIAL``, ``RADIAL``, ``OPENCV``,
 ``FULL_OPENCV``) are read as :class:`Pinhole` when all their distortion terms are 0 and refused
-otherwise, as are ``FOV``, the division models and ``EQUIRECTANGULAR``: egogeom has no such
+otherwise, as are the division models and ``EQUIRECTANGULAR``: egogeom has no such
 model, and an approximation would be silently wrong. Writing supports :class:`Pinhole`
 (``PINHOLE``), :class:`KannalaBrandt` without skew (``OPENCV_FISHEYE``), :class:`Fisheye624`
-(``RAD_TAN_THIN_PRISM_FISHEYE``) and :class:`EUCM`;
+(``RAD_TAN_THIN_PRISM_FISHEYE``), :class:`ThinPrismFisheye` (``THIN_PRISM_FISHEYE``),
+:class:`FOV` and :class:`EUCM`;
 convert other models with :func:`egogeom.cameras.fit` first.
 """
 
@@ -46,7 +48,7 @@ from pathlib import Path
 import torch
 
 from egogeom.atomic import atomic_write_bytes, atomic_write_text
-from egogeom.cameras import EUCM, Fisheye624, KannalaBrandt, Pinhole
+from egogeom.cameras import EUCM, FOV, Fisheye624, KannalaBrandt, Pinhole, ThinPrismFisheye
 from egogeom.cameras.base import CameraModel
 
 __all__ = [
@@ -84,15 +86,16 @@ _BY_ID = {mid: name for name, (mid, _) in COLMAP_MODELS.items()}
 _FOCAL = {n: (0, 0, 1, 2) for n in ("SIMPLE_PINHOLE", "SIMPLE_RADIAL", "RADIAL")}
 _FOCAL.update({n: (0, 0, 1, 2) for n in ("SIMPLE_RADIAL_FISHEYE", "RADIAL_FISHEYE")})
 _FOCAL.update({"SIMPLE_FISHEYE": (0, 0, 1, 2)})
-# (indices of KB k1..k4 or None for 0, indices that must be 0 to be exact)
-_KB = {
-    "OPENCV_FISHEYE": ((4, 5, 6, 7), ()),
-    "SIMPLE_RADIAL_FISHEYE": ((3, None, None, None), ()),
-    "RADIAL_FISHEYE": ((3, 4, None, None), ()),
-    "THIN_PRISM_FISHEYE": ((4, 5, 8, 9), (6, 7, 10, 11)),
-    "SIMPLE_FISHEYE": ((None, None, None, None), ()),
-    "FISHEYE": ((None, None, None, None), ()),
+# indices of KB k1..k4 (None: 0)
+_KB: dict[str, tuple[int | None, ...]] = {
+    "OPENCV_FISHEYE": (4, 5, 6, 7),
+    "SIMPLE_RADIAL_FISHEYE": (3, None, None, None),
+    "RADIAL_FISHEYE": (3, 4, None, None),
+    "SIMPLE_FISHEYE": (None, None, None, None),
+    "FISHEYE": (None, None, None, None),
 }
+# THIN_PRISM_FISHEYE's parameter indices of k1..k4, (p1, p2), (sx1, sy1)
+_THIN_PRISM = ((4, 5, 8, 9), (6, 7), (10, 11))
 _PINHOLE_DISTORTED = {"SIMPLE_RADIAL": (3,), "RADIAL": (3, 4), "OPENCV": (4, 5, 6, 7)}
 _PINHOLE_DISTORTED["FULL_OPENCV"] = tuple(range(4, 12))
 
@@ -143,20 +146,20 @@ def camera_from_colmap(cam: ColmapCamera, dtype: torch.dtype | None = None) -> C
         fx_, fy_, cx_, cy_ = _tensors(dt, fx, fy, cx, cy)
         return Pinhole(fx_, fy_, cx_, cy_, width=W, height=H)
     if name in _KB:
-        k_ix, zero = _KB[name]
-        nonzero = [i for i in zero if p[i] != 0.0]
-        if nonzero:
-            raise ValueError(
-                f"{where}: its tangential / thin-prism / higher radial terms "
-                f"{[p[i] for i in nonzero]} have no egogeom model (Kannala-Brandt has k1..k4 only)"
-            )
-        k = torch.tensor([0.0 if i is None else p[i] for i in k_ix], dtype=dt)
+        k = torch.tensor([0.0 if i is None else p[i] for i in _KB[name]], dtype=dt)
         K = torch.tensor([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]], dtype=dt)
         return KannalaBrandt.from_K_d(K, k, W, H)
     if name == "RAD_TAN_THIN_PRISM_FISHEYE":
         k, pt, sp = (torch.tensor(p[a:b], dtype=dt) for a, b in ((4, 10), (10, 12), (12, 16)))
         fx_, fy_, cx_, cy_ = _tensors(dt, fx, fy, cx, cy)
         return Fisheye624(fx=fx_, fy=fy_, cx=cx_, cy=cy_, k=k, p=pt, s=sp, width=W, height=H)
+    if name == "THIN_PRISM_FISHEYE":
+        k, pt, sp = (torch.tensor([p[i] for i in ix], dtype=dt) for ix in _THIN_PRISM)
+        fx_, fy_, cx_, cy_ = _tensors(dt, fx, fy, cx, cy)
+        return ThinPrismFisheye(fx=fx_, fy=fy_, cx=cx_, cy=cy_, k=k, p=pt, s=sp, width=W, height=H)
+    if name == "FOV":
+        fx_, fy_, cx_, cy_, omega = _tensors(dt, fx, fy, cx, cy, p[4])
+        return FOV(fx_, fy_, cx_, cy_, omega=omega, width=W, height=H)
     if name == "EUCM":
         fx_, fy_, cx_, cy_, alpha, beta = _tensors(dt, fx, fy, cx, cy, p[4], p[5])
         return EUCM(fx_, fy_, cx_, cy_, alpha=alpha, beta=beta, width=W, height=H)
@@ -165,7 +168,8 @@ def camera_from_colmap(cam: ColmapCamera, dtype: torch.dtype | None = None) -> C
 
 def camera_to_colmap(camera: CameraModel, camera_id: int = 1) -> ColmapCamera:
     """An unbatched egogeom camera -> a COLMAP ``PINHOLE``, ``OPENCV_FISHEYE``,
-    ``RAD_TAN_THIN_PRISM_FISHEYE`` (:class:`Fisheye624`) or ``EUCM``."""
+    ``RAD_TAN_THIN_PRISM_FISHEYE`` (:class:`Fisheye624`), ``THIN_PRISM_FISHEYE``
+    (:class:`ThinPrismFisheye`), ``FOV`` or ``EUCM``."""
     if not isinstance(camera, CameraModel) or tuple(camera.batch_shape) != ():
         raise ValueError("camera: expected one unbatched egogeom camera")
     prm = {n: t.detach().double() for n, t in camera.params().items()}
@@ -179,6 +183,12 @@ def camera_to_colmap(camera: CameraModel, camera_id: int = 1) -> ColmapCamera:
     if isinstance(camera, Fisheye624):
         extra = [float(v) for n in ("k", "p", "s") for v in prm[n].tolist()]
         return ColmapCamera(camera_id, "RAD_TAN_THIN_PRISM_FISHEYE", W, H, (*f, *extra))
+    if isinstance(camera, ThinPrismFisheye):
+        (k1, k2, k3, k4), (p1, p2), (sx, sy) = (prm[n].tolist() for n in ("k", "p", "s"))
+        terms = (k1, k2, p1, p2, k3, k4, sx, sy)
+        return ColmapCamera(camera_id, "THIN_PRISM_FISHEYE", W, H, (*f, *map(float, terms)))
+    if isinstance(camera, FOV):
+        return ColmapCamera(camera_id, "FOV", W, H, (*f, float(prm["omega"])))
     if isinstance(camera, EUCM):
         return ColmapCamera(camera_id, "EUCM", W, H, (*f, float(prm["alpha"]), float(prm["beta"])))
     if isinstance(camera, Pinhole):
