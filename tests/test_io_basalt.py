@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from egogeom.cameras import EUCM, UCM, DoubleSphere, KannalaBrandt, Pinhole
+from egogeom.cameras import EUCM, FOV, UCM, DoubleSphere, KannalaBrandt, Pinhole
 from egogeom.io.formats import read_basalt_calibration, write_basalt_calibration
 
 F64 = torch.float64
@@ -30,6 +30,7 @@ def _cameras():
         EUCM(fx, fy, cx, cy, alpha=alpha, beta=beta, width=960, height=960),
         UCM(fx, fy, cx, cy, alpha=a_ucm, width=960, height=960),
         Pinhole(fx, fy, cx, cy, width=640, height=480),
+        FOV(fx, fy, cx, cy, omega=torch.tensor(0.93, dtype=F64), width=960, height=960),
     ]
 
 
@@ -54,11 +55,14 @@ def _poses(n):
 
 
 def test_every_supported_type_round_trips_with_its_pose_and_extras(tmp_path):
-    cams, poses = _cameras(), _poses(5)
+    cams = _cameras()
+    poses = _poses(len(cams))
     extra = {"imu_update_rate": 1000.0, "vignette": [], "calib_accel_bias": [0.0] * 9}
     path = write_basalt_calibration(tmp_path / "calibration.json", cams, poses, extra)
     raw = json.loads(path.read_text())["value0"]
-    assert [e["camera_type"] for e in raw["intrinsics"]] == ["kb4", "ds", "eucm", "ucm", "pinhole"]
+    kinds = [e["camera_type"] for e in raw["intrinsics"]]
+    assert kinds == ["kb4", "ds", "eucm", "ucm", "pinhole", "fov"]
+    assert raw["intrinsics"][5]["intrinsics"]["w"] == pytest.approx(0.93)
     assert raw["intrinsics"][0]["intrinsics"]["k3"] == pytest.approx(-0.23)
     back = read_basalt_calibration(path, dtype=F64)
     assert back.extra == extra
@@ -94,7 +98,7 @@ def test_bad_files_are_refused_with_the_camera_named(tmp_path):
     good = {
         "T_imu_cam": [{"px": 0, "py": 0, "pz": 0, "qx": 0, "qy": 0, "qz": 0, "qw": 1}],
         "intrinsics": [
-            {"camera_type": "fov", "intrinsics": {"fx": 1, "fy": 1, "cx": 0, "cy": 0, "w": 0.9}}
+            {"camera_type": "bal", "intrinsics": {"fx": 1, "fy": 1, "cx": 0, "cy": 0, "k1": 0.1}}
         ],
         "resolution": [[4, 4]],
     }
@@ -105,7 +109,7 @@ def test_bad_files_are_refused_with_the_camera_named(tmp_path):
         with pytest.raises(ValueError, match=match):
             read_basalt_calibration(path)
 
-    check(good, "camera 0: camera_type 'fov' has no egogeom model")
+    check(good, "camera 0: camera_type 'bal' has no egogeom model")
     kb = {"camera_type": "kb4", "intrinsics": {"fx": 1, "fy": 1, "cx": 0, "cy": 0, "k1": 0}}
     check({**good, "intrinsics": [kb]}, r"missing \['k2', 'k3', 'k4'\]")
     pin = {"camera_type": "pinhole", "intrinsics": {"fx": 1, "fy": 1, "cx": 0, "cy": 0}}

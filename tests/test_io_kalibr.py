@@ -11,7 +11,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from egogeom.cameras import EUCM, UCM, DoubleSphere, KannalaBrandt, Pinhole
+from egogeom.cameras import EUCM, FOV, UCM, DoubleSphere, KannalaBrandt, Pinhole
 from egogeom.io.formats import (
     camera_from_kalibr,
     camera_to_kalibr,
@@ -29,6 +29,7 @@ CAMERAS = {
         640,
         480,
     ),
+    "pinhole-fov": FOV(300.0, 301.0, 320.5, 239.5, omega=0.92, width=640, height=480),
     "ds": DoubleSphere(312.0, 311.0, 321.0, 238.0, xi=-0.17, alpha=0.59, width=640, height=480),
     "eucm": EUCM(350.0, 349.0, 318.0, 242.0, alpha=0.62, beta=1.05, width=640, height=480),
     "ucm": UCM(260.0, 261.0, 320.0, 240.0, alpha=0.55, width=640, height=480),
@@ -131,6 +132,26 @@ def test_a_camchain_as_kalibr_writes_it(tmp_path):
     again = read_kalibr_camchain(out)
     np.testing.assert_allclose(again.T_cn_cnm1["cam1"], T10, atol=1e-12)
     assert float(again.cameras["cam1"].alpha) == pytest.approx(0.6)
+
+
+def test_fov_is_kalibrs_pinhole_fov_as_written_out():
+    block = {
+        "camera_model": "pinhole",
+        "intrinsics": [300.0, 301.0, 320.5, 239.5],
+        "distortion_model": "fov",
+        "distortion_coeffs": [0.92],
+        "resolution": [640, 480],
+    }
+    cam = camera_from_kalibr(block, dtype=torch.float64)
+    assert isinstance(cam, FOV)
+    x, y, z = 0.3, -0.2, 1.0  # Kalibr's formula, in front of the lens
+    ru = math.hypot(x / z, y / z)
+    rd = math.atan(2.0 * ru * math.tan(0.92 / 2.0)) / 0.92
+    expected = [300.0 * x / z * rd / ru + 320.5, 301.0 * y / z * rd / ru + 239.5]
+    uv, ok = cam.project(torch.tensor([[x, y, z]], dtype=torch.float64))
+    assert bool(ok.all())
+    np.testing.assert_allclose(uv[0].numpy(), expected, atol=1e-10)
+    assert camera_to_kalibr(cam)["distortion_coeffs"] == [pytest.approx(0.92)]
 
 
 def test_unsupported_and_broken_files_are_refused(tmp_path):

@@ -16,10 +16,10 @@ parameters are taken as they are (unlike COLMAP's, see :mod:`~egogeom.io.formats
 ``ds``                 fx, fy, cx, cy, xi, alpha                       :class:`DoubleSphere`
 ``eucm``               fx, fy, cx, cy, alpha, beta                     :class:`EUCM`
 ``ucm``                fx, fy, cx, cy, alpha                           :class:`UCM`
+``fov``                fx, fy, cx, cy, w                               :class:`FOV` (omega = w)
 =====================  ==============================================  ======================
 
-Other types (``fov``, ``bal``, ``pinhole-radtan8``) have no egogeom model and are refused by
-name.
+Other types (``bal``, ``pinhole-radtan8``) have no egogeom model and are refused by name.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ import torch
 
 from egogeom import se3
 from egogeom.atomic import atomic_write_text
-from egogeom.cameras import EUCM, UCM, DoubleSphere, KannalaBrandt, Pinhole
+from egogeom.cameras import EUCM, FOV, UCM, DoubleSphere, KannalaBrandt, Pinhole
 from egogeom.cameras.base import CameraModel
 
 __all__ = [
@@ -53,6 +53,7 @@ _TYPES: dict[str, tuple[type[CameraModel], tuple[str, ...]]] = {
     "ds": (DoubleSphere, ("xi", "alpha")),
     "eucm": (EUCM, ("alpha", "beta")),
     "ucm": (UCM, ("alpha",)),
+    "fov": (FOV, ("w",)),
 }
 _FOCAL = ("fx", "fy", "cx", "cy")
 
@@ -119,6 +120,8 @@ def camera_from_basalt(
         return EUCM(fx, fy, cx, cy, alpha=t[4], beta=t[5], width=W, height=H)
     if cls is UCM:
         return UCM(fx, fy, cx, cy, alpha=t[4], width=W, height=H)
+    if cls is FOV:
+        return FOV(fx, fy, cx, cy, omega=t[4], width=W, height=H)
     return Pinhole(fx, fy, cx, cy, width=W, height=H)
 
 
@@ -135,6 +138,10 @@ def camera_to_basalt(camera: CameraModel) -> tuple[dict[str, Any], list[int]]:
     out = {n: float(prm[n]) for n in _FOCAL}
     if kind == "kb4":
         out.update({f"k{i + 1}": float(v) for i, v in enumerate(prm["k"].tolist())})
+    elif kind == "fov":
+        if float(prm["theta_limit"]) < math.pi:
+            raise ValueError("camera: basalt's fov has no theta_limit")
+        out["w"] = float(prm["omega"])
     else:
         out.update({n: float(prm[n]) for n in _TYPES[kind][1]})
     return {"camera_type": kind, "intrinsics": out}, [int(camera.width), int(camera.height)]

@@ -10,14 +10,17 @@ camera_model       intrinsics                 distortion_model    egogeom camera
 =================  =========================  ==================  ===============================
 ``pinhole``        ``[fu, fv, pu, pv]``       ``none``            :class:`Pinhole`
 ``pinhole``        ``[fu, fv, pu, pv]``       ``equidistant``     :class:`KannalaBrandt` (k1..k4)
+``pinhole``        ``[fu, fv, pu, pv]``       ``fov``             :class:`FOV` (``[w]``)
 ``ds``             ``[xi, alpha, fu, fv, pu, pv]``  ``none``      :class:`DoubleSphere`
 ``eucm``           ``[alpha, beta, fu, fv, pu, pv]``  ``none``    :class:`EUCM`
 ``omni``           ``[xi, fu, fv, pu, pv]``   ``none``            :class:`UCM` (alpha form)
 =================  =========================  ==================  ===============================
 
 Kalibr's omni is Mei's unified model; egogeom's UCM is the same projection in the alpha form:
-``alpha = xi / (1 + xi)`` and ``f_ucm = f / (1 + xi)``. Radial-tangential (``radtan``) and FOV
-distortions have no egogeom model: they are refused with a clear error, never approximated.
+``alpha = xi / (1 + xi)`` and ``f_ucm = f / (1 + xi)``. Kalibr's ``fov`` distortion is
+Devernay-Faugeras's, ``r_d = atan(2 r tan(w / 2)) / w``, egogeom's :class:`FOV` with
+``omega = w``. Radial-tangential (``radtan``) distortion has no egogeom model: it is refused with
+a clear error, never approximated.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ import torch
 
 from egogeom import se3
 from egogeom.atomic import atomic_write_bytes
-from egogeom.cameras import EUCM, UCM, DoubleSphere, KannalaBrandt, Pinhole
+from egogeom.cameras import EUCM, FOV, UCM, DoubleSphere, KannalaBrandt, Pinhole
 from egogeom.cameras.base import CameraModel
 
 __all__ = [
@@ -109,10 +112,13 @@ def camera_from_kalibr(
         k = _floats(where, "distortion_coeffs", coeffs, 4)
         K = torch.tensor([[p[0], 0.0, p[2]], [0.0, p[1], p[3]], [0.0, 0.0, 1.0]], dtype=dt)
         return KannalaBrandt.from_K_d(K, torch.tensor(k, dtype=dt), W, H)
+    if dist == "fov" and model == "pinhole":
+        (w,) = _floats(where, "distortion_coeffs", coeffs, 1)
+        return FOV(p[0], p[1], p[2], p[3], omega=torch.tensor(w, dtype=dt), width=W, height=H)
     if dist != "none" or any(c != 0.0 for c in coeffs):
         raise ValueError(
             f"{where}: camera_model {model!r} with distortion_model {dist!r} has no egogeom "
-            "model (supported: pinhole with none or equidistant; ds, eucm, omni with none)"
+            "model (supported: pinhole with none, equidistant or fov; ds, eucm, omni with none)"
         )
     if model == "pinhole":
         return Pinhole(p[0], p[1], p[2], p[3], width=W, height=H)
@@ -133,7 +139,7 @@ def camera_to_kalibr(camera: CameraModel) -> dict[str, Any]:
     """An unbatched egogeom camera -> a camchain block (without ``T_cn_cnm1``)."""
     if not isinstance(camera, CameraModel) or tuple(camera.batch_shape) != ():
         raise ValueError("camera: expected one unbatched egogeom camera")
-    if not isinstance(camera, (Pinhole, KannalaBrandt, DoubleSphere, EUCM, UCM)):
+    if not isinstance(camera, (Pinhole, KannalaBrandt, FOV, DoubleSphere, EUCM, UCM)):
         raise ValueError(f"camera: Kalibr has no model for {type(camera).__name__}")
     prm = camera.params()
     c = {n: float(t) for n, t in prm.items() if t.ndim == 0}  # scalars; KB's k is a vector
@@ -144,6 +150,10 @@ def camera_to_kalibr(camera: CameraModel) -> dict[str, Any]:
             raise ValueError("camera: Kalibr's pinhole-equi has no skew")
         k = [float(v) for v in prm["k"].detach().double().tolist()]
         return _block("pinhole", f, "equidistant", k, res)
+    if isinstance(camera, FOV):
+        if float(camera.theta_limit) < math.pi:
+            raise ValueError("camera: Kalibr's pinhole-fov has no theta_limit")
+        return _block("pinhole", f, "fov", [c["omega"]], res)
     if isinstance(camera, DoubleSphere):
         return _block("ds", [c["xi"], c["alpha"], *f], "none", [], res)
     if isinstance(camera, EUCM):
