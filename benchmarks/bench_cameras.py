@@ -3,9 +3,10 @@
     python benchmarks/bench_cameras.py [--n 1000000] [--repeats 5] [--threads 2]
 
 Prints the median time (ms) of project, unproject and project forward+backward for float32 and
-float64, the ratio of egogeom's time to each peer (< 1: egogeom is faster), then the max ray
-error per incidence angle for each implementation (the peers route through the z = 1 plane
-and mirror points past 90 degrees).
+float64, the ratio of egogeom's time to each peer (< 1: egogeom is faster) and to a memory copy
+of the op's input and output bytes into pre-allocated buffers (how far the op is from the memory
+limit), then the max ray error per incidence angle for each implementation (the peers route
+through the z = 1 plane and mirror points past 90 degrees).
 """
 
 from __future__ import annotations
@@ -80,6 +81,14 @@ def bench_dtype(dtype: torch.dtype, pts64: torch.Tensor, repeats: int) -> list[t
         p = pts.detach().requires_grad_(True)
         kcam.project(Vector3(p)).data.sum().backward()
 
+    # the bytes each op must move at least: read the points (uv), write the pixels (rays)
+    src3, dst3 = pts.clone(), torch.empty_like(pts)
+    src2, dst2 = uv.clone(), torch.empty_like(uv)
+
+    def copy_project() -> None:
+        dst3.copy_(src3)
+        dst2.copy_(src2)
+
     t: dict[tuple[str, str], float] = {}
     groups = {
         "project": {
@@ -93,10 +102,12 @@ def bench_dtype(dtype: torch.dtype, pts64: torch.Tensor, repeats: int) -> list[t
             "cv2": lambda: cv2.fisheye.undistortPoints(uv_np, K, D),
         },
         "project fwd+bwd": {"egogeom": ours_fb, "kornia": kornia_fb},
+        "memory copy": {"egogeom": copy_project},
     }
     for op, fns in groups.items():
         for name, ms in timeit(fns, repeats).items():
             t[(op, name)] = ms
+    copy = t[("memory copy", "egogeom")]
     for op in ("project", "unproject", "project fwd+bwd"):
         ours = t[(op, "egogeom")]
         kor = t[(op, "kornia")]
@@ -110,8 +121,12 @@ def bench_dtype(dtype: torch.dtype, pts64: torch.Tensor, repeats: int) -> list[t
                 cv,
                 ours / kor,
                 None if cv is None else ours / cv,
+                ours / copy,
             )
         )
+    rows.append(
+        (str(dtype).replace("torch.", ""), "memory copy", copy, None, None, None, None, 1.0)
+    )
     return rows
 
 
@@ -131,12 +146,17 @@ def bench(n: int, repeats: int) -> None:
     )
     print(
         f"{'dtype':8} {'op':16} {'egogeom ms':>11} {'kornia ms':>10} {'cv2 ms':>8} "
-        f"{'ours/kornia':>12} {'ours/cv2':>9}"
+        f"{'ours/kornia':>12} {'ours/cv2':>9} {'ours/copy':>10}"
     )
-    for dt, op, ours, kor, cv, rk, rc in rows:
-        cvs = f"{cv:8.1f}" if cv is not None else f"{'-':>8}"
-        rcs = f"{rc:9.2f}" if rc is not None else f"{'-':>9}"
-        print(f"{dt:8} {op:16} {ours:11.1f} {kor:10.1f} {cvs} {rk:12.2f} {rcs}")
+
+    def cell(v: float | None, width: int, digits: int) -> str:
+        return f"{v:{width}.{digits}f}" if v is not None else f"{'-':>{width}}"
+
+    for dt, op, ours, kor, cv, rk, rc, rm in rows:
+        print(
+            f"{dt:8} {op:16} {ours:11.1f} {cell(kor, 10, 1)} {cell(cv, 8, 1)} "
+            f"{cell(rk, 12, 2)} {cell(rc, 9, 2)} {rm:10.1f}"
+        )
 
 
 def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -292,10 +292,7 @@ class CameraModel(ABC):
             gradient exactly 0). Pixels outside the image rectangle are still valid (see
             ``in_image``).
         """
-        check_floating("points", points)
-        check_trailing("points", points, (None, 3))
-        check_batch("project", camera=self.batch_shape, points=points.shape[:-2])
-        p = points.to(self.dtype)
+        p = self._checked_points(points)
         # Every model is central: it projects the direction of a point, not its distance. So the
         # kernels get p / max|p_i| (detached: the derivative of a scale-free map along p is
         # exactly 0), which is exact and keeps their squares from overflowing (|p| ~ 1e155 in
@@ -307,6 +304,13 @@ class CameraModel(ABC):
         scale = torch.where(finite & (scale > 0), scale, 1.0)
         uv, valid = self._project(torch.where(finite, p / scale, 0.0))
         return uv, valid & finite[..., 0]
+
+    def _checked_points(self, points: Tensor) -> Tensor:
+        """``points`` validated at the public boundary and cast to the camera's dtype."""
+        check_floating("points", points)
+        check_trailing("points", points, (None, 3))
+        check_batch("project", camera=self.batch_shape, points=points.shape[:-2])
+        return points.to(self.dtype)
 
     def unproject(self, uv: Tensor) -> tuple[Tensor, Tensor]:
         """Back-projects pixels to unit rays in the camera frame.

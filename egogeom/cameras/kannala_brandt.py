@@ -416,6 +416,16 @@ class KannalaBrandt(FocalIntrinsics, CameraModel):
         return self._d_max
 
     # ------------------------------------------------------------------ geometry
+    def project(self, points: Tensor) -> tuple[Tensor, Tensor]:
+        """As :meth:`CameraModel.project`, as one autograd node with a closed-form backward
+        (:mod:`egogeom.cameras.kb_fused`; the scaling and non-finite handling folded in)."""
+        from egogeom.cameras.kb_fused import kb_project_fused
+
+        return kb_project_fused(
+            self._checked_points(points),
+            self.fx, self.fy, self.cx, self.cy, self.skew, self.k, self.theta_max,
+        )  # fmt: skip
+
     def _project(self, points: Tensor) -> tuple[Tensor, Tensor]:
         return kb_project(
             points, self.fx, self.fy, self.cx, self.cy, self.skew, self.k, self.theta_max
