@@ -99,3 +99,16 @@ def test_invalid_points_are_masked_with_zero_gradients():
     assert torch.isfinite(pts.grad).all() and (pts.grad[1:] == 0).all()
     with pytest.raises(ValueError, match="points"):
         cam.project(torch.zeros(4, 2, dtype=F64))
+
+
+def test_torch_func_transforms_take_the_generic_path():
+    cam = camera()
+    pts = points_at(5, 100.0, 8)
+    jac = torch.func.jacfwd(lambda p: cam.project(p)[0])(pts)  # (5, 2, 5, 3)
+    p = pts.clone().requires_grad_()
+    uv = cam.project(p)[0]
+    rows = [torch.autograd.grad(uv[:, j].sum(), p, retain_graph=True)[0] for j in range(2)]
+    for j in range(2):  # the points are independent: the Jacobian is block diagonal
+        torch.testing.assert_close(jac[:, j].diagonal(dim1=0, dim2=1).T, rows[j])
+    batched = torch.func.vmap(lambda q: cam.project(q)[0])(pts[None].expand(3, 5, 3))
+    torch.testing.assert_close(batched[1], uv.detach())

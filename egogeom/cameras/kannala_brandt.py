@@ -62,6 +62,12 @@ _NEWTON_STEPS = {torch.float16: 1, torch.bfloat16: 1, torch.float32: 2, torch.fl
 
 
 # ---------------------------------------------------------------------------------- functional core
+def _functorch_active() -> bool:
+    """Inside a torch.func transform (which a custom autograd node would have to support)."""
+    active = getattr(torch._C, "_are_functorch_transforms_active", None)
+    return bool(active()) if active is not None else False
+
+
 def kb_distort(theta: Tensor, k: Tensor) -> Tensor:
     """``d(theta) = theta (1 + k1 t^2 + k2 t^4 + k3 t^6 + k4 t^8)``.
 
@@ -421,6 +427,8 @@ class KannalaBrandt(FocalIntrinsics, CameraModel):
         (:mod:`egogeom.cameras.kb_fused`; the scaling and non-finite handling folded in)."""
         from egogeom.cameras.kb_fused import kb_project_fused
 
+        if _functorch_active():  # vmap / jacfwd / grad: the generic, composable path
+            return super().project(points)
         return kb_project_fused(
             self._checked_points(points),
             self.fx, self.fy, self.cx, self.cy, self.skew, self.k, self.theta_max,
