@@ -112,3 +112,17 @@ def test_torch_func_transforms_take_the_generic_path():
         torch.testing.assert_close(jac[:, j].diagonal(dim1=0, dim2=1).T, rows[j])
     batched = torch.func.vmap(lambda q: cam.project(q)[0])(pts[None].expand(3, 5, 3))
     torch.testing.assert_close(batched[1], uv.detach())
+
+
+def test_unproject_fast_path_equals_the_generic_path_and_falls_back_on_bad_pixels():
+    cam = camera()
+    uv = cam.project(points_at(300, 120.0, 11))[0]
+    uv = torch.cat([uv, torch.tensor([[5000.0, 5000.0]], dtype=F64)])  # outside the circle
+    (a, va), (b, vb) = cam.unproject(uv), CameraModel.unproject(cam, uv)
+    assert torch.equal(a, b) and torch.equal(va, vb) and not bool(va[-1])
+    bad = uv.clone()
+    bad[3, 0] = math.nan  # one NaN pixel: the generic path masks it, the rest is unchanged
+    rays, ok = cam.unproject(bad)
+    assert not bool(ok[3]) and torch.equal(rays[3], torch.tensor([0.0, 0.0, 1.0], dtype=F64))
+    keep = torch.arange(len(uv)) != 3
+    assert torch.equal(rays[keep], a[keep])

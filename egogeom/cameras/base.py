@@ -323,16 +323,20 @@ class CameraModel(ABC):
             valid: ``(..., N)`` bool, False outside the model's image domain (image circle) and
             for NaN or infinite pixels (their gradient is exactly 0).
         """
-        check_floating("uv", uv)
-        check_trailing("uv", uv, (None, 2))
-        check_batch("unproject", camera=self.batch_shape, uv=uv.shape[:-2])
-        q = uv.to(self.dtype)
+        q = self._checked_pixels(uv)
         finite = torch.isfinite(q @ q.new_ones(2))
         centre = q.new_tensor(((self.width - 1) / 2, (self.height - 1) / 2))
         q = torch.where(finite[..., None], q, centre)
         rays, valid = self._unproject(q)
         ok = valid & finite & torch.isfinite(rays @ rays.new_ones(3))
         return torch.where(ok[..., None], rays, rays.new_tensor((0.0, 0.0, 1.0))), ok
+
+    def _checked_pixels(self, uv: Tensor) -> Tensor:
+        """``uv`` validated at the public boundary and cast to the camera's dtype."""
+        check_floating("uv", uv)
+        check_trailing("uv", uv, (None, 2))
+        check_batch("unproject", camera=self.batch_shape, uv=uv.shape[:-2])
+        return uv.to(self.dtype)
 
     def unproject_depth(
         self, uv: Tensor, depth: Tensor, kind: DepthKind = "range"

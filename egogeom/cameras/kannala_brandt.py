@@ -68,6 +68,14 @@ def _functorch_active() -> bool:
     return bool(active()) if active is not None else False
 
 
+def _all_finite(t: Tensor) -> bool:
+    """Every entry finite, in one reduction (NaN propagates through ``aminmax``)."""
+    if t.numel() == 0:
+        return True
+    lo, hi = torch.aminmax(t.detach())
+    return bool(torch.isfinite(lo) & torch.isfinite(hi))
+
+
 def kb_distort(theta: Tensor, k: Tensor) -> Tensor:
     """``d(theta) = theta (1 + k1 t^2 + k2 t^4 + k3 t^6 + k4 t^8)``.
 
@@ -284,7 +292,7 @@ def kb_unproject(
     """
     steps = _NEWTON_STEPS.get(uv.dtype, 4) if newton_steps is None else newton_steps
     info = torch.finfo(uv.dtype)
-    u, v = uv.unbind(-1)
+    u, v = (c.contiguous() for c in uv.unbind(-1))  # strided planes cost several passes each
     my = (v - cy[..., None]) / fy[..., None]
     mx = torch.addcmul((u - cx[..., None]) / fx[..., None], my, (skew / fx)[..., None], value=-1.0)
     td2 = torch.addcmul(mx * mx, my, my)
@@ -433,6 +441,17 @@ class KannalaBrandt(FocalIntrinsics, CameraModel):
             self._checked_points(points),
             self.fx, self.fy, self.cx, self.cy, self.skew, self.k, self.theta_max,
         )  # fmt: skip
+
+    def unproject(self, uv: Tensor) -> tuple[Tensor, Tensor]:
+        """As :meth:`CameraModel.unproject`; pixels and rays that are all finite (one ``aminmax``
+        each says so) skip the generic path's masks, which then change nothing."""
+        q = self._checked_pixels(uv)
+        if _functorch_active() or not _all_finite(q):
+            return super().unproject(uv)
+        rays, valid = self._unproject(q)
+        if not _all_finite(rays):  # a degenerate lens: the generic path masks what it must
+            return super().unproject(uv)
+        return rays, valid
 
     def _project(self, points: Tensor) -> tuple[Tensor, Tensor]:
         return kb_project(
