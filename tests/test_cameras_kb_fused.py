@@ -48,8 +48,9 @@ def test_values_equal_the_generic_path_past_90_degrees(seed, dtype):
     pts = points_at(400, 170.0, seed, dtype)
     (a, va), (b, vb) = cam.project(pts), generic(cam, pts)
     assert torch.equal(va, vb)
-    tol = 2e-4 if dtype == torch.float32 else 1e-9
-    torch.testing.assert_close(a, b, atol=tol, rtol=0)
+    # a few ulps of the pixel value (the two paths order their roundings differently)
+    atol, rtol = (2e-4, 2e-6) if dtype == torch.float32 else (1e-9, 1e-12)
+    torch.testing.assert_close(a, b, atol=atol, rtol=rtol)
 
 
 def test_every_gradient_equals_the_generic_paths_autograd():

@@ -62,8 +62,12 @@ _NEWTON_STEPS = {torch.float16: 1, torch.bfloat16: 1, torch.float32: 2, torch.fl
 
 
 # ---------------------------------------------------------------------------------- functional core
-def _functorch_active() -> bool:
-    """Inside a torch.func transform (which a custom autograd node would have to support)."""
+def _generic_only() -> bool:
+    """Inside a torch.func transform (which a custom autograd node would have to support) or
+    while torch.compile / torch.export trace (where the fast paths' data-dependent branches on
+    ``aminmax`` cannot be guarded): the generic, branch-free path is taken there."""
+    if torch.compiler.is_compiling():
+        return True
     active = getattr(torch._C, "_are_functorch_transforms_active", None)
     return bool(active()) if active is not None else False
 
@@ -435,7 +439,7 @@ class KannalaBrandt(FocalIntrinsics, CameraModel):
         (:mod:`egogeom.cameras.kb_fused`; the scaling and non-finite handling folded in)."""
         from egogeom.cameras.kb_fused import kb_project_fused
 
-        if _functorch_active():  # vmap / jacfwd / grad: the generic, composable path
+        if _generic_only():  # vmap / jacfwd / grad / compile: the generic, composable path
             return super().project(points)
         return kb_project_fused(
             self._checked_points(points),
@@ -446,7 +450,7 @@ class KannalaBrandt(FocalIntrinsics, CameraModel):
         """As :meth:`CameraModel.unproject`; pixels and rays that are all finite (one ``aminmax``
         each says so) skip the generic path's masks, which then change nothing."""
         q = self._checked_pixels(uv)
-        if _functorch_active() or not _all_finite(q):
+        if _generic_only() or not _all_finite(q):
             return super().unproject(uv)
         rays, valid = self._unproject(q)
         if not _all_finite(rays):  # a degenerate lens: the generic path masks what it must
