@@ -27,6 +27,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "synth": ("egogeom.synth.cli", "generate a synthetic egocentric dataset in the FRAME layout"),
     "show": ("egogeom.viz.cli", "render a dataset window or a prediction"),
     "convert": ("egogeom.io.convert", "write another dataset (UnrealEgo) in the FRAME layout"),
+    "view": ("egogeom.viz.view_cli", "interactive 3D viewer of an action in the browser"),
 }
 
 

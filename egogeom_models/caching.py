@@ -39,7 +39,13 @@ from egogeom_models.cache_store import (
     write_cache,
 )
 from egogeom_models.config import learned_from, to_dict
-from egogeom_models.data import ResumableSampler, build_dataset, make_loader, model_needs
+from egogeom_models.data import (
+    ResumableSampler,
+    build_dataset,
+    jointset_name,
+    make_loader,
+    model_needs,
+)
 from egogeom_models.distributed import barrier
 from egogeom_models.training.evaluate import to_device
 from egogeom_models.training.loop import num_threads, train
@@ -111,7 +117,13 @@ def cache_predictions(
             cache_dir(root, s, a, name),
             np.stack(js, 0),  # (n, V, J, 3), view 0 left
             np.concatenate(fs),
-            {**meta, "sequence": s, "action": a, "written": time.strftime("%Y-%m-%dT%H:%M:%S")},
+            {
+                **meta,
+                "sequence": s,
+                "action": a,
+                "joints": jointset_name(data.joints),  # the viewer names the cached joints
+                "written": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            },
         )
     return sorted(rows)
 
