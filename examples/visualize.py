@@ -24,6 +24,9 @@ Every model is drawn on the same frames: frames are picked among those that ever
 
 Outputs: ``OUT/<label>/frame_<NNNNN>.png`` per frame and ``OUT/<label>/<sequence>_<action>.gif``;
 with several models also ``OUT/all/``: each frame's pictures of all models stacked, and a GIF.
+
+For the same comparison interactively (a timeline over the whole action, in the browser), use
+``egogeom view DATA --run DIR ...`` (docs/viewer.md).
 """
 
 from __future__ import annotations

@@ -236,7 +236,7 @@ def _add_scene(v: Viewer) -> None:
             f"/cameras/{view}",
             np.deg2rad(FRUSTUM_FOV_DEG),
             w / h,
-            scale=0.15,
+            scale=0.1,
             thickness=0.003,
             color=(60, 60, 60) if k == 0 else (120, 120, 120),
             image=np.zeros((h, w, 3), dtype=np.uint8),
@@ -266,9 +266,11 @@ def _add_scene(v: Viewer) -> None:
             point_shape="circle",
             visible=False,
         )
-    head = sc.frames["M"][:, :3, 3].mean(0)
-    v.server.initial_camera.position = tuple(head + np.array([2.2, 0.6, 2.2]))
-    v.server.initial_camera.look_at = (c[0], 0.5 * head[1], c[2])
+    # look at the body from the front-right, above, far enough for its whole path
+    target = np.array([c[0], max(0.6, 0.8 * c[1]), c[2]])
+    reach = 0.8 + 0.5 * (span - 2.0)
+    v.server.initial_camera.look_at = tuple(target)
+    v.server.initial_camera.position = tuple(target + reach * np.array([1.0, 0.7, 1.2]))
     v.server.initial_camera.up = (0.0, 1.0, 0.0)
 
 
@@ -369,6 +371,8 @@ def headless_screenshot(
         v.set_frame(frame)
     with headless_page(v.url, size=size, timeout_s=timeout_s) as page:
         page.wait_for_selector("canvas")
+        # the client's toasts (e.g. "software WebGL rendering detected") are not the scene
+        page.add_style_tag(content=".mantine-Notifications-root { display: none !important; }")
         wait_for_client(v, timeout_s)
         png = settled_screenshot(page)
     return atomic_write_bytes(path, png)
