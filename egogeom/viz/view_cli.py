@@ -10,7 +10,9 @@ frame in headless Chromium, writes a PNG and exits.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from importlib.util import find_spec
 from pathlib import Path
 
 __all__ = ["add_arguments", "run", "HELP"]
@@ -68,7 +70,13 @@ def run(args: argparse.Namespace) -> int:
     from egogeom.viz.predictions import open_sources
     from egogeom.viz.viewer import headless_screenshot, import_viser, start_viewer
 
-    import_viser()  # fail before any loading when the extra is missing
+    try:  # fail before any loading when the extra is missing: one line, exit code 2
+        import_viser()
+        if args.headless_screenshot is not None and find_spec("playwright") is None:
+            raise ImportError('--headless-screenshot needs playwright: pip install -e ".[view]"')
+    except ImportError as err:
+        print(f"egogeom view: error: {err}", file=sys.stderr)
+        return 2
     reader = FrameReader(args.path)
     seq, act = pick_action(reader, args.sequence, args.action)
     n = reader.n_frames(seq, act)

@@ -132,7 +132,10 @@ class Viewer:
             sc = self.scene
             for f in RIG_FRAMES:
                 self._pose(f"/rig/{f}", sc.frames[f][t])
+                self.nodes[f"/rig/{f}/label"].position = _label_offset(sc.frames, f, t)
             self._pose("/tracked/M", sc.tracked["M"][t])
+            up = np.array([0.0, 0.14, 0.0])  # above the ground-truth M's label
+            self.nodes["/tracked/M/label"].position = sc.tracked["M"][t][:3, :3].T @ up
             seg = np.stack([sc.frames["M"][t][:3, 3], sc.tracked["M"][t][:3, 3]])[None]
             self.nodes["/tracked/offset"].points = seg.astype(np.float32)
             shown = self._shown()
@@ -195,6 +198,20 @@ class Viewer:
             f"{float(torch.rad2deg(ang)):.2f} deg from the ground truth"
         )
         return "\n".join(rows)
+
+
+def _label_offset(frames: dict[str, np.ndarray], f: str, t: int, gap: float = 0.07) -> np.ndarray:
+    """Where frame ``f``'s label sits, in its own coordinates: L and R are centimetres from M, so
+    their labels move sideways away from M, M's up and F's just above the floor."""
+    T = frames[f][t]
+    if f in ("L", "R"):
+        d = T[:3, 3] - frames["M"][t][:3, 3]
+        d[1] = 0.0  # horizontal
+        n = float(np.linalg.norm(d))
+        d = gap * d / n if n > 1e-6 else np.zeros(3)
+    else:
+        d = np.array([0.0, gap if f == "M" else 0.02, 0.0])
+    return T[:3, :3].T @ d  # world offset -> the frame's coordinates
 
 
 def _centre(scene: ActionScene) -> np.ndarray:
