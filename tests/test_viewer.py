@@ -151,6 +151,23 @@ def test_cli_help_and_user_errors(data: Path, capsys: pytest.CaptureFixture[str]
     assert "does not exist" in capsys.readouterr().err
 
 
+def test_core_imports_without_viser(data: Path) -> None:
+    """viser is imported only when a viewer starts: the core, the CLI and the viewer modules
+    import without it, and ``egogeom view`` then says how to install it."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; sys.modules['viser'] = None\n"
+        "import egogeom, egogeom.cli, egogeom.viz.viewer, egogeom.viz.view_cli\n"
+        f"rc = egogeom.cli.main(['view', {str(data)!r}])\n"
+        "assert rc == 2, rc\n"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert "egogeom view needs viser" in run.stderr
+
+
 # ------------------------------------------------------------------- the server's scene tree
 @pytest.fixture()
 def viewer(data: Path):
