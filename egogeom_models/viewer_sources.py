@@ -96,7 +96,13 @@ def _cache_jointset(meta: dict[str, Any], n_joints: int, folder: Path) -> str:
 
 def cache_source(folder: Path, data_root: Path, sequence: str, action: str) -> PredictionSource:
     """The cache named like ``folder`` for ``sequence``/``action`` (module docstring)."""
-    name, root = folder.name, folder.parents[4]
+    parts = folder.resolve().parts
+    if len(parts) < 6 or parts[-2] != "cache" or parts[-4] != "actions":
+        raise ValueError(
+            f"run: {folder} holds cached predictions but is not "
+            "<root>/<sequence>/actions/<action>/cache/<name>"
+        )
+    name, root = folder.name, folder.resolve().parents[4]
     here = cache_dir(root, sequence, action, name)
     if not (here / PREDICTIONS).is_file():
         raise FileNotFoundError(f"run: no cache {name!r} for {sequence}/{action} under {root}")

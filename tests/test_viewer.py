@@ -260,6 +260,12 @@ def test_checkpoint_and_cache_through_the_plugin(data: Path, tmp_path: Path) -> 
     assert cached.name == "cache vw" and cached.joint_set.name == "mo2cap2"
     # the cache holds the same model's predictions: the same joints in the world
     np.testing.assert_allclose(cached.joints_world, src.joints_world, atol=1e-4)
+    stray = tmp_path / "stray"
+    stray.mkdir()
+    for f in ("predictions.npz", "meta.json"):
+        (stray / f).write_bytes((folder / f).read_bytes())
+    with pytest.raises(ValueError, match="is not <root>/<sequence>/actions/<action>/cache/<name>"):
+        open_sources([stray], data, SEQ, ACT, N, js)  # type: ignore[arg-type]
     scene = load_action_scene(data, SEQ, ACT, [src, cached])
     assert [t.name for t in scene.tracks] == ["ground truth", "F", "cache vw"]
     assert torch.isfinite(torch.from_numpy(scene.tracks[1].mpjpe)).all()
