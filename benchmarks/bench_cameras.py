@@ -1,12 +1,16 @@
-"""Kannala-Brandt camera: egogeom vs kornia vs OpenCV on the same points, same run.
+"""Camera kernels: egogeom (eager and compiled) vs kornia vs OpenCV on the same points, same run.
 
-    python benchmarks/bench_cameras.py [--n 1000000] [--repeats 5] [--threads 2]
+    python benchmarks/bench_cameras.py [--n 1000000] [--repeats 5] [--threads 2] [--no-compile]
 
-Prints the median time (ms) of project, unproject and project forward+backward for float32 and
-float64, the ratio of egogeom's time to each peer (< 1: egogeom is faster) and to a memory copy
-of the op's input and output bytes into pre-allocated buffers (how far the op is from the memory
-limit), then the max ray error per incidence angle for each implementation (the peers route
-through the z = 1 plane and mirror points past 90 degrees).
+Kannala-Brandt: the median time (ms) of project, unproject and project forward+backward for
+float32 and float64, eagerly and with the compiled kernels (``egogeom.cameras.compiled_kernels``;
+their one-off compile time is printed apart), the ratio of egogeom's time to each peer (< 1:
+egogeom is faster) and to a memory copy of the op's input and output bytes into pre-allocated
+buffers (how far the op is from the memory limit). Then the same lens as OCam, Double Sphere and
+EUCM (fitted), a dense 1024 x 1024 ray map (``pixel_rays``) against OpenCV undistorting the
+same pixels, CUDA rows (CUDA events) when a GPU is present, and the max ray error per incidence
+angle for each implementation (the peers route through the z = 1 plane and mirror points past
+90 degrees).
 """
 
 from __future__ import annotations
@@ -22,7 +26,8 @@ import numpy as np
 import torch
 from kornia.geometry.vector import Vector2, Vector3
 
-from egogeom.cameras import KannalaBrandt
+from egogeom.cameras import EUCM, CameraModel, DoubleSphere, KannalaBrandt, OCam, compiled_kernels
+from egogeom.cameras import fit as fit_camera
 
 K_LENS = [0.021, -0.0046, 0.00071, -0.000052]
 
@@ -44,11 +49,18 @@ def rays_at(theta: torch.Tensor, phi: torch.Tensor) -> torch.Tensor:
     return torch.stack([theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos()], -1)
 
 
+COMPILE_SECONDS: dict[str, float] = {}
+
+
 def timeit(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
     """Median ms of each function; the candidates alternate within every repeat so that they
-    share the same machine load (the CPUs may be shared)."""
-    for fn in fns.values():
-        fn()  # warm-up (allocator, first-call dispatch)
+    share the same machine load (the CPUs may be shared). The warm-up call's time of a compiled
+    candidate (its compilation, or a cache hit) goes to ``COMPILE_SECONDS``."""
+    for name, fn in fns.items():
+        t0 = time.perf_counter()
+        fn()  # warm-up (allocator, first-call dispatch, compilation)
+        if "compiled" in name:
+            COMPILE_SECONDS[name] = COMPILE_SECONDS.get(name, 0.0) + time.perf_counter() - t0
     times: dict[str, list[float]] = {name: [] for name in fns}
     for _ in range(repeats):
         for name, fn in fns.items():
@@ -58,9 +70,38 @@ def timeit(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, floa
     return {name: 1e3 * statistics.median(ts) for name, ts in times.items()}
 
 
-def bench_dtype(dtype: torch.dtype, pts64: torch.Tensor, repeats: int) -> list[tuple]:
-    """Rows (dtype, op, ours, kornia, cv2, ours/kornia, ours/cv2) for one dtype."""
-    rows: list[tuple] = []
+def copier(*tensors: torch.Tensor) -> Callable[[], None]:
+    """A copy of the tensors' bytes into pre-allocated buffers: the memory an op must move."""
+    pairs = [(t.clone(), torch.empty_like(t)) for t in tensors]
+
+    def run() -> None:
+        for src, dst in pairs:
+            dst.copy_(src)
+
+    return run
+
+
+def compiled(fn: Callable[[], object]) -> Callable[[], object]:
+    """``fn`` run with the compiled camera kernels."""
+
+    def run() -> object:
+        with compiled_kernels():
+            return fn()
+
+    return run
+
+
+def forward_backward(project: Callable[[torch.Tensor], torch.Tensor], pts: torch.Tensor):
+    def run() -> None:
+        p = pts.detach().requires_grad_(True)
+        project(p).sum().backward()
+
+    return run
+
+
+def bench_dtype(dtype: torch.dtype, pts64: torch.Tensor, repeats: int, compile_: bool) -> list:
+    """Rows (dtype, op, ours, kornia, cv2, copy) of Kannala-Brandt for one dtype; ``op`` ends
+    in " compiled" for the compiled kernels."""
     n = len(pts64)
     cam = make_camera(dtype)
     kcam = cam.to_kornia()
@@ -73,64 +114,137 @@ def bench_dtype(dtype: torch.dtype, pts64: torch.Tensor, repeats: int) -> list[t
     uv_np = uv.numpy().reshape(n, 1, 2).astype(np_dtype)
     zero = np.zeros(3)
 
-    def ours_fb() -> None:
-        p = pts.detach().requires_grad_(True)
-        cam.project(p)[0].sum().backward()
-
-    def kornia_fb() -> None:
-        p = pts.detach().requires_grad_(True)
-        kcam.project(Vector3(p)).data.sum().backward()
-
-    # the bytes each op must move at least: read the points (uv), write the pixels (rays)
-    src3, dst3 = pts.clone(), torch.empty_like(pts)
-    src2, dst2 = uv.clone(), torch.empty_like(uv)
-
-    def copy_project() -> None:
-        dst3.copy_(src3)
-        dst2.copy_(src2)
-
-    t: dict[tuple[str, str], float] = {}
-    groups = {
+    ours = {
+        "project": lambda: cam.project(pts),
+        "unproject": lambda: cam.unproject(uv),
+        "project fwd+bwd": forward_backward(lambda p: cam.project(p)[0], pts),
+    }
+    peers = {
         "project": {
-            "egogeom": lambda: cam.project(pts),
             "kornia": lambda: kcam.project(Vector3(pts)),
             "cv2": lambda: cv2.fisheye.projectPoints(pts_np, zero, zero, K, D),
         },
         "unproject": {
-            "egogeom": lambda: cam.unproject(uv),
             "kornia": lambda: kcam.unproject(Vector2(uv), depth),
             "cv2": lambda: cv2.fisheye.undistortPoints(uv_np, K, D),
         },
-        "project fwd+bwd": {"egogeom": ours_fb, "kornia": kornia_fb},
-        "memory copy": {"egogeom": copy_project},
+        "project fwd+bwd": {
+            "kornia": forward_backward(lambda p: kcam.project(Vector3(p)).data, pts),
+        },
     }
-    for op, fns in groups.items():
+    t: dict[tuple[str, str], float] = {}
+    for op, fn in ours.items():
+        fns = {"egogeom": fn, **peers[op]}
+        if compile_:
+            fns[f"egogeom compiled {op} {dtype}"] = compiled(fn)
         for name, ms in timeit(fns, repeats).items():
-            t[(op, name)] = ms
-    copy = t[("memory copy", "egogeom")]
-    for op in ("project", "unproject", "project fwd+bwd"):
-        ours = t[(op, "egogeom")]
-        kor = t[(op, "kornia")]
-        cv = t.get((op, "cv2"))
-        rows.append(
-            (
-                str(dtype).replace("torch.", ""),
-                op,
-                ours,
-                kor,
-                cv,
-                ours / kor,
-                None if cv is None else ours / cv,
-                ours / copy,
-            )
-        )
-    rows.append(
-        (str(dtype).replace("torch.", ""), "memory copy", copy, None, None, None, None, 1.0)
-    )
+            t[(op, "egogeom compiled" if "compiled" in name else name)] = ms
+    # the bytes each op must move at least: read the points (uv), write the pixels (rays)
+    copy = timeit({"copy": copier(pts, uv)}, repeats)["copy"]
+    dt = str(dtype).replace("torch.", "")
+    rows = []
+    for op in ours:
+        for variant in ("egogeom", "egogeom compiled"):
+            if (op, variant) in t:
+                label = op if variant == "egogeom" else f"{op} compiled"
+                rows.append(
+                    (dt, label, t[(op, variant)], t.get((op, "kornia")), t.get((op, "cv2")), copy)
+                )
+    rows.append((dt, "memory copy", copy, None, None, copy))
     return rows
 
 
-def bench(n: int, repeats: int) -> None:
+def model_rows(cam: CameraModel, pts: torch.Tensor, repeats: int) -> list:
+    uv, _ = cam.project(pts)
+    t = timeit(
+        {
+            "project": lambda: cam.project(pts),
+            "unproject": lambda: cam.unproject(uv),
+            "copy": copier(pts, uv),
+        },
+        repeats,
+    )
+    name = type(cam).__name__
+    return [
+        ("float32", f"{name} {op}", t[op], None, None, t["copy"]) for op in ("project", "unproject")
+    ]
+
+
+def other_models(pts64: torch.Tensor, repeats: int) -> list:
+    """Rows of the same lens fitted as OCam, Double Sphere and EUCM (float32, eager)."""
+    kb = make_camera(torch.float64)
+    rows = []
+    for model in (OCam, DoubleSphere, EUCM):
+        cam = fit_camera(kb, model, max_theta=math.radians(95.0))[0].to(torch.float32)
+        rows += model_rows(cam, pts64.float(), repeats)
+    return rows
+
+
+def dense_map(repeats: int, compile_: bool) -> list:
+    """A 1024 x 1024 ray map (``pixel_rays``, float32) vs OpenCV undistorting the same pixels."""
+    cam = make_camera(torch.float32).resized(1024, 1024)
+    grid = cam.pixel_grid().reshape(-1, 2)
+    K, D = cam.to_opencv()
+    grid_np = grid.numpy().reshape(-1, 1, 2)
+    fns = {
+        "egogeom": lambda: cam.pixel_rays(),
+        "cv2": lambda: cv2.fisheye.undistortPoints(grid_np, K, D),
+        "copy": copier(grid, torch.empty(len(grid), 3)),
+    }
+    if compile_:
+        fns["egogeom compiled pixel_rays"] = compiled(lambda: cam.pixel_rays())
+    t = timeit(fns, repeats)
+    rows = [("float32", "pixel_rays 1024^2", t["egogeom"], None, t["cv2"], t["copy"])]
+    if compile_:
+        rows.append(
+            ("float32", "pixel_rays compiled", t["egogeom compiled pixel_rays"], None, t["cv2"],
+             t["copy"])
+        )  # fmt: skip
+    return rows
+
+
+def cuda_rows(pts64: torch.Tensor, repeats: int) -> list:
+    """Kannala-Brandt project / unproject / forward+backward on the GPU, timed by CUDA events
+    (median ms), vs kornia on the same device."""
+    dev = torch.device("cuda")
+    cam = make_camera(torch.float32).to(dev)
+    kcam = cam.to_kornia()
+    pts = pts64.float().to(dev)
+    uv, _ = cam.project(pts)
+    depth = pts[:, 2].contiguous()
+    ops = {
+        "project": (lambda: cam.project(pts), lambda: kcam.project(Vector3(pts))),
+        "unproject": (lambda: cam.unproject(uv), lambda: kcam.unproject(Vector2(uv), depth)),
+        "project fwd+bwd": (
+            forward_backward(lambda p: cam.project(p)[0], pts),
+            forward_backward(lambda p: kcam.project(Vector3(p)).data, pts),
+        ),
+        "memory copy": (copier(pts, uv), None),
+    }
+
+    def event_ms(fn: Callable[[], object]) -> float:
+        for _ in range(3):
+            fn()
+        times = []
+        for _ in range(repeats):
+            start, end = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
+            start.record()
+            fn()
+            end.record()
+            torch.cuda.synchronize()
+            times.append(start.elapsed_time(end))
+        return statistics.median(times)
+
+    copy = event_ms(ops["memory copy"][0])
+    rows = []
+    for op, (ours, peer) in ops.items():
+        rows.append(
+            ("cuda f32", op, event_ms(ours), None if peer is None else event_ms(peer), None, copy)
+        )
+    return rows
+
+
+def bench(n: int, repeats: int, compile_: bool) -> None:
     g = torch.Generator().manual_seed(0)
     theta = torch.rand(n, generator=g, dtype=torch.float64) * math.radians(85.0)
     phi = torch.rand(n, generator=g, dtype=torch.float64) * 2 * math.pi
@@ -138,25 +252,34 @@ def bench(n: int, repeats: int) -> None:
     rows = [
         row
         for dtype in (torch.float32, torch.float64)
-        for row in bench_dtype(dtype, pts64, repeats)
+        for row in bench_dtype(dtype, pts64, repeats, compile_)
     ]
+    rows += other_models(pts64, repeats) + dense_map(repeats, compile_)
+    if torch.cuda.is_available():
+        rows += cuda_rows(pts64, repeats)
     print(
         f"\n{n:.0e} points, theta in [0, 85] deg, {torch.get_num_threads()} threads, "
-        f"median of {repeats}"
+        f"median of {repeats}; Kannala-Brandt unless named"
+        + ("" if torch.cuda.is_available() else "; no GPU: no CUDA rows")
     )
     print(
-        f"{'dtype':8} {'op':16} {'egogeom ms':>11} {'kornia ms':>10} {'cv2 ms':>8} "
+        f"{'dtype':9} {'op':24} {'egogeom ms':>11} {'kornia ms':>10} {'cv2 ms':>8} "
         f"{'ours/kornia':>12} {'ours/cv2':>9} {'ours/copy':>10}"
     )
 
     def cell(v: float | None, width: int, digits: int) -> str:
         return f"{v:{width}.{digits}f}" if v is not None else f"{'-':>{width}}"
 
-    for dt, op, ours, kor, cv, rk, rc, rm in rows:
+    for dt, op, ours, kor, cv, copy in rows:
         print(
-            f"{dt:8} {op:16} {ours:11.1f} {cell(kor, 10, 1)} {cell(cv, 8, 1)} "
-            f"{cell(rk, 12, 2)} {cell(rc, 9, 2)} {rm:10.1f}"
+            f"{dt:9} {op:24} {ours:11.1f} {cell(kor, 10, 1)} {cell(cv, 8, 1)} "
+            f"{cell(kor and ours / kor, 12, 2)} {cell(cv and ours / cv, 9, 2)} "
+            f"{ours / copy:10.1f}"
         )
+    if COMPILE_SECONDS:
+        print("first compiled call (compilation or a disk-cache hit), seconds:")
+        for name, sec in COMPILE_SECONDS.items():
+            print(f"  {name.removeprefix('egogeom compiled '):32} {sec:6.1f}")
 
 
 def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -205,10 +328,13 @@ def main() -> None:
     parser.add_argument("--n", type=int, default=1_000_000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument(
+        "--no-compile", action="store_true", help="skip the compiled-kernel rows (no compiling)"
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     cv2.setNumThreads(args.threads)
-    bench(args.n, args.repeats)
+    bench(args.n, args.repeats, not args.no_compile)
     accuracy()
 
 

@@ -7,9 +7,15 @@ Models: :class:`KannalaBrandt` (OpenCV fisheye, the FRAME dataset's model; :func
 :class:`Pinhole`. :func:`fit` converts any model to another by least squares; :func:`resect`
 fits a lens and its pose to 3D points and their pixels;
 :func:`rotate_view` resamples an image into the view of the camera turned about its centre.
+:func:`compiled_kernels` runs the Kannala-Brandt kernels compiled (opt-in; :mod:`.compiled`).
 """
 
 from egogeom.cameras.base import CameraModel, DepthKind, camera_from_dict, register_model
+from egogeom.cameras.compiled import (
+    compiled_kernels,
+    compiled_kernels_enabled,
+    set_compiled_kernels,
+)
 from egogeom.cameras.double_sphere import DoubleSphere
 from egogeom.cameras.eucm import EUCM
 from egogeom.cameras.fisheye624 import Fisheye624
@@ -37,6 +43,8 @@ __all__ = [
     "ThinPrismFisheye",
     "UCM",
     "camera_from_dict",
+    "compiled_kernels",
+    "compiled_kernels_enabled",
     "equidistant",
     "fit",
     "register_model",
@@ -44,4 +52,5 @@ __all__ = [
     "roll_rotation",
     "rotate_view",
     "rotated_view_grid",
+    "set_compiled_kernels",
 ]

@@ -34,6 +34,7 @@ from torch import Tensor
 
 from egogeom._checks import as_tensor, check_finite, check_trailing
 from egogeom.cameras.base import CameraModel, FocalIntrinsics, register_model
+from egogeom.cameras.compiled import kernel
 
 __all__ = [
     "KannalaBrandt",
@@ -295,8 +296,17 @@ def kb_unproject(
         rays ``(..., N, 3)`` (``(0, 0, 1)`` where invalid), valid ``(..., N)``.
     """
     steps = _NEWTON_STEPS.get(uv.dtype, 4) if newton_steps is None else newton_steps
-    info = torch.finfo(uv.dtype)
     u, v = (c.contiguous() for c in uv.unbind(-1))  # strided planes cost several passes each
+    return _kb_unproject_planes(u, v, fx, fy, cx, cy, skew, k, d_max, table, steps)
+
+
+@kernel
+def _kb_unproject_planes(
+    u: Tensor, v: Tensor, fx: Tensor, fy: Tensor, cx: Tensor, cy: Tensor, skew: Tensor,
+    k: Tensor, d_max: Tensor, table: Tensor, steps: int,
+) -> tuple[Tensor, Tensor]:  # fmt: skip
+    """:func:`kb_unproject` on pixel planes ``(..., N)``; branch-free, compiled on request."""
+    info = torch.finfo(u.dtype)
     my = (v - cy[..., None]) / fy[..., None]
     mx = torch.addcmul((u - cx[..., None]) / fx[..., None], my, (skew / fx)[..., None], value=-1.0)
     td2 = torch.addcmul(mx * mx, my, my)

@@ -30,6 +30,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from egogeom.cameras.compiled import compiled_kernels_enabled, kernel
+
 __all__ = ["kb_project_fused"]
 
 
@@ -47,8 +49,18 @@ class _KBProject(torch.autograd.Function):
         ctx: Any, points: Tensor, fx: Tensor, fy: Tensor, cx: Tensor, cy: Tensor,
         skew: Tensor, k: Tensor, theta_max: Tensor,
     ) -> tuple[Tensor, Tensor]:  # fmt: skip
-        info = torch.finfo(points.dtype)
+        ctx.inputs = (points, fx, fy, cx, cy, skew, k, theta_max)  # for higher-order gradients
+        ctx.shapes = tuple(t.shape for t in (fx, fy, cx, cy, skew, k))
         x, y, z = (c.contiguous() for c in points.unbind(-1))  # planes (..., N)
+        ctx.compiled = compiled_kernels_enabled()
+        if ctx.compiled:  # one compiled loop; it writes the backward's planes only if asked
+            grad = any(ctx.needs_input_grad[:7])
+            uv, valid, saved = _project_planes(x, y, z, fx, fy, cx, cy, skew, k, theta_max, grad)
+            if grad:
+                ctx.save_for_backward(*saved, fx, fy, skew, k)
+            ctx.mark_non_differentiable(valid)
+            return uv, valid
+        info = torch.finfo(points.dtype)
         r2 = torch.addcmul(x * x, y, y)
         n2 = torch.addcmul(r2, z, z)
         # Squares are safe between these bounds; outside them (or non-finite) the points are
@@ -76,8 +88,6 @@ class _KBProject(torch.autograd.Function):
         u = torch.addcmul(mx * fx[..., None], validf, cx[..., None]).addcmul_(my, skew[..., None])
         v = torch.addcmul(my * fy[..., None], validf, cy[..., None])
         ctx.save_for_backward(x, y, z, inv, rho2, theta, g, validf, fx, fy, skew, k)
-        ctx.inputs = (points, fx, fy, cx, cy, skew, k, theta_max)  # for higher-order gradients
-        ctx.shapes = tuple(t.shape for t in (fx, fy, cx, cy, skew, k))
         ctx.mark_non_differentiable(valid)
         return torch.stack([u, v], -1), valid
 
@@ -123,6 +133,31 @@ class _KBProject(torch.autograd.Function):
                 cols.append(p.sum(-1))
             grads[6] = torch.stack(cols, -1).sum_to_size(ctx.shapes[5])
         return tuple(grads)
+
+
+@kernel
+def _project_planes(
+    x: Tensor, y: Tensor, z: Tensor, fx: Tensor, fy: Tensor, cx: Tensor, cy: Tensor,
+    skew: Tensor, k: Tensor, theta_max: Tensor, save: bool,
+) -> tuple[Tensor, Tensor, tuple[Tensor, ...]]:  # fmt: skip
+    """The forward as one branch-free formula over coordinate planes ``(..., N)``, for
+    compilation (every point is scaled). With ``save``, also the planes that the closed-form
+    backward reads (the scaled coordinates, their scale, rho^2, theta, g, valid as 0/1)."""
+    info = torch.finfo(x.dtype)
+    x, y, z, inv = _scaled(x, y, z)
+    r2 = x * x + y * y
+    rho2 = torch.clamp_min(r2 + z * z * (info.eps * info.eps), info.tiny)
+    theta = torch.atan2(torch.sqrt(rho2), z)
+    t2 = theta * theta
+    k1, k2, k3, k4 = (k[..., None, i] for i in range(4))
+    valid = (theta <= theta_max[..., None]) & (torch.maximum(r2, z) > info.tiny) & (inv > 0)
+    poly = 1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4)))
+    g = torch.where(valid, theta / torch.sqrt(rho2) * poly, 0.0)  # d / rho
+    mx, my = x * g, y * g
+    u = torch.where(valid, fx[..., None] * mx + skew[..., None] * my + cx[..., None], 0.0)
+    v = torch.where(valid, fy[..., None] * my + cy[..., None], 0.0)
+    saved = (x, y, z, inv, rho2, theta, g, valid.to(x.dtype)) if save else ()
+    return torch.stack([u, v], -1), valid, saved
 
 
 def _scaled(x: Tensor, y: Tensor, z: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
