@@ -136,7 +136,7 @@ def bench_dtype(dtype: torch.dtype, pts64: torch.Tensor, repeats: int, compile_:
     for op, fn in ours.items():
         fns = {"egogeom": fn, **peers[op]}
         if compile_:
-            fns[f"egogeom compiled {op} {dtype}"] = compiled(fn)
+            fns[f"KannalaBrandt {op} {dtype} compiled"] = compiled(fn)
         for name, ms in timeit(fns, repeats).items():
             t[(op, "egogeom compiled" if "compiled" in name else name)] = ms
     # the bytes each op must move at least: read the points (uv), write the pixels (rays)
@@ -154,29 +154,27 @@ def bench_dtype(dtype: torch.dtype, pts64: torch.Tensor, repeats: int, compile_:
     return rows
 
 
-def model_rows(cam: CameraModel, pts: torch.Tensor, repeats: int) -> list:
+def model_rows(cam: CameraModel, pts: torch.Tensor, repeats: int, compile_: bool) -> list:
     uv, _ = cam.project(pts)
-    t = timeit(
-        {
-            "project": lambda: cam.project(pts),
-            "unproject": lambda: cam.unproject(uv),
-            "copy": copier(pts, uv),
-        },
-        repeats,
-    )
     name = type(cam).__name__
-    return [
-        ("float32", f"{name} {op}", t[op], None, None, t["copy"]) for op in ("project", "unproject")
-    ]
+    fns = {
+        f"{name} project": lambda: cam.project(pts),
+        f"{name} unproject": lambda: cam.unproject(uv),
+    }
+    if compile_:
+        fns |= {f"{op} compiled": compiled(fn) for op, fn in fns.items()}
+    t = timeit({**fns, "copy": copier(pts, uv)}, repeats)
+    return [("float32", op, ms, None, None, t["copy"]) for op, ms in t.items() if op != "copy"]
 
 
-def other_models(pts64: torch.Tensor, repeats: int) -> list:
-    """Rows of the same lens fitted as OCam, Double Sphere and EUCM (float32, eager)."""
+def other_models(pts64: torch.Tensor, repeats: int, compile_: bool) -> list:
+    """Rows of the same lens fitted as OCam, Double Sphere and EUCM (float32); OCam also with
+    its compiled kernels."""
     kb = make_camera(torch.float64)
     rows = []
     for model in (OCam, DoubleSphere, EUCM):
         cam = fit_camera(kb, model, max_theta=math.radians(95.0))[0].to(torch.float32)
-        rows += model_rows(cam, pts64.float(), repeats)
+        rows += model_rows(cam, pts64.float(), repeats, compile_ and model is OCam)
     return rows
 
 
@@ -192,12 +190,12 @@ def dense_map(repeats: int, compile_: bool) -> list:
         "copy": copier(grid, torch.empty(len(grid), 3)),
     }
     if compile_:
-        fns["egogeom compiled pixel_rays"] = compiled(lambda: cam.pixel_rays())
+        fns["pixel_rays compiled"] = compiled(lambda: cam.pixel_rays())
     t = timeit(fns, repeats)
     rows = [("float32", "pixel_rays 1024^2", t["egogeom"], None, t["cv2"], t["copy"])]
     if compile_:
         rows.append(
-            ("float32", "pixel_rays compiled", t["egogeom compiled pixel_rays"], None, t["cv2"],
+            ("float32", "pixel_rays compiled", t["pixel_rays compiled"], None, t["cv2"],
              t["copy"])
         )  # fmt: skip
     return rows
@@ -254,7 +252,7 @@ def bench(n: int, repeats: int, compile_: bool) -> None:
         for dtype in (torch.float32, torch.float64)
         for row in bench_dtype(dtype, pts64, repeats, compile_)
     ]
-    rows += other_models(pts64, repeats) + dense_map(repeats, compile_)
+    rows += other_models(pts64, repeats, compile_) + dense_map(repeats, compile_)
     if torch.cuda.is_available():
         rows += cuda_rows(pts64, repeats)
     print(
@@ -279,7 +277,7 @@ def bench(n: int, repeats: int, compile_: bool) -> None:
     if COMPILE_SECONDS:
         print("first compiled call (compilation or a disk-cache hit), seconds:")
         for name, sec in COMPILE_SECONDS.items():
-            print(f"  {name.removeprefix('egogeom compiled '):32} {sec:6.1f}")
+            print(f"  {name:48} {sec:6.1f}")
 
 
 def angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:

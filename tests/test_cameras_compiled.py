@@ -22,6 +22,7 @@ from egogeom.cameras import (
 )
 from egogeom.cameras import compiled as compiled_module
 from tests.test_cameras_kb_fused import camera, points_at
+from tests.test_cameras_ocam import AFFINE, make_ocam
 
 F64 = torch.float64
 NAMES = ("fx", "fy", "cx", "cy", "skew", "k")
@@ -79,6 +80,21 @@ def test_compiled_unproject_equals_eager_with_implicit_gradients():
     assert torch.equal(v0, v1) and v0[:-2].all() and not v0[-2:].any()
     for a, b in ((r0, r1), (gu0, gu1), (gk0, gk1)):
         torch.testing.assert_close(b, a, atol=1e-10, rtol=1e-10)
+
+
+def test_compiled_ocam_equals_eager():
+    cam = make_ocam(AFFINE)
+    pts = awkward_points()[0]  # on, behind and past the axis; past the image circle
+    uv = torch.cat([cam.project(pts)[0], torch.tensor([[5000.0, 0.0]], dtype=F64)])
+    eager = [*cam.project(pts), *cam.unproject(uv)]
+    with compiled_kernels():
+        fast = [*cam.project(pts), *cam.unproject(uv)]
+    assert not eager[1].all() and not eager[3].all()
+    for a, b in zip(eager, fast, strict=True):
+        if a.dtype == torch.bool:
+            assert torch.equal(a, b)
+        else:
+            torch.testing.assert_close(b, a, atol=1e-9, rtol=1e-12)
 
 
 def test_a_failed_compilation_warns_and_runs_eagerly(monkeypatch):

@@ -42,6 +42,7 @@ from torch import Tensor
 from egogeom._checks import as_tensor, check_finite
 from egogeom.atomic import atomic_write_text
 from egogeom.cameras.base import CameraModel, register_model
+from egogeom.cameras.compiled import kernel
 
 __all__ = ["OCam", "ocam_project", "ocam_unproject", "polyval"]
 
@@ -91,44 +92,39 @@ def ocam_project(
     Returns:
         uv ``(..., N, 2)`` and valid ``(..., N)`` (not the origin, angle <= theta_max).
     """
+    x, y, z = (t.contiguous() for t in points.unbind(-1))  # strided planes cost passes each
+    return _ocam_project_planes(x, y, z, xc, yc, c, d, e, poly_w2c, theta_max)
+
+
+@kernel
+def _ocam_project_planes(
+    x: Tensor, y: Tensor, z: Tensor, xc: Tensor, yc: Tensor, c: Tensor, d: Tensor, e: Tensor,
+    poly_w2c: Tensor, theta_max: Tensor,
+) -> tuple[Tensor, Tensor]:  # fmt: skip
+    """:func:`ocam_project` on coordinate planes ``(..., N)``; compiled on request."""
     xc, yc, c, d, e, theta_max = (p[..., None] for p in (xc, yc, c, d, e, theta_max))
-    norm2 = (points * points).sum(-1)
+    norm2 = x * x + y * y + z * z
     nonzero = norm2 > 0
-    axis = torch.zeros_like(points)
-    axis[..., 2] = 1.0
-    p = torch.where(nonzero[..., None], points, axis)  # keeps atan2 and norms away from 0/0
-    x, y, z = p.unbind(-1)
+    # the origin becomes the axis point, keeping atan2 and the norms away from 0 / 0
+    x, y, z = (
+        torch.where(nonzero, x, 0.0),
+        torch.where(nonzero, y, 0.0),
+        torch.where(nonzero, z, 1.0),
+    )
     r2 = x * x + y * y
-    norm = torch.sqrt(torch.where(nonzero, norm2, torch.ones_like(norm2)))
-    near = r2 <= (_axis_eps(p.dtype) * norm) ** 2
-    r = torch.sqrt(torch.where(near, torch.ones_like(r2), r2))
-    elevation = torch.atan2(-z, torch.where(near, torch.zeros_like(r), r))
+    norm = torch.sqrt(torch.where(nonzero, norm2, 1.0))
+    near = r2 <= (_axis_eps(x.dtype) * norm) ** 2
+    r = torch.sqrt(torch.where(near, 1.0, r2))
+    elevation = torch.atan2(-z, torch.where(near, 0.0, r))
     rho = polyval(poly_w2c, elevation)
     # Near the axis rho ~ W2C'(-pi/2) * phi with phi ~ r / |p|, so rho / r ~ W2C'(-pi/2) / |p|.
     slope = polyval(_poly_derivative(poly_w2c), torch.full_like(elevation[..., :1], -math.pi / 2))
     scale = torch.where(near & (z > 0), slope / norm, rho / r)
     qx, qy = x * scale, y * scale
-    uv = torch.stack([c * qx + d * qy + xc, e * qx + qy + yc], -1)
-    phi = torch.atan2(torch.sqrt(r2), z)
-    valid = nonzero & (phi <= theta_max)
-    return torch.where(valid[..., None], uv, torch.zeros_like(uv)), valid
-
-
-def _ocam_rays(
-    uv: Tensor, xc: Tensor, yc: Tensor, c: Tensor, d: Tensor, e: Tensor, poly_c2w: Tensor
-) -> tuple[Tensor, Tensor]:
-    """Unnormalised cam2world rays ``(..., N, 3)`` and the undistorted radius rho ``(..., N)``."""
-    xc, yc, c, d, e = (p[..., None] for p in (xc, yc, c, d, e))
-    du, dv = uv[..., 0] - xc, uv[..., 1] - yc
-    det = c - d * e
-    qx = (du - d * dv) / det
-    qy = (c * dv - e * du) / det
-    rho2 = qx * qx + qy * qy
-    pos = rho2 > 0
-    rho = torch.where(
-        pos, torch.sqrt(torch.where(pos, rho2, torch.ones_like(rho2))), torch.zeros_like(rho2)
-    )
-    return torch.stack([qx, qy, -polyval(poly_c2w, rho)], -1), rho
+    valid = nonzero & (torch.atan2(torch.sqrt(r2), z) <= theta_max)
+    u = torch.where(valid, c * qx + d * qy + xc, 0.0)
+    v = torch.where(valid, e * qx + qy + yc, 0.0)
+    return torch.stack([u, v], -1), valid
 
 
 def ocam_unproject(
@@ -142,13 +138,30 @@ def ocam_unproject(
     radius: Tensor,
 ) -> tuple[Tensor, Tensor]:
     """OCamCalib cam2world: unit rays ``(..., N, 3)`` and valid ``(..., N)`` (rho <= radius)."""
-    rays, rho = _ocam_rays(uv, xc, yc, c, d, e, poly_c2w)
-    n2 = (rays * rays).sum(-1)
-    valid = (rho <= radius[..., None]) & (n2 > 0) & torch.isfinite(n2)
-    n = torch.sqrt(torch.where(valid, n2, torch.ones_like(n2)))
-    axis = torch.zeros_like(rays)
-    axis[..., 2] = 1.0
-    return torch.where(valid[..., None], rays / n[..., None], axis), valid
+    u, v = (t.contiguous() for t in uv.unbind(-1))
+    return _ocam_unproject_planes(u, v, xc, yc, c, d, e, poly_c2w, radius)
+
+
+@kernel
+def _ocam_unproject_planes(
+    u: Tensor, v: Tensor, xc: Tensor, yc: Tensor, c: Tensor, d: Tensor, e: Tensor,
+    poly_c2w: Tensor, radius: Tensor,
+) -> tuple[Tensor, Tensor]:  # fmt: skip
+    """:func:`ocam_unproject` on pixel planes ``(..., N)``; compiled on request."""
+    xc, yc, c, d, e, radius = (p[..., None] for p in (xc, yc, c, d, e, radius))
+    du, dv = u - xc, v - yc
+    det = c - d * e
+    qx = (du - d * dv) / det
+    qy = (c * dv - e * du) / det
+    rho2 = qx * qx + qy * qy
+    pos = rho2 > 0
+    rho = torch.where(pos, torch.sqrt(torch.where(pos, rho2, 1.0)), 0.0)
+    qz = -polyval(poly_c2w, rho)  # the unnormalised cam2world ray (qx, qy, qz)
+    n2 = rho2 + qz * qz
+    valid = (rho <= radius) & (n2 > 0) & torch.isfinite(n2)
+    inv = torch.rsqrt(torch.where(valid, n2, 1.0))
+    rays = [torch.where(valid, q * inv, fill) for q, fill in ((qx, 0.0), (qy, 0.0), (qz, 1.0))]
+    return torch.stack(rays, -1), valid
 
 
 # ---------------------------------------------------------------------------------- wrapper
@@ -245,15 +258,13 @@ class OCam(CameraModel):
         uv = torch.stack(
             [c * qx + d * qy + self.xc[..., None], e * qx + qy + self.yc[..., None]], -1
         )
-        params = (self.xc, self.yc, self.c, self.d, self.e, self.poly_c2w)
-        rays, _ = _ocam_rays(uv, *params)
-        rays = rays / rays.norm(dim=-1, keepdim=True)
-        inf = torch.full_like(
-            self.theta_max, math.pi
-        )  # no angle cap: the rim may reproject just outside
-        uv2, _ = ocam_project(rays, self.xc, self.yc, self.c, self.d, self.e, self.poly_w2c, inf)
-        rays2, _ = _ocam_rays(uv2, *params)
-        rays2 = rays2 / rays2.norm(dim=-1, keepdim=True)
+        params = (self.xc, self.yc, self.c, self.d, self.e)
+        # no radius or angle cap: the rim may reproject just outside
+        no_radius = torch.full_like(self.radius, math.inf)
+        rays, _ = ocam_unproject(uv, *params, self.poly_c2w, no_radius)
+        no_angle = torch.full_like(self.theta_max, math.pi)
+        uv2, _ = ocam_project(rays, *params, self.poly_w2c, no_angle)
+        rays2, _ = ocam_unproject(uv2, *params, self.poly_c2w, no_radius)
         cross = torch.linalg.cross(rays, rays2).norm(dim=-1)
         return torch.atan2(cross, (rays * rays2).sum(-1)).amax(-1)
 
