@@ -267,22 +267,14 @@ def _add_scene(v: Viewer) -> None:
         n[f"{s}/joints"] = api.add_point_cloud(
             f"{s}/joints", np.zeros((1, 3)), track.colour, point_size=0.03, point_shape="circle"
         )
-        n[f"{s}/penetration"] = api.add_point_cloud(
-            f"{s}/penetration",
-            np.zeros((1, 3)),
-            PENETRATION_COLOUR,
-            point_size=0.05,
-            point_shape="circle",
-            visible=False,
-        )
-        n[f"{s}/contact"] = api.add_point_cloud(
-            f"{s}/contact",
-            np.zeros((1, 3)),
-            CONTACT_COLOUR,
-            point_size=0.07,
-            point_shape="circle",
-            visible=False,
-        )
+        for kind, colour, size in (
+            ("penetration", PENETRATION_COLOUR, 0.05),
+            ("contact", CONTACT_COLOUR, 0.07),
+        ):  # the highlights, shown by the per-frame update
+            n[f"{s}/{kind}"] = api.add_point_cloud(
+                f"{s}/{kind}", np.zeros((1, 3)), colour, point_size=size, point_shape="circle",
+                visible=False,
+            )  # fmt: skip
     # look at the body from the front-right, above, far enough for its whole path
     target = np.array([c[0], max(0.6, 0.8 * c[1]), c[2]])
     reach = 0.8 + 0.5 * (span - 2.0)
