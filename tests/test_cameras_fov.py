@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from egogeom.cameras import FOV, Pinhole, camera_from_dict
+from tests.colmap_reference import assert_matches_pycolmap
 
 F64 = torch.float64
 
@@ -43,14 +44,7 @@ def test_matches_pycolmap_fov():
         model="FOV", width=640, height=480, params=[250.0, 252.0, 320.5, 240.5, 0.9]
     )
     X = rays(85.0)
-    uv_ref = np.asarray(ref.img_from_cam(X.numpy())) - 0.5
-    uv, valid = cam().project(X)
-    assert bool(valid.all())
-    np.testing.assert_allclose(uv.numpy(), uv_ref, atol=1e-7, rtol=0)
-    r, ok = cam().unproject(torch.from_numpy(uv_ref))
-    xy_ref = np.asarray(ref.cam_from_img(uv_ref + 0.5))
-    assert bool(ok.all())
-    np.testing.assert_allclose((r[:, :2] / r[:, 2:]).numpy(), xy_ref, atol=1e-9, rtol=0)
+    assert_matches_pycolmap(cam(), ref, X.numpy(), atol_uv=1e-7, atol_xy=1e-9)
 
 
 @settings(max_examples=30, deadline=None)

@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from egogeom.cameras import KannalaBrandt, ThinPrismFisheye, camera_from_dict
+from tests.colmap_reference import assert_matches_pycolmap
 
 F64 = torch.float64
 K4 = [0.02, -0.004, 5e-4, -4e-5]
@@ -49,14 +50,7 @@ def test_matches_pycolmap_thin_prism_fisheye():
         params=[190.0, 191.0, 320.5, 240.5, k1, k2, *P, k3, k4, *S],
     )  # fmt: skip
     X = rays(85.0)
-    uv_ref = np.asarray(ref.img_from_cam(X.numpy())) - 0.5  # COLMAP's corner convention
-    uv, valid = cam().project(X)
-    assert bool(valid.all())
-    np.testing.assert_allclose(uv.numpy(), uv_ref, atol=1e-9, rtol=0)
-    r, ok = cam().unproject(torch.from_numpy(uv_ref))
-    xy_ref = np.asarray(ref.cam_from_img(uv_ref + 0.5))
-    assert bool(ok.all())
-    np.testing.assert_allclose((r[:, :2] / r[:, 2:]).numpy(), xy_ref, atol=1e-9, rtol=0)
+    assert_matches_pycolmap(cam(), ref, X.numpy(), atol_uv=1e-9, atol_xy=1e-9)
 
 
 def test_without_the_extra_terms_it_is_kannala_brandt_at_every_angle():

@@ -18,6 +18,7 @@ from egogeom.io.formats import (
     read_colmap_cameras,
     write_colmap_cameras,
 )
+from tests.colmap_reference import assert_matches_pycolmap
 
 F64 = torch.float64
 W, H = 640, 480
@@ -60,15 +61,7 @@ def test_projection_matches_pycolmap_inside_its_valid_range(model):
     ours = camera_from_colmap(ColmapCamera(1, model, W, H, params), F64)
     # pinholes inside 60 degrees, fisheyes inside 85 (COLMAP's own fisheye maps stay monotonic)
     pts = _rays(60.0 if "PINHOLE" in model or model == "SIMPLE_RADIAL" else 85.0)
-    uv_ref = np.asarray(ref.img_from_cam(pts)) - 0.5  # COLMAP corner -> pixel centres
-    uv, valid = ours.project(torch.from_numpy(pts))
-    assert bool(valid.all())
-    np.testing.assert_allclose(uv.numpy(), uv_ref, atol=1e-6, rtol=0)
-    # and back: COLMAP's normalized image coordinates are our rays divided by z
-    xy_ref = np.asarray(ref.cam_from_img(uv_ref + 0.5))
-    rays, ok = ours.unproject(torch.from_numpy(uv_ref))
-    assert bool(ok.all())
-    np.testing.assert_allclose((rays[:, :2] / rays[:, 2:]).numpy(), xy_ref, atol=1e-8, rtol=0)
+    assert_matches_pycolmap(ours, ref, pts, atol_uv=1e-6, atol_xy=1e-8)
 
 
 def test_principal_point_moves_by_half_a_pixel_both_ways(tmp_path):

@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from egogeom._checks import as_tensor, check_batch, check_floating, check_trailing
+from egogeom._checks import as_tensor, check_batch, check_finite, check_floating, check_trailing
 
 __all__ = ["CameraModel", "FocalIntrinsics", "DepthKind", "register_model", "camera_from_dict"]
 
@@ -555,6 +555,20 @@ class FocalIntrinsics:
     An affine pixel map ``u' = sx u + ox`` then acts on the intrinsics alone: fx, cx (and skew)
     scale by sx, cx shifts by ox; the same for fy, cy along v.
     """
+
+    def _check_intrinsics(self) -> None:
+        """Every parameter finite, positive focal lengths and, where the model has one, a
+        ``theta_limit`` in (0, pi]: the checks the focal models share."""
+        name = type(self).__name__
+        for n, t in self.params().items():  # type: ignore[attr-defined]
+            check_finite(f"{name}.{n}", t)
+        if not bool((self.fx > 0).all() and (self.fy > 0).all()):  # type: ignore[attr-defined]
+            raise ValueError(f"{name}: focal lengths fx, fy must be positive")
+        limit = getattr(self, "theta_limit", None)
+        if limit is not None and not bool(((limit > 0) & (limit <= math.pi)).all()):
+            raise ValueError(
+                f"{name}.theta_limit: expected values in (0, pi], got {limit.tolist()}"
+            )
 
     def _affine_pixels(self, sx, sy, ox, oy, width, height):
         changes = {

@@ -31,7 +31,6 @@ from typing import TYPE_CHECKING
 import torch
 from torch import Tensor
 
-from egogeom._checks import check_finite
 from egogeom.cameras.base import CameraModel, FocalIntrinsics, register_model
 from egogeom.cameras.kannala_brandt import first_fold, unit_ray
 
@@ -190,12 +189,7 @@ class Fisheye624(FocalIntrinsics, CameraModel):
         return {"cx": (self.width - 1) - self.cx, "p": self.p * sign_p, "s": self.s * sign_s}
 
     def _validate_params(self) -> None:
-        for n, t in self.params().items():
-            check_finite(f"Fisheye624.{n}", t)
-        if not bool((self.fx > 0).all() and (self.fy > 0).all()):
-            raise ValueError("Fisheye624: focal lengths fx, fy must be positive")
-        if not bool(((self.theta_limit > 0) & (self.theta_limit <= math.pi)).all()):
-            raise ValueError("Fisheye624.theta_limit: expected values in (0, pi]")
+        self._check_intrinsics()
         object.__setattr__(self, "_theta_max", f624_theta_max(self.k, self.theta_limit))
 
     @property

@@ -23,7 +23,6 @@ import math
 import torch
 from torch import Tensor
 
-from egogeom._checks import check_finite
 from egogeom.cameras.base import CameraModel, FocalIntrinsics, register_model
 
 __all__ = ["FOV", "fov_project", "fov_unproject"]
@@ -100,14 +99,9 @@ class FOV(FocalIntrinsics, CameraModel):
     model = "fov"
 
     def _validate_params(self) -> None:
-        for n, t in self.params().items():
-            check_finite(f"FOV.{n}", t)
-        if not bool((self.fx > 0).all() and (self.fy > 0).all()):
-            raise ValueError("FOV: focal lengths fx, fy must be positive")
+        self._check_intrinsics()
         if not bool(((self.omega > 0) & (self.omega < math.pi)).all()):
             raise ValueError("FOV.omega: expected values in (0, pi)")
-        if not bool(((self.theta_limit > 0) & (self.theta_limit <= math.pi)).all()):
-            raise ValueError("FOV.theta_limit: expected values in (0, pi]")
 
     @property
     def theta_max(self) -> Tensor:

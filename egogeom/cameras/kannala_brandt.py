@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
-from egogeom._checks import as_tensor, check_finite, check_trailing
+from egogeom._checks import as_tensor, check_trailing
 from egogeom.cameras.base import CameraModel, FocalIntrinsics, register_model
 from egogeom.cameras.compiled import kernel
 
@@ -377,15 +377,7 @@ class KannalaBrandt(FocalIntrinsics, CameraModel):
         _table: Tensor = dataclasses.field(init=False)
 
     def _validate_params(self) -> None:
-        name = type(self).__name__
-        for n, t in self.params().items():
-            check_finite(f"{name}.{n}", t)
-        if not bool((self.fx > 0).all() and (self.fy > 0).all()):
-            raise ValueError(f"{name}: focal lengths fx, fy must be positive")
-        if not bool(((self.theta_limit > 0) & (self.theta_limit <= math.pi)).all()):
-            raise ValueError(
-                f"{name}.theta_limit: expected values in (0, pi], got {self.theta_limit.tolist()}"
-            )
+        self._check_intrinsics()
         tmax = kb_theta_max(self.k, self.theta_limit)
         d_max, table = kb_inverse_table(self.k, tmax)
         object.__setattr__(self, "_theta_max", tmax)

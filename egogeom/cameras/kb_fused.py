@@ -20,7 +20,9 @@ the normalised point is :math:`m = g\,(x, y)`, and
 optical axis (``D`` is multiplied by direction cosines, never divided by :math:`\rho`), so the
 gradient is exact there too. Points are scaled by their largest coordinate first (the map is
 scale-free) so that no square overflows, and non-finite points are invalid with a zero gradient,
-as in the generic path; the results equal it to rounding.
+as in the generic path; the results equal it to rounding. With
+:func:`~egogeom.cameras.compiled.compiled_kernels` the forward is one compiled, branch-free loop
+(every point scaled) and the backward the same closed form.
 """
 
 from __future__ import annotations
@@ -52,8 +54,7 @@ class _KBProject(torch.autograd.Function):
         ctx.inputs = (points, fx, fy, cx, cy, skew, k, theta_max)  # for higher-order gradients
         ctx.shapes = tuple(t.shape for t in (fx, fy, cx, cy, skew, k))
         x, y, z = (c.contiguous() for c in points.unbind(-1))  # planes (..., N)
-        ctx.compiled = compiled_kernels_enabled()
-        if ctx.compiled:  # one compiled loop; it writes the backward's planes only if asked
+        if compiled_kernels_enabled():  # one loop; the backward's planes only when asked
             grad = any(ctx.needs_input_grad[:7])
             uv, valid, saved = _project_planes(x, y, z, fx, fy, cx, cy, skew, k, theta_max, grad)
             if grad:
