@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Any
 import torch
 from torch import Tensor
 
-from egogeom._checks import as_tensor, check_trailing
+from egogeom._checks import as_tensor, check_floating, check_trailing
 from egogeom.cameras.base import CameraModel, FocalIntrinsics, register_model
 from egogeom.cameras.compiled import kernel
 
@@ -45,6 +45,7 @@ __all__ = [
     "kb_inverse_table",
     "kb_project",
     "kb_unproject",
+    "kb_unproject_fixed_point",
 ]
 
 # Samples of d'(theta) on (0, pi] to find its first root, then bisection steps to refine it.
@@ -344,6 +345,55 @@ def _kb_unproject_planes(
     return unit_ray(mx, my, theta, _poly(theta * theta, k1, k2, k3, k4), valid), valid
 
 
+def kb_unproject_fixed_point(
+    uv: Tensor,
+    depth_z: Tensor,
+    fx: Tensor,
+    fy: Tensor,
+    cx: Tensor,
+    cy: Tensor,
+    skew: Tensor,
+    k: Tensor,
+    steps: int = 5,
+) -> tuple[Tensor, Tensor]:
+    """The FRAME reference code's approximate inverse, kept for compatibility with its weights.
+
+    ``theta`` solves ``d(theta) = theta_d`` by the fixed-point steps
+    ``theta <- theta_d / (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8)`` from
+    ``theta = theta_d``, then the point is ``depth_z * (tan(theta) m / theta_d, 1)``: a z-depth
+    through the ``z = 1`` plane. It is exact only where the steps have converged and below 90
+    degrees; past 90 degrees ``tan`` changes sign and the point lands mirrored in front of the
+    camera (``valid`` is False there). :meth:`CameraModel.unproject_depth` with ``kind="z"`` is
+    the exact counterpart; ``docs/cameras.md`` measures where the two part.
+
+    Args:
+        uv: ``(..., N, 2)`` pixels; depth_z: ``(..., N)`` z-depths.
+        fx, fy, cx, cy, skew: ``(*batch,)``; k: ``(*batch, 4)``.
+        steps: fixed-point steps (5 in the reference).
+
+    Returns:
+        points ``(..., N, 3)``, valid ``(..., N)``: the final angle is below 90 degrees and
+        finite, and the depth is positive.
+    """
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 0:
+        raise ValueError(f"steps: expected an integer >= 0, got {steps!r}")
+    u, v = uv.unbind(-1)
+    my = (v - cy[..., None]) / fy[..., None]
+    mx = torch.addcmul((u - cx[..., None]) / fx[..., None], my, (skew / fx)[..., None], value=-1.0)
+    theta_d = torch.sqrt(mx * mx + my * my)
+    ks = _coefs(k)
+    theta = theta_d
+    for _ in range(steps):
+        theta = theta_d / _poly(theta * theta, *ks)
+    # On the axis tan(theta) / theta_d -> 1; the reference switches below 1e-8 likewise.
+    on_axis = theta_d <= 1e-8
+    scale = torch.where(on_axis, 1.0, torch.tan(theta) / theta_d.clamp_min(1e-8))
+    dz, sx, sy = torch.broadcast_tensors(depth_z, scale * mx, scale * my)
+    points = torch.stack([dz * sx, dz * sy, dz], -1)
+    valid = (theta.abs() < math.pi / 2) & torch.isfinite(points).all(-1) & (dz > 0)
+    return points, valid
+
+
 # ---------------------------------------------------------------------------------- wrapper
 @register_model
 @dataclasses.dataclass(frozen=True, eq=False, repr=False)
@@ -458,6 +508,42 @@ class KannalaBrandt(FocalIntrinsics, CameraModel):
         if not _all_finite(rays):  # a degenerate lens: the generic path masks what it must
             return super().unproject(uv)
         return rays, valid
+
+    def unproject_fixed_point(
+        self, uv: Tensor, depth_z: Tensor, steps: int = 5
+    ) -> tuple[Tensor, Tensor]:
+        """Pixels and z-depths to points by the FRAME reference code's fixed-point inverse
+        (:func:`kb_unproject_fixed_point`): for running that code's weights as they were
+        trained. Use :meth:`unproject_depth` (``kind="z"`` or ``"range"``) for the exact inverse.
+
+        Args:
+            uv: ``(..., N, 2)`` pixels; depth_z: ``(..., N)`` z-depths (broadcast against uv's
+                leading dims); steps: fixed-point steps (5 in the reference).
+
+        Returns:
+            points ``(..., N, 3)``, valid ``(..., N)``.
+
+        Example:
+            >>> import torch
+            >>> from egogeom.cameras import equidistant
+            >>> cam = equidistant(100.0, 64.0, 64.0, 128, 128)
+            >>> p, ok = cam.unproject_fixed_point(torch.tensor([[64.0, 64.0]]), torch.tensor([2.0]))
+            >>> p.tolist(), ok.tolist()
+            ([[0.0, 0.0, 2.0]], [True])
+        """
+        q = self._checked_pixels(uv)
+        check_floating("depth_z", depth_z)
+        depth_z = depth_z.to(q.dtype)
+        try:
+            torch.broadcast_shapes(depth_z.shape, q.shape[:-1])
+        except RuntimeError as err:
+            raise ValueError(
+                f"depth_z: expected shape (..., {q.shape[-2]}) broadcastable to the pixels' "
+                f"{tuple(q.shape[:-1])}, got {tuple(depth_z.shape)}"
+            ) from err
+        return kb_unproject_fixed_point(
+            q, depth_z, self.fx, self.fy, self.cx, self.cy, self.skew, self.k, steps
+        )
 
     def _project(self, points: Tensor) -> tuple[Tensor, Tensor]:
         return kb_project(

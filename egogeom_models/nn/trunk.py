@@ -40,6 +40,8 @@ class TrunkConfig:
         arch: ``"resnet18"``, ``"resnet34"`` or ``"resnet50"`` (the paper's).
         width: stem width (64 = torchvision's; smaller scales every stage, CPU presets).
         blocks: blocks of layer1..layer3 (None: the architecture's own).
+        stem_width: channels of the 7x7 stem (None: ``width``; timm's ResNets keep a 64-wide
+            stem whatever their stage widths).
         weights: optional path of a local ``.pt``/``.pth``/``.safetensors`` state dict
             (torchvision ImageNet keys); never downloaded.
     """
@@ -47,6 +49,7 @@ class TrunkConfig:
     arch: Arch = "resnet50"
     width: int = 64
     blocks: tuple[int, int, int] | None = None
+    stem_width: int | None = None
     weights: str | None = None
 
 
@@ -92,21 +95,24 @@ class ResNetTrunk(nn.Module):
         blocks = tuple(cfg.blocks) if cfg.blocks is not None else default_blocks
         if len(blocks) != 3 or any(not isinstance(b, int) or b < 1 for b in blocks):
             raise ValueError(f"blocks: expected three positive integers, got {cfg.blocks!r}")
+        stem = cfg.width if cfg.stem_width is None else cfg.stem_width
+        if isinstance(stem, bool) or not isinstance(stem, int) or stem < 1:
+            raise ValueError(f"stem_width: expected a positive integer, got {cfg.stem_width!r}")
         self.config = cfg
         expansion = block.expansion  # type: ignore[attr-defined]
-        if cfg.width == 64 and blocks == default_blocks:
+        if cfg.width == 64 and blocks == default_blocks and stem == 64:
             net = getattr(tv_resnet, cfg.arch)(weights=None)
             self.stem = nn.Sequential(net.conv1, net.bn1, net.relu, net.maxpool)
             self.layer1, self.layer2, self.layer3 = net.layer1, net.layer2, net.layer3
         else:
             w = cfg.width
             self.stem = nn.Sequential(
-                nn.Conv2d(3, w, 7, 2, 3, bias=False),
-                nn.BatchNorm2d(w),
+                nn.Conv2d(3, stem, 7, 2, 3, bias=False),
+                nn.BatchNorm2d(stem),
                 nn.ReLU(inplace=True),
                 nn.MaxPool2d(3, 2, 1),
             )
-            self._inplanes = w
+            self._inplanes = stem
             self.layer1 = self._make_layer(block, w, blocks[0], 1)
             self.layer2 = self._make_layer(block, 2 * w, blocks[1], 2)
             self.layer3 = self._make_layer(block, 4 * w, blocks[2], 2)

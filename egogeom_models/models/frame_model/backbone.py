@@ -33,8 +33,14 @@ from typing import Any, ClassVar, Literal
 import torch
 from torch import Tensor, nn
 
-from egogeom.keypoints import Keypoints25D, LearnableSoftArgmax, unproject_25d
+from egogeom.keypoints import Keypoints25D, LearnableSoftArgmax
 from egogeom_models.base import LEFT, PoseModel, joints_loss, normalize_images
+from egogeom_models.models.frame_model.decoder import (
+    Decoder,
+    Unprojection,
+    ViewJointTemperatures,
+    decode_maps,
+)
 from egogeom_models.nn.heads import HeatmapDepthHead
 from egogeom_models.nn.trunk import ResNetTrunk, TrunkConfig
 from egogeom_models.registry import register
@@ -58,7 +64,14 @@ class FrameBackboneConfig:
         init_beta: (initial) soft-argmax temperature.
         depth_init: initial depth of the depth maps (metres).
         depth_kind: ``"range"`` (along the ray, valid past 90 degrees) or ``"z"``.
-        loss: ``"mse"`` (squared coordinate error, the paper's L2) or ``"l2"`` (mean distance).
+        loss: ``"mse"`` (squared coordinate error) or ``"l2"`` (mean distance, the reference
+            implementation's loss).
+        decoder: how maps become joints (:mod:`~egogeom_models.models.frame_model.decoder`):
+            ``"egogeom"`` (one positive temperature per joint, cell centres, expected depth) or
+            ``"framevision"`` (the reference's: a raw temperature per view and joint,
+            ``column / (w - 1)``, the mean of depth map x raw heatmap as a z-depth).
+        unprojection: ``"exact"`` (the egogeom camera's inverse) or ``"fixed_point"`` (the
+            reference's five fixed-point steps, Kannala-Brandt cameras, valid below 90 degrees).
     """
 
     num_joints: int = 15
@@ -71,6 +84,8 @@ class FrameBackboneConfig:
     depth_init: float = 1.0
     depth_kind: Literal["range", "z"] = "range"
     loss: Literal["mse", "l2"] = "mse"
+    decoder: Decoder = "egogeom"
+    unprojection: Unprojection = "exact"
 
 
 @register(FrameBackboneConfig, "frame_backbone")
@@ -91,6 +106,19 @@ class FrameBackbone(PoseModel):
             raise ValueError(f"depth_kind: expected 'range' or 'z', got {cfg.depth_kind!r}")
         if not cfg.init_beta > 0:
             raise ValueError(f"init_beta: expected a positive temperature, got {cfg.init_beta!r}")
+        if cfg.decoder not in ("egogeom", "framevision"):
+            raise ValueError(f"decoder: expected 'egogeom' or 'framevision', got {cfg.decoder!r}")
+        if cfg.unprojection not in ("exact", "fixed_point"):
+            raise ValueError(
+                f"unprojection: expected 'exact' or 'fixed_point', got {cfg.unprojection!r}"
+            )
+        if (cfg.decoder == "framevision" or cfg.unprojection == "fixed_point") and (
+            cfg.depth_kind != "z"
+        ):
+            raise ValueError(
+                f"depth_kind: decoder={cfg.decoder!r} with unprojection={cfg.unprojection!r} "
+                f"reads z depths; set depth_kind='z' (got {cfg.depth_kind!r})"
+            )
         self.config = cfg
         J = cfg.num_joints
         self.trunk = ResNetTrunk(cfg.trunk)
@@ -105,8 +133,13 @@ class FrameBackbone(PoseModel):
                 for _ in range(VIEWS)
             )
         # LSA off keeps the module (same state-dict layout) but freezes the temperature.
-        self.soft_argmax = LearnableSoftArgmax(J, cfg.init_beta)
-        self.soft_argmax.log_beta.requires_grad_(cfg.lsa)
+        self.soft_argmax: LearnableSoftArgmax | ViewJointTemperatures
+        if cfg.decoder == "egogeom":
+            self.soft_argmax = LearnableSoftArgmax(J, cfg.init_beta)
+        else:
+            self.soft_argmax = ViewJointTemperatures(VIEWS, J, cfg.init_beta)
+        for p in self.soft_argmax.parameters():
+            p.requires_grad_(cfg.lsa)
 
     # ------------------------------------------------------------------ tensor-level core
     def maps(self, images: Tensor) -> tuple[Tensor, Tensor]:
@@ -138,9 +171,22 @@ class FrameBackbone(PoseModel):
         (:class:`~egogeom.keypoints.Keypoints25D` with ``points (B, V, J, 3)``, heatmaps,
         depth maps)."""
         heat, depth = self.maps(images)
-        beta = self.soft_argmax.beta.to(heat.dtype)
-        kp = unproject_25d(cameras, heat, depth, beta, depth_kind=self.config.depth_kind)
-        return kp, heat, depth
+        return self.decode(heat, depth, cameras), heat, depth
+
+    def decode(self, heatmaps: Tensor, depthmaps: Tensor, cameras: Any) -> Keypoints25D:
+        """Maps ``(..., V, J, h, w)`` -> :class:`~egogeom.keypoints.Keypoints25D` of ``points
+        (..., V, J, 3)`` with this backbone's decoder, temperatures and unprojection; cameras
+        broadcast against ``(..., V)``."""
+        cfg = self.config
+        return decode_maps(
+            cameras,
+            heatmaps,
+            depthmaps,
+            self.soft_argmax.beta.to(heatmaps.dtype),
+            decoder=cfg.decoder,
+            depth_kind=cfg.depth_kind,
+            unprojection=cfg.unprojection,
+        )
 
     # ------------------------------------------------------------------ PoseModel
     def forward(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:

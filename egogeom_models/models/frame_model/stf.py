@@ -67,11 +67,18 @@ class STFConfig:
         window: T, the past steps seen (20 at 15 Hz in the paper).
         dim: model width; ff: feed-forward width; heads: attention heads; layers: encoder layers.
         dropout: dropout in the encoder layers (0 in eval mode anyway).
-        pos_encoding: ``"learned"`` (T x dim parameters) or ``"sinusoidal"`` (fixed).
+        pos_encoding: ``"learned"`` (T x dim parameters), ``"sinusoidal"`` (fixed, the oldest
+            step at position 0) or ``"sinusoidal_inverted"`` (fixed, the latest step at position
+            0: the reference implementation's).
+        readout: ``"residual"`` (a zero-initialised linear residual over the views' mean: an
+            untrained STF returns the stereo average) or ``"linear"`` (the reference's plain
+            linear read-out).
         padding: warm-up handling, ``"repeat"`` the oldest step or ``"mask"`` it out.
         target: ``"tracked"`` or ``"world"`` (see the module docstring).
-        loss: ``"mse"`` or ``"l2"``.
-        up, floor_height: define F (:func:`egogeom.frames.floor_frame`).
+        loss: ``"mse"`` or ``"l2"`` (mean distance, the reference's).
+        up, floor_height, floor_offset: define F (:func:`egogeom.frames.floor_frame`;
+            ``floor_offset`` is added to every height in F: the reference's -0.75 puts F's
+            origin 0.75 m above the floor).
     """
 
     num_joints: int = 15
@@ -82,12 +89,14 @@ class STFConfig:
     heads: int = 32
     layers: int = 8
     dropout: float = 0.1
-    pos_encoding: Literal["learned", "sinusoidal"] = "learned"
+    pos_encoding: Literal["learned", "sinusoidal", "sinusoidal_inverted"] = "learned"
+    readout: Literal["residual", "linear"] = "residual"
     padding: Literal["repeat", "mask"] = "repeat"
     target: Literal["tracked", "world"] = "tracked"
     loss: Literal["mse", "l2"] = "mse"
     up: Literal["y", "z"] = "y"
     floor_height: float = 0.0
+    floor_offset: float = 0.0
 
 
 def parameter_count(cfg: STFConfig) -> int:
@@ -120,6 +129,7 @@ def align_history(
     T_device_cams: Tensor,
     up: str = "y",
     floor_height: float = 0.0,
+    floor_offset: float = 0.0,
 ) -> frames.AlignedHistory:
     """The STF's input alignment: ``points_cam (B, T, V, J, 3)`` in each step's camera frames,
     tracked ``T_world_device (B, T, 4, 4)`` (the device frame is M), ``T_device_cams (B, V, 4,
@@ -132,12 +142,17 @@ def align_history(
         T_device_middle=eye,
         up=up,
         floor_height=floor_height,
+        offset=floor_offset,
         check=False,
     )
 
 
-def _sinusoid(window: int, dim: int) -> Tensor:
+def _sinusoid(window: int, dim: int, inverted: bool = False) -> Tensor:
+    """``(window, dim)``: sin / cos of ``position * 10000^(-2i / dim)`` on the even / odd
+    columns; ``inverted`` numbers the positions from the latest step (``window - 1`` first)."""
     pos = torch.arange(window, dtype=torch.float64)[:, None]
+    if inverted:
+        pos = window - 1 - pos
     freq = torch.exp(torch.arange(0, dim, 2, dtype=torch.float64) * (-math.log(10000.0) / dim))
     pe = torch.zeros(window, dim, dtype=torch.float64)
     pe[:, 0::2] = torch.sin(pos * freq)
@@ -196,7 +211,8 @@ class STF(PoseModel):
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{n}: expected a positive integer, got {v!r}")
         for n, allowed in (
-            ("pos_encoding", ("learned", "sinusoidal")),
+            ("pos_encoding", ("learned", "sinusoidal", "sinusoidal_inverted")),
+            ("readout", ("residual", "linear")),
             ("padding", ("repeat", "mask")),
             ("target", ("tracked", "world")),
             ("loss", ("mse", "l2")),
@@ -209,13 +225,16 @@ class STF(PoseModel):
         if cfg.pos_encoding == "learned":
             self.pos = nn.Parameter(torch.randn(cfg.window, cfg.dim) * 0.02)
         else:
-            self.register_buffer("pos", _sinusoid(cfg.window, cfg.dim), persistent=False)
+            inverted = cfg.pos_encoding == "sinusoidal_inverted"
+            pe = _sinusoid(cfg.window, cfg.dim, inverted)
+            self.register_buffer("pos", pe, persistent=False)
         self.layers = nn.ModuleList(
             STFEncoderLayer(cfg.dim, cfg.heads, cfg.ff, cfg.dropout) for _ in range(cfg.layers)
         )
         self.readout = nn.Linear(cfg.dim, J * 3)
-        nn.init.zeros_(self.readout.weight)
-        nn.init.zeros_(self.readout.bias)
+        if cfg.readout == "residual":
+            nn.init.zeros_(self.readout.weight)
+            nn.init.zeros_(self.readout.bias)
 
     # ------------------------------------------------------------------ tensor-level core
     def encode(self, points_floor: Tensor, valid: Tensor | None = None) -> Tensor:
@@ -239,8 +258,8 @@ class STF(PoseModel):
         h = self.embed(x.flatten(2)) + self.pos.to(dtype)
         for layer in self.layers:
             h = layer(h, mask)
-        delta = self.readout(h).view(B, T, cfg.num_joints, 3)
-        return x.mean(2) + delta
+        out = self.readout(h).view(B, T, cfg.num_joints, 3)
+        return x.mean(2) + out if cfg.readout == "residual" else out
 
     # ------------------------------------------------------------------ PoseModel
     def forward(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:
@@ -261,7 +280,9 @@ class STF(PoseModel):
                 f"T_world_middle_tracked: expected shape {tuple(pts.shape[:2])} + (4, 4), "
                 f"got {tuple(T_wd.shape)}"
             )
-        al = align_history(pts.to(dtype), T_wd, T_dc, cfg.up, cfg.floor_height)
+        al = align_history(
+            pts.to(dtype), T_wd, T_dc, cfg.up, cfg.floor_height, cfg.floor_offset
+        )
         # Alignment depends only on the latest pose, so padding the aligned history equals
         # aligning a padded one (what the streaming ring buffer holds).
         padded, valid = pad_window(al.points, cfg.window)

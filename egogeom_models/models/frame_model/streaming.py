@@ -28,7 +28,6 @@ from torch import Tensor, nn
 
 from egogeom import se3
 from egogeom.cameras.base import CameraModel
-from egogeom.keypoints import unproject_25d
 from egogeom_models.base import LEFT, PoseModel, joints_loss, normalize_images
 from egogeom_models.models.frame_model.backbone import FrameBackbone, FrameBackboneConfig
 from egogeom_models.models.frame_model.stf import STF, STFConfig, align_history
@@ -92,8 +91,7 @@ class FRAME(PoseModel):
         heat, depth = self.backbone.maps(normalize_images(imgs.flatten(0, 1), dtype))
         heat, depth = heat.unflatten(0, (B, T)), depth.unflatten(0, (B, T))
         cams = batch["cameras"].to(dtype).unsqueeze(1)  # (B, 1, V) against maps (B, T, V)
-        beta = self.backbone.soft_argmax.beta.to(dtype)
-        kp = unproject_25d(cams, heat, depth, beta, depth_kind=self.backbone.config.depth_kind)
+        kp = self.backbone.decode(heat, depth, cams)
         out = self.stf({**batch, "initial_views": kp.points})
         out["joints_cam"] = kp.points
         return out
@@ -218,6 +216,7 @@ class StreamingFRAME(nn.Module):
         filled = self.count.clamp(max=W)
         valid = torch.arange(W, device=preds.device) >= W - filled
         cams = self.T_device_cams.expand(preds.shape[0], 2, 4, 4)
-        al = align_history(preds, poses, cams, self.stf.config.up, self.stf.config.floor_height)
+        c = self.stf.config
+        al = align_history(preds, poses, cams, c.up, c.floor_height, c.floor_offset)
         y = self.stf.encode(al.points, valid)[:, -1]
         return se3.transform_points(se3.inverse(al.T_floor_cam[:, -1, LEFT]), y)
