@@ -7,6 +7,8 @@ Examples::
     egogeom-models cache cpu --data.root data/synth --folds 3            # cross-training caching
     egogeom-models train cpu-refiner --data.root data/synth --model.frame F
     egogeom-models evaluate --checkpoint runs/cpu/refiner/checkpoints/last.pt
+    egogeom-models import framevision --backbone backbone.ckpt --stf stf.ckpt --out runs/frame \
+        --data.root /data/frame --data.test-actors test_actor00 test_actor01
     torchrun --nproc_per_node 2 -m egogeom_models.cli train cpu --device cpu   # DDP (gloo)
 
 Every field of :class:`~egogeom_models.config.TrainConfig` is a flag (``--optim.lr``,
@@ -18,7 +20,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Literal
 
@@ -26,9 +28,10 @@ import tyro
 
 from egogeom.cli import report_user_errors
 from egogeom_models.caching import cross_train_cache
-from egogeom_models.config import TrainConfig, train_presets
+from egogeom_models.config import DataConfig, TrainConfig, train_presets
 from egogeom_models.data import split_sequences
 from egogeom_models.distributed import cleanup, is_main
+from egogeom_models.interop.framevision_run import import_framevision
 from egogeom_models.models import EgoWholeBodyConfig, FrameBackboneConfig
 from egogeom_models.training.evaluate import evaluate_checkpoint
 from egogeom_models.training.loop import train as run
@@ -109,11 +112,53 @@ def evaluate(args: Annotated[EvaluateArgs, tyro.conf.arg(name="")]) -> None:
         res.to_json(args.out)
 
 
+@dataclass
+class ImportArgs:
+    """Import another project's trained model as a run folder (``evaluate``, ``egogeom view
+    --run``, ``FRAME.streaming`` read it like any other run).
+
+    Attributes:
+        source: the project: ``framevision``, the FRAME reference implementation.
+        backbone: its backbone checkpoint (Lightning ``.ckpt``).
+        stf: its STF checkpoint (Lightning ``.ckpt``).
+        out: the run folder to write (``config.json``, ``checkpoints/last.pt``, ``backbone/``,
+            ``import.json``).
+        data: the dataset the run is scored on (``--data.root``, ``--data.test-actors``,
+            ``--data.image-size``); views, window and rate are the reference's.
+        unprojection: ``fixed_point`` (the reference's five steps: its outputs exactly) or
+            ``exact`` (the egogeom camera's inverse).
+        overwrite: replace a run already in ``out``.
+    """
+
+    source: tyro.conf.Positional[Literal["framevision"]]
+    backbone: Path
+    stf: Path
+    out: Path
+    data: DataConfig = field(default_factory=lambda: DataConfig(image_size=(256, 256)))
+    unprojection: Literal["fixed_point", "exact"] = "fixed_point"
+    overwrite: bool = False
+
+
+def import_(args: Annotated[ImportArgs, tyro.conf.arg(name="")]) -> None:
+    """Import the FRAME reference's backbone and STF checkpoints as a run folder."""
+    run = import_framevision(
+        args.backbone,
+        args.stf,
+        args.out,
+        args.data,
+        unprojection=args.unprojection,
+        overwrite=args.overwrite,
+    )
+    print(f"FRAME: {run.frame_checkpoint}")
+    print(f"backbone: {run.backbone_checkpoint}")
+    print(f"evaluate with: egogeom-models evaluate --checkpoint {run.frame_checkpoint}")
+
+
 def _main(args: list[str]) -> int:
     tyro.extras.subcommand_cli_from_dict(
-        {"train": train, "cache": cache, "evaluate": evaluate},
+        {"train": train, "cache": cache, "evaluate": evaluate, "import": import_},
         prog="egogeom-models",
-        description="Train, cache and evaluate the FRAME learners.",
+        description="Train, cache, evaluate and import the FRAME learners.",
         args=args,
         config=(tyro.conf.AvoidSubcommands,),
     )

@@ -209,3 +209,32 @@ def test_skewed_intrinsics_are_refused() -> None:
     model = fv.load_backbone(FIXTURES / "backbone_small.ckpt")
     with pytest.raises(ValueError, match="skew"):
         fv.backbone_forward(model, io["images"], K, io["d"])
+
+
+def test_paper_preset_is_the_reference_architecture() -> None:
+    """The ``paper`` stereo preset builds the reference's networks: the same configs as an
+    imported checkpoint's in every architectural field, and its parameter counts."""
+    from egogeom_models.config.presets import stereo_preset
+
+    fix = _load_fixture("paper_outputs.pt")
+    bb, stf = stereo_preset("paper").model, stereo_preset("paper", "stf").model
+    ref_bb, ref_stf = (
+        fv.backbone_config(fix["backbone"]["network"]),
+        fv.stf_config(fix["stf"]["network"]),
+    )
+    for f in (
+        "num_joints",
+        "head_hidden",
+        "shared_head",
+        "decoder",
+        "depth_kind",
+        "loss",
+        "init_beta",
+    ):
+        assert getattr(bb, f) == getattr(ref_bb, f), f
+    assert (bb.trunk.arch, bb.trunk.width, bb.trunk.blocks) == ("resnet50", 64, None)
+    for f in ("views", "window", "dim", "ff", "heads", "layers", "dropout", "pos_encoding",
+              "readout", "target", "loss", "up", "floor_height", "floor_offset"):  # fmt: skip
+        assert getattr(stf, f) == getattr(ref_stf, f), f
+    assert sum(p.numel() for p in FrameBackbone(bb).parameters()) == fix["backbone"]["parameters"]
+    assert sum(p.numel() for p in STF(stf).parameters()) == fix["stf"]["parameters"]

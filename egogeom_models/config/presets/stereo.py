@@ -8,9 +8,12 @@
 =========  ==================================  ======================  ========================
 preset     stereo backbone                     fusion (MLP)            STF
 =========  ==================================  ======================  ========================
-paper      ResNet-50, 256 x 256, lr 3e-5,      512-512, lr 3e-4,       8 layers, width 512,
-           wd 1e-5, 6 epochs, batch 16         wd 1e-4, 2 epochs       ff 512, 32 heads, T = 20;
-                                                                       lr 3e-4, wd 1e-4, 2 epochs
+paper      the FRAME reference's: ResNet-50,   512-512, lr 3e-4,       the reference's: 8 layers,
+           head 2048-512, its decoder, L2;     wd 1e-4, 2 epochs       width 512, ff 2048, 32
+           256 x 256, lr 3e-5, wd 1e-5,                                heads, T = 20, inverted
+           6 epochs, batch 16                                          sinusoid, linear read-out,
+                                                                       L2 in the world; lr 3e-4,
+                                                                       wd 1e-4, 4 epochs
 cpu        the monocular cpu trunk and head    the cpu refiner's       4 layers, width 128,
            (width 24, 96 x 96), 4 epochs       settings                ff 256, 8 heads, T = 20;
                                                                        lr 5e-4, 10 epochs
@@ -21,15 +24,17 @@ tiny       the monocular tiny trunk, 64 x 48   64-64, 3 epochs         1 layer, 
 
 The stereo backbone's trunk, head width, optimizer and epochs equal the monocular first stage's
 of the same preset (:mod:`~egogeom_models.config.presets.monocular`), so the "w/o stereo" row and
-the stereo rows differ only in the views. The ``cpu`` STF settings are a CPU-sized guess (not
-tuned on any split).
+the stereo rows differ only in the views, except in ``paper``, whose backbone and STF are the
+reference implementation's architecture (parameter counts 18,257,562 and 25,288,749 with J = 15,
+the reference's own; ``tests/test_interop_framevision.py`` holds them to its configs). The
+``cpu`` STF settings are a CPU-sized guess (not tuned on any split).
 """
 
 from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from egogeom_models.config.presets.monocular import experiment
 from egogeom_models.config.schema import OptimConfig, StereoExperiment, TrainConfig
@@ -54,18 +59,26 @@ STF_WINDOW, STF_UNDERSAMPLE = 20, 2
 STEREO_VIEWS = ("left", "right")
 
 
-def _stereo(name: str, stf: STFConfig, stf_optim: OptimConfig, window: int) -> StereoExperiment:
+def _stereo(
+    name: str,
+    stf: STFConfig,
+    stf_optim: OptimConfig,
+    window: int,
+    **backbone: Any,
+) -> StereoExperiment:
     """The stereo stages of preset ``name``: the monocular preset's backbone and refiner
-    settings with both views, the fusion in place of the refiner, and the STF."""
+    settings with both views (``backbone`` overrides :class:`FrameBackboneConfig` fields), the
+    fusion in place of the refiner, and the STF."""
     mono = experiment(name)
     b, r = mono.backbone, mono.refiner
     assert isinstance(b.model, EgoWholeBodyConfig) and isinstance(r.model, RefinerConfig)
-    bb = FrameBackboneConfig(
-        num_joints=b.model.num_joints,
-        trunk=b.model.trunk,
-        head_hidden=b.model.head_hidden,
-        head_upsample=b.model.head_upsample,
-    )
+    fields: dict[str, Any] = {
+        "num_joints": b.model.num_joints,
+        "trunk": b.model.trunk,
+        "head_hidden": b.model.head_hidden,
+        "head_upsample": b.model.head_upsample,
+    }
+    bb = FrameBackboneConfig(**{**fields, **backbone})
     b_data = dataclasses.replace(b.data, views=STEREO_VIEWS, cache_name="frame_backbone")
     r_data = dataclasses.replace(r.data, views=STEREO_VIEWS, cache_name="frame_backbone")
     backbone = dataclasses.replace(
@@ -87,9 +100,42 @@ def _stereo(name: str, stf: STFConfig, stf_optim: OptimConfig, window: int) -> S
     return StereoExperiment(backbone, fusion, stf_run)
 
 
+#: The FRAME reference implementation's STF (``configs/model/stf.yaml``): the feed-forward
+#: width of ``nn.TransformerEncoderLayer``'s default, a fixed inverted sinusoid, a linear
+#: read-out, the floor frame 0.75 m up, the L2 loss in the world.
+PAPER_STF = STFConfig(
+    window=STF_WINDOW,
+    dim=512,
+    ff=2048,
+    heads=32,
+    layers=8,
+    dropout=0.1,
+    pos_encoding="sinusoidal_inverted",
+    readout="linear",
+    target="world",
+    loss="l2",
+    floor_offset=-0.75,
+)
+
+
 def _paper() -> StereoExperiment:
-    optim = OptimConfig(lr=3e-4, weight_decay=1e-4, epochs=2, batch_size=16, eval_batch_size=256)
-    return _stereo("paper", STFConfig(window=STF_WINDOW), optim, STF_WINDOW)
+    optim = OptimConfig(lr=3e-4, weight_decay=1e-4, epochs=4, batch_size=16, eval_batch_size=256)
+    # The reference's head: hidden width = the stereo channels / 4 (2 x 1024 / 4), its decoder
+    # (per-view temperatures from 10, corner-aligned soft-argmax, mean of depth map x raw
+    # heatmap as a z-depth) and L2 loss; unprojected through the exact camera (identical to
+    # its fixed-point steps below 90 degrees on the FRAME lens, and valid for every model).
+    return _stereo(
+        "paper",
+        PAPER_STF,
+        optim,
+        STF_WINDOW,
+        head_hidden=512,
+        decoder="framevision",
+        init_beta=10.0,
+        depth_init=0.0,
+        depth_kind="z",
+        loss="l2",
+    )
 
 
 def _cpu() -> StereoExperiment:

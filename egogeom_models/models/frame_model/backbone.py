@@ -112,12 +112,10 @@ class FrameBackbone(PoseModel):
             raise ValueError(
                 f"unprojection: expected 'exact' or 'fixed_point', got {cfg.unprojection!r}"
             )
-        if (cfg.decoder == "framevision" or cfg.unprojection == "fixed_point") and (
-            cfg.depth_kind != "z"
-        ):
+        if cfg.unprojection == "fixed_point" and cfg.depth_kind != "z":
             raise ValueError(
-                f"depth_kind: decoder={cfg.decoder!r} with unprojection={cfg.unprojection!r} "
-                f"reads z depths; set depth_kind='z' (got {cfg.depth_kind!r})"
+                f"depth_kind: unprojection='fixed_point' reads z depths; set depth_kind='z' "
+                f"(got {cfg.depth_kind!r})"
             )
         self.config = cfg
         J = cfg.num_joints
@@ -132,6 +130,12 @@ class FrameBackbone(PoseModel):
                 HeatmapDepthHead(C, J, cfg.head_hidden, 1, cfg.depth_init, cfg.head_upsample)
                 for _ in range(VIEWS)
             )
+        if cfg.decoder == "framevision":
+            # Its depth is the mean of depth map x raw heatmap: from the head's near-zero
+            # last layer both factors, and so both gradients, would start at ~0. The
+            # reference starts from PyTorch's default initialisation of that layer.
+            for head in self._heads():
+                head.net[-1].reset_parameters()
         # LSA off keeps the module (same state-dict layout) but freezes the temperature.
         self.soft_argmax: LearnableSoftArgmax | ViewJointTemperatures
         if cfg.decoder == "egogeom":
@@ -140,6 +144,9 @@ class FrameBackbone(PoseModel):
             self.soft_argmax = ViewJointTemperatures(VIEWS, J, cfg.init_beta)
         for p in self.soft_argmax.parameters():
             p.requires_grad_(cfg.lsa)
+
+    def _heads(self) -> list[HeatmapDepthHead]:
+        return [self.head] if self.config.shared_head else list(self.heads)  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------ tensor-level core
     def maps(self, images: Tensor) -> tuple[Tensor, Tensor]:

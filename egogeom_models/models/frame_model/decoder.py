@@ -11,7 +11,7 @@ The backbone's head gives, per view and joint, a heatmap ``H`` and a depth map `
   ``P = softmax(beta H)`` with one *raw* temperature per view and joint (initialised to 10), the
   expected column and row read as ``column / (w - 1)`` and ``row / (h - 1)`` of a 1 x 1 image
   (so cell 0 is pixel 0 and cell ``w - 1`` is pixel ``W``), ``depth = mean(D H)`` over the cells
-  (the *raw* heatmap, not the distribution) as a z-depth.
+  (the *raw* heatmap, not the distribution), a z-depth in the reference.
 
 Either convention unprojects through the egogeom camera (``unprojection="exact"``) or through the
 reference's five fixed-point steps (``"fixed_point"``,
@@ -76,7 +76,7 @@ def decode_maps(
         heatmaps, depthmaps: raw head outputs.
         beta: temperatures broadcasting against ``(..., V, J)``: ``(J,)`` or ``(V, J)``.
         decoder: ``"egogeom"`` or ``"framevision"`` (module docstring).
-        depth_kind: ``"range"`` or ``"z"`` (``"framevision"`` and ``"fixed_point"`` need ``"z"``).
+        depth_kind: ``"range"`` or ``"z"`` (``"fixed_point"`` needs ``"z"``).
         unprojection: ``"exact"`` or ``"fixed_point"``.
 
     Returns:
@@ -86,10 +86,9 @@ def decode_maps(
         raise ValueError(f"decoder: expected 'egogeom' or 'framevision', got {decoder!r}")
     if unprojection not in ("exact", "fixed_point"):
         raise ValueError(f"unprojection: expected 'exact' or 'fixed_point', got {unprojection!r}")
-    if (decoder == "framevision" or unprojection == "fixed_point") and depth_kind != "z":
+    if unprojection == "fixed_point" and depth_kind != "z":
         raise ValueError(
-            f"depth_kind: the {decoder!r} decoder with {unprojection!r} unprojection reads z "
-            f"depths, got {depth_kind!r}"
+            f"depth_kind: the fixed-point unprojection reads z depths, got {depth_kind!r}"
         )
     if decoder == "egogeom" and unprojection == "exact":
         return unproject_25d(cameras, heatmaps, depthmaps, beta, depth_kind=depth_kind)

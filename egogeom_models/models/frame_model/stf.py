@@ -280,9 +280,7 @@ class STF(PoseModel):
                 f"T_world_middle_tracked: expected shape {tuple(pts.shape[:2])} + (4, 4), "
                 f"got {tuple(T_wd.shape)}"
             )
-        al = align_history(
-            pts.to(dtype), T_wd, T_dc, cfg.up, cfg.floor_height, cfg.floor_offset
-        )
+        al = align_history(pts.to(dtype), T_wd, T_dc, cfg.up, cfg.floor_height, cfg.floor_offset)
         # Alignment depends only on the latest pose, so padding the aligned history equals
         # aligning a padded one (what the streaming ring buffer holds).
         padded, valid = pad_window(al.points, cfg.window)
