@@ -64,10 +64,10 @@ def _stereo(
     stf: STFConfig,
     stf_optim: OptimConfig,
     window: int,
-    **backbone: Any,
+    **backbone_fields: Any,
 ) -> StereoExperiment:
     """The stereo stages of preset ``name``: the monocular preset's backbone and refiner
-    settings with both views (``backbone`` overrides :class:`FrameBackboneConfig` fields), the
+    settings with both views (``backbone_fields`` overrides :class:`FrameBackboneConfig` fields), the
     fusion in place of the refiner, and the STF."""
     mono = experiment(name)
     b, r = mono.backbone, mono.refiner
@@ -78,7 +78,7 @@ def _stereo(
         "head_hidden": b.model.head_hidden,
         "head_upsample": b.model.head_upsample,
     }
-    bb = FrameBackboneConfig(**{**fields, **backbone})
+    bb = FrameBackboneConfig(**{**fields, **backbone_fields})
     b_data = dataclasses.replace(b.data, views=STEREO_VIEWS, cache_name="frame_backbone")
     r_data = dataclasses.replace(r.data, views=STEREO_VIEWS, cache_name="frame_backbone")
     backbone = dataclasses.replace(

@@ -135,7 +135,9 @@ class FrameBackbone(PoseModel):
             # last layer both factors, and so both gradients, would start at ~0. The
             # reference starts from PyTorch's default initialisation of that layer.
             for head in self._heads():
-                head.net[-1].reset_parameters()
+                last = head.net[-1]
+                assert isinstance(last, nn.Conv2d)
+                last.reset_parameters()
         # LSA off keeps the module (same state-dict layout) but freezes the temperature.
         self.soft_argmax: LearnableSoftArgmax | ViewJointTemperatures
         if cfg.decoder == "egogeom":
