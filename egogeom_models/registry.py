@@ -21,6 +21,7 @@ from collections.abc import Callable
 from typing import Any, TypeVar
 
 from egogeom_models.base import PoseModel
+from egogeom_models.fields import stable_asdict
 
 __all__ = [
     "build_model",
@@ -108,11 +109,12 @@ def build_model(cfg: Any) -> PoseModel:
 
 
 def config_to_dict(cfg: Any) -> dict[str, Any]:
-    """``{"model": name, **fields}`` (nested dataclasses as dicts, tuples as lists)."""
+    """``{"model": name, **fields}`` (nested dataclasses as dicts, tuples as lists; settings
+    declared with :func:`added` only where they differ from their default)."""
     _load_builtin()
     if not dataclasses.is_dataclass(cfg) or isinstance(cfg, type):
         raise TypeError(f"config_to_dict: expected a dataclass instance, got {type(cfg).__name__}")
-    return {"model": _name_of(type(cfg)), **dataclasses.asdict(cfg)}
+    return {"model": _name_of(type(cfg)), **stable_asdict(cfg)}
 
 
 def dataclass_from_dict(cls: type, data: dict[str, Any]) -> Any:

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from egogeom_models.config.schema import DataConfig, OptimConfig, TrainConfig
+from egogeom_models.fields import OMIT_AT_DEFAULT, stable_asdict
 from egogeom_models.registry import config_from_dict, config_to_dict, dataclass_from_dict
 
 __all__ = ["LOCATION_FIELDS", "learned_from", "to_dict", "from_dict"]
@@ -46,10 +47,14 @@ def learned_from(body: dict[str, Any], keys: tuple[str, ...]) -> dict[str, Any]:
 
 def to_dict(cfg: TrainConfig) -> dict[str, Any]:
     """JSON-ready dict of a run config; ``model`` carries its registry name."""
-    out = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
+    out = {
+        f.name: getattr(cfg, f.name)
+        for f in dataclasses.fields(cfg)
+        if not (f.metadata.get(OMIT_AT_DEFAULT) and getattr(cfg, f.name) == f.default)
+    }
     out["model"] = _plain(config_to_dict(cfg.model))
-    out["data"] = _plain(dataclasses.asdict(cfg.data))
-    out["optim"] = _plain(dataclasses.asdict(cfg.optim))
+    out["data"] = _plain(stable_asdict(cfg.data))
+    out["optim"] = _plain(stable_asdict(cfg.optim))
     return _plain(out)
 
 

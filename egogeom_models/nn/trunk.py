@@ -21,6 +21,8 @@ import torch
 from torch import Tensor, nn
 from torchvision.models import resnet as tv_resnet
 
+from egogeom_models.fields import added
+
 __all__ = ["TrunkConfig", "ResNetTrunk", "load_state_dict_file"]
 
 Arch = Literal["resnet18", "resnet34", "resnet50"]
@@ -49,7 +51,7 @@ class TrunkConfig:
     arch: Arch = "resnet50"
     width: int = 64
     blocks: tuple[int, int, int] | None = None
-    stem_width: int | None = None
+    stem_width: int | None = added(None)
     weights: str | None = None
 
 

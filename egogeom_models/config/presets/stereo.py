@@ -67,8 +67,8 @@ def _stereo(
     **backbone_fields: Any,
 ) -> StereoExperiment:
     """The stereo stages of preset ``name``: the monocular preset's backbone and refiner
-    settings with both views (``backbone_fields`` overrides :class:`FrameBackboneConfig` fields), the
-    fusion in place of the refiner, and the STF."""
+    settings with both views (``backbone_fields`` override :class:`FrameBackboneConfig`'s),
+    the fusion in place of the refiner, and the STF."""
     mono = experiment(name)
     b, r = mono.backbone, mono.refiner
     assert isinstance(b.model, EgoWholeBodyConfig) and isinstance(r.model, RefinerConfig)

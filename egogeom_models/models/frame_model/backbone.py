@@ -35,6 +35,7 @@ from torch import Tensor, nn
 
 from egogeom.keypoints import Keypoints25D, LearnableSoftArgmax
 from egogeom_models.base import LEFT, PoseModel, joints_loss, normalize_images
+from egogeom_models.fields import added
 from egogeom_models.models.frame_model.decoder import (
     Decoder,
     Unprojection,
@@ -84,8 +85,8 @@ class FrameBackboneConfig:
     depth_init: float = 1.0
     depth_kind: Literal["range", "z"] = "range"
     loss: Literal["mse", "l2"] = "mse"
-    decoder: Decoder = "egogeom"
-    unprojection: Unprojection = "exact"
+    decoder: Decoder = added("egogeom")
+    unprojection: Unprojection = added("exact")
 
 
 @register(FrameBackboneConfig, "frame_backbone")

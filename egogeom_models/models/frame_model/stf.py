@@ -46,6 +46,7 @@ from torch import Tensor, nn
 
 from egogeom import frames, se3
 from egogeom_models.base import LEFT, PoseModel, joints_loss
+from egogeom_models.fields import added
 from egogeom_models.registry import register
 
 __all__ = [
@@ -90,13 +91,13 @@ class STFConfig:
     layers: int = 8
     dropout: float = 0.1
     pos_encoding: Literal["learned", "sinusoidal", "sinusoidal_inverted"] = "learned"
-    readout: Literal["residual", "linear"] = "residual"
+    readout: Literal["residual", "linear"] = added("residual")
     padding: Literal["repeat", "mask"] = "repeat"
     target: Literal["tracked", "world"] = "tracked"
     loss: Literal["mse", "l2"] = "mse"
     up: Literal["y", "z"] = "y"
     floor_height: float = 0.0
-    floor_offset: float = 0.0
+    floor_offset: float = added(0.0)
 
 
 def parameter_count(cfg: STFConfig) -> int:
