@@ -62,6 +62,10 @@ class PoseModel(nn.Module, ABC):
     inputs: ClassVar[frozenset[str]] = frozenset()
     #: Batch keys :meth:`loss` reads in addition (ground truth), e.g. ``{"joints_cam"}``.
     targets: ClassVar[frozenset[str]] = frozenset({"joints_cam"})
+    #: Whether the model may train under mixed precision (``TrainConfig.precision``): its
+    #: geometry (cameras, soft-argmax, rigid transforms) runs outside autocast on float32
+    #: tensors (:func:`egogeom_models.nn.precision.full_precision`) and its outputs are float32.
+    amp_safe: ClassVar[bool] = False
 
     config: Any
 

@@ -339,6 +339,11 @@ def seed_worker(worker_id: int) -> None:
     random.seed(s)
 
 
+#: Batches each loader worker keeps ready (torch's default is 2): a GPU step of the small models
+#: takes a few milliseconds, so a short stall in one worker (a slow JPEG, the disk) would idle it.
+PREFETCH_BATCHES = 4
+
+
 def make_loader(
     dataset: Dataset,
     sampler: ResumableSampler,
@@ -349,8 +354,15 @@ def make_loader(
     seed: int = 0,
     pin_memory: bool = False,
 ) -> DataLoader:
-    """A loader over ``sampler`` with :func:`egogeom.io.collate`; the worker seeds depend on
-    ``(seed, sampler.epoch)`` only (a loader rebuilt on resume seeds its workers the same)."""
+    """A loader over ``sampler`` with :func:`egogeom.io.collate`.
+
+    With ``num_workers > 0`` the workers persist across epochs (iterate the same loader again
+    after ``sampler.set_epoch``: the sampler runs in the main process, so each pass follows the
+    sampler's current epoch and skip) and each keeps :data:`PREFETCH_BATCHES` batches queued.
+    The worker seeds depend on ``(seed, sampler.epoch when the loader is built)`` only; the
+    training items never draw from them (augmentation acts on the batch, in the loop), so
+    results do not depend on the worker count. ``pin_memory``: page-locked batches, for CUDA.
+    """
     g = torch.Generator().manual_seed(seed * 1_000_003 + sampler.epoch)
     return DataLoader(
         dataset,
@@ -362,5 +374,6 @@ def make_loader(
         worker_init_fn=seed_worker if num_workers else None,
         generator=g,
         pin_memory=pin_memory,
-        persistent_workers=False,
+        persistent_workers=num_workers > 0,
+        prefetch_factor=PREFETCH_BATCHES if num_workers else None,
     )

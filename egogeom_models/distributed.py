@@ -1,5 +1,5 @@
-"""Distributed training helpers: init from the ``torchrun`` environment, DDP wrapping, rank-0
-duties, barriers and metric all-reduce.
+"""Distributed training helpers: init from the ``torchrun`` environment, DDP wrapping,
+SyncBatchNorm conversion, rank-0 duties, barriers and metric all-reduce.
 
 ``torchrun --nproc_per_node N`` sets ``RANK``, ``WORLD_SIZE``, ``LOCAL_RANK``, ``MASTER_ADDR`` and
 ``MASTER_PORT``; :func:`init_distributed` reads them and joins the process group with NCCL on
@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar, cast
 
 import torch
 import torch.distributed as dist
@@ -33,6 +33,8 @@ __all__ = [
     "broadcast_object",
     "gather_objects",
     "wrap_ddp",
+    "use_sync_batchnorm",
+    "convert_sync_batchnorm",
     "unwrap",
     "cleanup",
 ]
@@ -144,6 +146,27 @@ def wrap_ddp(
     # device_ids=None: the loop moves batches itself (cameras and name lists included), so DDP
     # must not scatter the batch dict.
     return DDP(model, device_ids=None, find_unused_parameters=find_unused_parameters)
+
+
+def use_sync_batchnorm(world_size: int, device: torch.device, enabled: bool = True) -> bool:
+    """Whether a run converts its BatchNorm layers to ``nn.SyncBatchNorm``: when asked, with
+    several processes, on CUDA. Never on CPU (gloo): SyncBatchNorm's forward does not run
+    there, and one process has nothing to synchronize."""
+    return bool(enabled) and world_size > 1 and device.type == "cuda"
+
+
+def convert_sync_batchnorm(model: _M, info: DistInfo, enabled: bool = True) -> _M:
+    """``model`` with its BatchNorm layers made ``nn.SyncBatchNorm`` (statistics over the global
+    batch) when :func:`use_sync_batchnorm` says so, else ``model`` unchanged.
+
+    The conversion keeps the parameters and buffers (the same tensors) and their state-dict
+    keys, so checkpoints load into the plain model. Call it before :func:`wrap_ddp` and before
+    building the optimizer.
+    """
+    if not use_sync_batchnorm(info.world_size, info.device, enabled):
+        return model
+    # the children are replaced in place; a new object only when ``model`` is a BatchNorm
+    return cast(_M, nn.SyncBatchNorm.convert_sync_batchnorm(model))
 
 
 def unwrap(model: nn.Module) -> nn.Module:

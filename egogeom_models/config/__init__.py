@@ -38,7 +38,13 @@ from egogeom_models.config.schema import (
     StereoExperiment,
     TrainConfig,
 )
-from egogeom_models.config.serialize import LOCATION_FIELDS, from_dict, learned_from, to_dict
+from egogeom_models.config.serialize import (
+    LATER_FIELDS,
+    LOCATION_FIELDS,
+    from_dict,
+    learned_from,
+    to_dict,
+)
 
 __all__ = [
     "DataConfig",
@@ -61,6 +67,7 @@ __all__ = [
     "BASELINE_STAGES",
     "baseline_experiment",
     "train_presets",
+    "LATER_FIELDS",
     "LOCATION_FIELDS",
     "learned_from",
     "to_dict",

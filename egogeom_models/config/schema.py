@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, TypeAlias
 
+from egogeom.metrics import METRICS
 from egogeom_models.models.egowholebody import EgoWholeBodyConfig
 from egogeom_models.registry import config_types
 
@@ -36,6 +37,10 @@ if TYPE_CHECKING:
 else:
     #: ``A | B | ...`` over every registered model config (what ``tyro`` parses ``model`` as).
     ModelConfig = functools.reduce(operator.or_, config_types())
+
+
+def _is_number(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 @dataclass
@@ -94,12 +99,26 @@ class OptimConfig:
     """AdamW and its schedule.
 
     Attributes:
-        lr, weight_decay, betas: AdamW.
+        lr, weight_decay, betas: AdamW. Under ``schedule="onecycle"`` ``lr`` is the peak
+            (``max_lr``) and, with ``cycle_momentum``, the schedule sets beta1 itself.
         epochs: passes over the training set.
         batch_size: global batch (split evenly over DDP ranks).
         eval_batch_size: batch for evaluation and caching (per process).
-        grad_clip: max gradient norm (``None``: no clipping).
-        schedule: ``"constant"`` or ``"cosine"`` (to 0 over the run), after ``warmup_steps``.
+        grad_clip: max L2 norm of all gradients together (``None``: no clipping); under
+            mixed precision the gradients are unscaled first. The norm (before clipping) is
+            logged as ``grad_norm`` either way.
+        schedule: stepped once per optimizer step. ``"constant"``; ``"cosine"`` (to 0 over
+            the run), both after ``warmup_steps`` of linear warm-up; ``"onecycle"``: torch's
+            ``OneCycleLR`` over the run's optimizer steps (``epochs`` x steps per epoch;
+            ``max_steps`` does not shorten it): cosine warm-up from ``lr / div_factor`` to
+            ``lr`` over the first ``pct_start`` of the steps, then cosine annealing to
+            ``lr / (div_factor * final_div_factor)``.
+        warmup_steps: linear warm-up steps of ``"constant"`` and ``"cosine"`` (``"onecycle"``
+            warms up by itself: must be 0).
+        pct_start, div_factor, final_div_factor: ``OneCycleLR``'s (torch's defaults 0.3, 25,
+            1e4); ignored by the other schedules.
+        cycle_momentum: ``"onecycle"`` also cycles AdamW's beta1 inversely to the lr, between
+            torch's 0.85 (at the peak lr) and 0.95 (``betas[0]`` is then unused).
     """
 
     lr: float = 3e-5
@@ -109,8 +128,12 @@ class OptimConfig:
     batch_size: int = 16
     eval_batch_size: int = 64
     grad_clip: float | None = None
-    schedule: Literal["constant", "cosine"] = "constant"
+    schedule: Literal["constant", "cosine", "onecycle"] = "constant"
     warmup_steps: int = 0
+    pct_start: float = 0.3
+    div_factor: float = 25.0
+    final_div_factor: float = 1e4
+    cycle_momentum: bool = True
 
     def __post_init__(self) -> None:
         for name in ("lr", "weight_decay"):
@@ -135,9 +158,25 @@ class OptimConfig:
             raise ValueError(
                 f"optim.grad_clip: expected a finite number > 0, got {self.grad_clip!r}"
             )
-        if self.schedule not in ("constant", "cosine"):
+        if self.schedule not in ("constant", "cosine", "onecycle"):
             raise ValueError(
-                f"optim.schedule: expected 'constant' or 'cosine', got {self.schedule!r}"
+                "optim.schedule: expected 'constant', 'cosine' or 'onecycle', "
+                f"got {self.schedule!r}"
+            )
+        if not (_is_number(self.pct_start) and 0 < self.pct_start < 1):
+            raise ValueError(f"optim.pct_start: expected a number in (0, 1), got {self.pct_start!r}")
+        for name in ("div_factor", "final_div_factor"):
+            v = getattr(self, name)
+            if not (_is_number(v) and v > 0):
+                raise ValueError(f"optim.{name}: expected a finite number > 0, got {v!r}")
+        if not isinstance(self.cycle_momentum, bool):
+            raise ValueError(
+                f"optim.cycle_momentum: expected true or false, got {self.cycle_momentum!r}"
+            )
+        if self.schedule == "onecycle" and self.warmup_steps:
+            raise ValueError(
+                f"optim.warmup_steps: {self.warmup_steps} with schedule 'onecycle', which warms "
+                "up by itself (optim.pct_start); expected 0"
             )
 
 
@@ -169,6 +208,22 @@ class TrainConfig:
         channels_last: keep the model's 4-D weights in channels-last memory order (convolutions
             then run channels-last); measured 0.74-0.85x the step time of the cpu presets'
             first stage on one CPU thread. Numbers change only by float rounding.
+        precision: ``"32"`` (float32 throughout), ``"bf16-mixed"`` (the forward under
+            ``torch.autocast`` in bfloat16) or ``"16-mixed"`` (autocast in float16 with a
+            ``torch.amp.GradScaler``: scaled loss, gradients unscaled before clipping, steps
+            with inf/NaN gradients skipped and the LR schedule held with them; the scaler's
+            state is in the checkpoints). On the run's device, CUDA or CPU. The loss, the
+            models' camera and rigid-transform geometry and the evaluation run in float32.
+            Part of the run's identity on resume (like the optimizer settings).
+        sync_batchnorm: under DDP on CUDA (world size > 1), convert the model's BatchNorm layers
+            to ``nn.SyncBatchNorm`` (statistics over the global batch). Never on CPU / gloo,
+            where SyncBatchNorm does not run; checkpoints keep the plain state-dict keys.
+        tensorboard: also write every record of ``log.jsonl`` (losses, lr, grad norm,
+            validation metrics) as TensorBoard scalars to ``<out>/tensorboard/`` (needs the
+            ``tensorboard`` package: ``pip install 'egogeom[tensorboard]'``).
+        best_metric: the validation metric (a key of :data:`egogeom.metrics.METRICS`) whose
+            best value selects ``checkpoints/best.pt`` when ``data.val_actors`` is set; lower
+            is better except for the percentages (3D-PCK, PCK-AUC, NPP).
     """
 
     model: ModelConfig = field(default_factory=EgoWholeBodyConfig)
@@ -189,6 +244,24 @@ class TrainConfig:
     find_unused_parameters: bool = False
     num_threads: int | None = None
     channels_last: bool = False
+    precision: Literal["32", "16-mixed", "bf16-mixed"] = "32"
+    sync_batchnorm: bool = True
+    tensorboard: bool = False
+    best_metric: str = "MPJPE"
+
+    def __post_init__(self) -> None:
+        if self.precision not in ("32", "16-mixed", "bf16-mixed"):
+            raise ValueError(
+                "precision: expected '32', '16-mixed' or 'bf16-mixed', "
+                f"got {self.precision!r}"
+            )
+        for name in ("sync_batchnorm", "tensorboard"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: expected true or false, got {getattr(self, name)!r}")
+        if self.best_metric not in METRICS:
+            raise ValueError(
+                f"best_metric: expected one of {sorted(METRICS)}, got {self.best_metric!r}"
+            )
 
 
 @dataclass

@@ -4,7 +4,8 @@ The ``model`` entry carries the model's registry name
 (:func:`egogeom_models.registry.config_to_dict`), so any registered model config round-trips:
 ``from_dict(to_dict(cfg)) == cfg``. The dicts are what
 :func:`egogeom_models.cache_store.config_hash` hashes: their keys and values must not change for
-a given config, or caches and checkpoints already written stop matching.
+a given config, or caches and checkpoints already written stop matching. That is why the fields
+of :data:`LATER_FIELDS` are left out while they hold their defaults.
 """
 
 from __future__ import annotations
@@ -16,11 +17,20 @@ from typing import Any
 from egogeom_models.config.schema import DataConfig, OptimConfig, TrainConfig
 from egogeom_models.registry import config_from_dict, config_to_dict, dataclass_from_dict
 
-__all__ = ["LOCATION_FIELDS", "learned_from", "to_dict", "from_dict"]
+__all__ = ["LOCATION_FIELDS", "LATER_FIELDS", "learned_from", "to_dict", "from_dict"]
 
 #: :class:`DataConfig` fields that say where files live or how fast they are read, not what a
 #: run learns from: a copied run folder or cache stays valid when only these differ.
 LOCATION_FIELDS = ("cache_root", "num_workers", "image_cache_mb")
+
+#: Fields added after run folders and caches were written, by section (``""``: the
+#: :class:`TrainConfig` itself): :func:`to_dict` leaves each out while it holds its default, so a
+#: config that does not use them has the dict, hash and resume identity it had before they
+#: existed (:func:`from_dict` fills the default back in).
+LATER_FIELDS: dict[str, tuple[str, ...]] = {
+    "": ("precision", "sync_batchnorm", "tensorboard", "best_metric"),
+    "optim": ("pct_start", "div_factor", "final_div_factor", "cycle_momentum"),
+}
 
 
 def _plain(v: Any) -> Any:
@@ -44,12 +54,20 @@ def learned_from(body: dict[str, Any], keys: tuple[str, ...]) -> dict[str, Any]:
     return picked
 
 
+def _without_later_defaults(obj: Any, body: dict[str, Any], section: str) -> dict[str, Any]:
+    """``body`` (the fields of dataclass ``obj``) less its :data:`LATER_FIELDS` at their default."""
+    defaults = {f.name: f.default for f in dataclasses.fields(obj)}
+    later = LATER_FIELDS.get(section, ())
+    return {k: v for k, v in body.items() if not (k in later and v == defaults[k])}
+
+
 def to_dict(cfg: TrainConfig) -> dict[str, Any]:
     """JSON-ready dict of a run config; ``model`` carries its registry name."""
     out = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
+    out = _without_later_defaults(cfg, out, "")
     out["model"] = _plain(config_to_dict(cfg.model))
     out["data"] = _plain(dataclasses.asdict(cfg.data))
-    out["optim"] = _plain(dataclasses.asdict(cfg.optim))
+    out["optim"] = _without_later_defaults(cfg.optim, _plain(dataclasses.asdict(cfg.optim)), "optim")
     return _plain(out)
 
 

@@ -65,6 +65,7 @@ from egogeom_models.base import (
 )
 from egogeom_models.nn.fisheye_vit import FisheyeViT, FisheyeViTConfig
 from egogeom_models.nn.heads import HeatmapDepthHead, SkipHeatmapDepthHead
+from egogeom_models.nn.precision import full_precision
 from egogeom_models.nn.trunk import ResNetTrunk, TrunkConfig
 from egogeom_models.registry import register
 
@@ -212,6 +213,7 @@ class EgoWholeBody(PoseModel):
 
     inputs: ClassVar[frozenset[str]] = frozenset({"images", "cameras"})
     targets: ClassVar[frozenset[str]] = frozenset({"joints_cam", "cameras"})
+    amp_safe: ClassVar[bool] = True  # geometry in full precision (nn.precision)
     head: HeatmapDepthHead | SkipHeatmapDepthHead
     vit: FisheyeViT
     soft_argmax: LearnableSoftArgmax
@@ -270,20 +272,24 @@ class EgoWholeBody(PoseModel):
                 maps = self.head(*pyramid)
             else:
                 maps = self.head(features)
-            heat, depth = maps.heatmaps[:, 0], maps.depthmaps[:, 0]  # (B, J, h, w)
-            kp = self.unproject(cam, heat, depth)
+            # (B, J, h, w); in the parameters' dtype under autocast too (nn.precision)
+            heat, depth = maps.heatmaps[:, 0].to(dtype), maps.depthmaps[:, 0].to(dtype)
+            with full_precision(heat.device):
+                kp = self.unproject(cam, heat, depth)
             points, uv, d, valid, probs = kp.points, kp.uv, kp.depth, kp.valid, kp.probs
             if self.config.pose_branch:
                 direct, gate = self.branch(features)
+                gate = gate.to(points.dtype)
                 points = gate * points + (1 - gate) * direct.to(points.dtype)
         else:
             vo = self.vit(images, cam)
-            heat, depth = vo.heatmaps, vo.depthmaps
+            heat, depth = vo.heatmaps.to(dtype), vo.depthmaps.to(dtype)
             beta = self.soft_argmax.beta.to(heat.dtype)
             # token-centre pixels, row-major like the token grid
-            kp = unproject_cells(
-                cam, heat, depth, vo.grid.centre_uv, beta, depth_kind=self.config.depth_kind
-            )
+            with full_precision(heat.device):
+                kp = unproject_cells(
+                    cam, heat, depth, vo.grid.centre_uv, beta, depth_kind=self.config.depth_kind
+                )
             points, uv, d, valid, probs = kp.points, kp.uv, kp.depth, kp.valid, kp.probs
         return {
             "joints_cam": points,

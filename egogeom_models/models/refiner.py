@@ -39,6 +39,7 @@ from egogeom.frames import RigFrame, T_frame_left, check_rig_frame
 from egogeom_models.base import LEFT, last_frame
 from egogeom_models.models.in_frame import InFrameModel, tracked_rig
 from egogeom_models.nn.mlp import mlp, mlp_dtype
+from egogeom_models.nn.precision import full_precision
 from egogeom_models.registry import register
 
 __all__ = ["RefinerConfig", "Refiner"]
@@ -82,6 +83,7 @@ class Refiner(InFrameModel):
     inputs: ClassVar[frozenset[str]] = frozenset(
         {"initial_cam", "T_world_middle_tracked", "T_middle_cam"}
     )
+    amp_safe: ClassVar[bool] = True  # geometry in full precision (nn.precision)
 
     def __init__(self, config: RefinerConfig | None = None) -> None:
         super().__init__()
@@ -107,12 +109,15 @@ class Refiner(InFrameModel):
                 f"got {tuple(batch['initial_cam'].shape)}"
             )
         dtype = mlp_dtype(self.mlp)
-        T_wm, T_mc = tracked_rig(batch, dtype)
-        T_frame_L, T_cond = T_frame_left(cfg.frame, T_wm, T_mc[:, LEFT], cfg.up, cfg.floor_height)
-        x = se3.transform_points(T_frame_L, initial.to(dtype))
+        with full_precision(initial.device):  # the geometry outside autocast (nn.precision)
+            T_wm, T_mc = tracked_rig(batch, dtype)
+            T_frame_L, T_cond = T_frame_left(
+                cfg.frame, T_wm, T_mc[:, LEFT], cfg.up, cfg.floor_height
+            )
+            x = se3.transform_points(T_frame_L, initial.to(dtype))
         feats = x.flatten(1)
         if cfg.condition:
             feats = torch.cat([feats, T_cond[:, :3, :].flatten(1)], 1)
-        delta = self.mlp(feats).view_as(x)
+        delta = self.mlp(feats).view_as(x).to(x.dtype)  # float32 under autocast too
         y = x + delta if cfg.residual else delta
         return {"joints_frame": y, "initial_frame": x, "T_frame_L": T_frame_L}

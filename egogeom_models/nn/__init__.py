@@ -12,6 +12,7 @@ from egogeom_models.nn.fisheye_vit import (
 from egogeom_models.nn.fpn import FPNConfig, LightFPN
 from egogeom_models.nn.heads import HeatmapDepthHead, HeatmapsDepths, SkipHeatmapDepthHead
 from egogeom_models.nn.mlp import mlp
+from egogeom_models.nn.precision import full_precision
 from egogeom_models.nn.trunk import ResNetTrunk, TrunkConfig, load_state_dict_file
 
 __all__ = [
@@ -23,6 +24,7 @@ __all__ = [
     "PatchGrid",
     "sample_patches",
     "tangent_patch_grid",
+    "full_precision",
     "HeatmapDepthHead",
     "SkipHeatmapDepthHead",
     "HeatmapsDepths",

@@ -31,6 +31,7 @@ from torch import Tensor, nn
 from egogeom import se3
 from egogeom.cameras.base import CameraModel
 from egogeom.keypoints import pixels_to_grid
+from egogeom_models.nn.precision import full_precision
 
 __all__ = [
     "FisheyeViTConfig",
@@ -213,7 +214,8 @@ class FisheyeViT(nn.Module):
                 f"camera: image size {camera.width}x{camera.height} differs from the images' "
                 f"{images.shape[-1]}x{images.shape[-2]}"
             )
-        with torch.no_grad():  # the sampling grid depends on calibration only
+        # the sampling grid depends on calibration only; camera math in the camera's dtype
+        with torch.no_grad(), full_precision(images.device):
             pg = tangent_patch_grid(camera, c.grid, c.patch)
         B = images.shape[0]
         uv = pg.uv.expand(B, *pg.uv.shape[-4:])

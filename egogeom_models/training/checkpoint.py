@@ -1,6 +1,7 @@
 """Checkpoints that resume a run exactly and load with ``torch.load(weights_only=True)``.
 
-A checkpoint holds the model, optimizer and scheduler states, the run's config as a JSON string,
+A checkpoint holds the model, optimizer, scheduler and (under ``16-mixed``) GradScaler states,
+the run's config as a JSON string,
 package versions, the progress counters (epoch, batch within the epoch, global step) and the
 RNG states of torch (CPU and CUDA), numpy and ``random`` as tensors — only tensors, strings and
 numbers, so loading one never unpickles code. Files are written to a temp file in the same folder
@@ -115,11 +116,13 @@ def save_checkpoint(
     config: dict[str, Any],
     progress: dict[str, int | float],
     extra: dict[str, Any] | None = None,
+    scaler: torch.amp.GradScaler | None = None,
 ) -> Path:
     """Writes a checkpoint atomically.
 
     Args:
         model: the (unwrapped) model; its ``state_dict`` is stored.
+        scaler: the mixed-precision loss scaler; its state is stored when it is enabled.
         config: the run's config as a JSON-ready dict (stored as a JSON string).
         progress: counters, e.g. ``{"epoch": e, "batch": b, "global_step": s}``: the next step
             to run is batch ``b`` of epoch ``e``.
@@ -132,6 +135,7 @@ def save_checkpoint(
         "model": model.state_dict(),
         "optimizer": optimizer.state_dict() if optimizer is not None else None,
         "scheduler": scheduler.state_dict() if scheduler is not None else None,
+        "scaler": scaler.state_dict() if scaler is not None and scaler.is_enabled() else None,
         "config_json": json.dumps(config, sort_keys=True, default=str),
         "versions": package_versions(),
         "progress": dict(progress),
@@ -202,14 +206,18 @@ def restore(
     scheduler: Any | None = None,
     *,
     rng: bool = True,
+    scaler: torch.amp.GradScaler | None = None,
 ) -> dict[str, int | float]:
-    """Loads the states into ``model`` / ``optimizer`` / ``scheduler`` (and the RNGs); returns
-    the progress counters."""
+    """Loads the states into ``model`` / ``optimizer`` / ``scheduler`` / an enabled ``scaler``
+    (and the RNGs); returns the progress counters. A scaler the checkpoint has no state for
+    (a run that trained in another precision) keeps its initial state."""
     model.load_state_dict(blob["model"])
     if optimizer is not None and blob.get("optimizer") is not None:
         optimizer.load_state_dict(blob["optimizer"])
     if scheduler is not None and blob.get("scheduler") is not None:
         scheduler.load_state_dict(blob["scheduler"])
+    if scaler is not None and scaler.is_enabled() and blob.get("scaler"):
+        scaler.load_state_dict(blob["scaler"])
     if rng:
         set_rng_state(blob["rng"])
     return dict(blob["progress"])

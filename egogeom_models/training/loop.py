@@ -1,17 +1,21 @@
 """The training loop over any :class:`~egogeom_models.base.PoseModel`.
 
-One function, :func:`train`, for one process or many (``torchrun``): AdamW, an optional cosine
-schedule with warm-up, a checkpoint at every epoch end (and every ``checkpoint_every`` steps),
-exact resume from ``out/checkpoints/last.pt``, a JSONL log (losses every ``log_every`` steps,
-validation metrics every ``eval_every`` epochs), a tqdm bar with the run's ETA on rank 0, and
-evaluation with :func:`~egogeom_models.training.evaluate.evaluate`.
+One function, :func:`train`, for one process or many (``torchrun``): AdamW with a constant,
+cosine (both with optional warm-up) or OneCycle schedule, optional mixed precision
+(:mod:`~egogeom_models.training.amp`) and gradient clipping, SyncBatchNorm under DDP on CUDA, a
+checkpoint at every epoch end (and every ``checkpoint_every`` steps), exact resume from
+``out/checkpoints/last.pt``, a JSONL log (losses, lr and gradient norm every ``log_every``
+steps, validation metrics every ``eval_every`` epochs; optionally mirrored to TensorBoard), the
+checkpoint of the best validation ``best_metric`` as ``checkpoints/best.pt``, a tqdm bar with
+the run's ETA on rank 0, and evaluation with :func:`~egogeom_models.training.evaluate.evaluate`.
 
 Exact resume: the epoch's order is a function of ``(seed, epoch)``
 (:class:`~egogeom_models.data.ResumableSampler`), a checkpoint records the next batch and the
-RNG states, and the optimizer/scheduler states are restored, so a resumed run takes the same
-steps as an uninterrupted one (bitwise on CPU).
+RNG states, and the optimizer/scheduler/loss-scaler states are restored, so a resumed run takes
+the same steps as an uninterrupted one (bitwise on CPU, in every precision).
 
-Run folder: ``config.json``, ``log.jsonl``, ``checkpoints/{last,epoch_NNN}.pt``, ``eval.json``.
+Run folder: ``config.json``, ``log.jsonl``, ``checkpoints/{last,epoch_NNN,best}.pt``,
+``eval.json``, ``tensorboard/``.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import json
 import math
 import random
 import time
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,7 +39,7 @@ from torch.utils.data import ConcatDataset
 
 from egogeom.io import FrameDataset
 from egogeom.io.writer import atomic_write_bytes
-from egogeom.metrics import EvaluationResult
+from egogeom.metrics import METRICS, EvaluationResult
 from egogeom_models.augment import augment_images
 from egogeom_models.base import PoseModel
 from egogeom_models.config import learned_from, to_dict
@@ -52,18 +57,28 @@ from egogeom_models.distributed import (
     DistInfo,
     all_reduce_mean,
     barrier,
+    convert_sync_batchnorm,
     init_distributed,
     wrap_ddp,
 )
 from egogeom_models.registry import build_model
+from egogeom_models.training.amp import (
+    autocast_context,
+    check_precision,
+    float32_outputs,
+    grad_scaler,
+    optimizer_step,
+)
 from egogeom_models.training.checkpoint import (
+    CheckpointError,
     checkpoint_config,
+    load_checkpoint,
     newest_valid_checkpoint,
     restore,
     save_checkpoint,
 )
 from egogeom_models.training.evaluate import evaluate, to_device
-from egogeom_models.training.logging import JSONLLogger
+from egogeom_models.training.logging import JSONLLogger, require_tensorboard
 
 __all__ = [
     "TrainResult",
@@ -115,11 +130,22 @@ def seed_everything(seed: int) -> None:
     random.seed(seed)
 
 
+class _OneCycle(torch.optim.lr_scheduler.OneCycleLR):
+    """torch's ``OneCycleLR`` whose loaded state keeps this run's length: a resumed run whose
+    ``epochs`` grew stretches the rest of the schedule to the new end (as cosine does)."""
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        shape = {k: self.__dict__[k] for k in ("total_steps", "_schedule_phases")}
+        super().load_state_dict(state_dict)
+        self.__dict__.update(shape)
+
+
 def build_optimizer(
     model: nn.Module, optim: Any, total_steps: int
-) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LambdaLR]:
-    """AdamW with the config's lr/weight decay/betas and a (warm-up +) constant or cosine
-    schedule stepped once per optimizer step."""
+) -> tuple[torch.optim.Optimizer, torch.optim.lr_scheduler.LRScheduler]:
+    """AdamW with the config's lr/weight decay/betas and its schedule (stepped once per
+    optimizer step over ``total_steps``): (warm-up +) constant or cosine, or torch's
+    ``OneCycleLR`` with ``max_lr = optim.lr`` (see :class:`~egogeom_models.config.OptimConfig`)."""
     params = [p for p in model.parameters() if p.requires_grad]
     # the fused kernel: one pass over all parameters (7.5 -> 1.2 ms a step for the cpu preset's
     # 174k parameters on one core); it needs floating parameters on a device it supports
@@ -134,6 +160,16 @@ def build_optimizer(
         fused=fused or None,
     )
     warm, total, kind = int(optim.warmup_steps), max(int(total_steps), 1), optim.schedule
+    if kind == "onecycle":
+        return opt, _OneCycle(
+            opt,
+            max_lr=optim.lr,
+            total_steps=total,
+            pct_start=optim.pct_start,
+            div_factor=optim.div_factor,
+            final_div_factor=optim.final_div_factor,
+            cycle_momentum=optim.cycle_momentum,
+        )
 
     def factor(step: int) -> float:
         if warm and step < warm:
@@ -154,7 +190,80 @@ def _identity(d: dict[str, Any], optim: bool = True) -> dict[str, Any]:
     if optim:
         free = ("epochs", "eval_batch_size")
         ident["optim"] = {k: v for k, v in (d.get("optim") or {}).items() if k not in free}
+        ident["optim"]["precision"] = d.get("precision", "32")  # how it steps, too
     return ident
+
+
+def _check_resumable(
+    ckpt: Path,
+    blob: dict[str, Any],
+    config: dict[str, Any],
+    train_sequences: Sequence[str],
+    allow_changed_optim: bool,
+) -> None:
+    """Raises ``ValueError`` unless ``blob`` (from ``ckpt``) is a checkpoint of this run."""
+    check_optim = not allow_changed_optim
+    a, b = _identity(checkpoint_config(blob), check_optim), _identity(config, check_optim)
+    if a != b:
+        diff = [k for k in a if a[k] != b.get(k)]
+        if diff == ["optim"]:
+            keys = set(a["optim"]) | set(b["optim"])
+            changed = sorted(k for k in keys if a["optim"].get(k) != b["optim"].get(k))
+            raise ValueError(
+                f"resume: {ckpt} was trained with other optimizer settings ({changed}); "
+                "pass --allow-changed-optim to continue with the new ones"
+            )
+        raise ValueError(f"resume: {ckpt} belongs to another run (differs in {diff})")
+    seen = blob.get("extra", {}).get("train_sequences")
+    if seen is not None and sorted(seen) != sorted(train_sequences):
+        # e.g. a cross-training fold re-run with another k: resuming would leak data
+        raise ValueError(f"resume: {ckpt} was trained on other sequences ({sorted(seen)})")
+
+
+def _optimizer_record(
+    opt: torch.optim.Optimizer,
+    sched: torch.optim.lr_scheduler.LRScheduler,
+    scaler: torch.amp.GradScaler,
+    optim: Any,
+) -> dict[str, float]:
+    """The optimizer's state in a log record: ``lr`` (of the next step), ``beta1`` when
+    OneCycle cycles it, the loss scale ``grad_scale`` under ``16-mixed``."""
+    rec = {"lr": float(sched.get_last_lr()[0])}
+    if optim.schedule == "onecycle" and optim.cycle_momentum:
+        rec["beta1"] = float(opt.param_groups[0]["betas"][0])
+    if scaler.is_enabled():
+        rec["grad_scale"] = float(scaler.get_scale())
+    return rec
+
+
+def _validation_value(res: EvaluationResult, metric: str) -> float:
+    value = res.metrics.get(metric)
+    if value is None:
+        raise ValueError(f"best_metric: the validation gave no {metric} (its metrics: {res.metrics})")
+    return float(value)
+
+
+def _is_better(metric: str, value: float, best: float | None) -> bool:
+    """Whether ``value`` of ``metric`` beats ``best`` (percentages: higher; the rest: lower)."""
+    if not math.isfinite(value):
+        return False
+    if best is None:
+        return True
+    return value > best if METRICS[metric] == "%" else value < best
+
+
+def _best_so_far(path: Path, metric: str) -> float | None:
+    """The ``metric`` value recorded in ``path`` (a ``best.pt`` of this run), ``None`` when there
+    is none (or it records another metric); an unreadable file is named in a warning and will
+    be replaced at the next validation."""
+    if not path.is_file():
+        return None
+    try:
+        best = load_checkpoint(path)["extra"].get("best") or {}
+    except CheckpointError as e:
+        warnings.warn(f"{e}; the next validation replaces it", RuntimeWarning, stacklevel=3)
+        return None
+    return float(best["value"]) if best.get("metric") == metric else None
 
 
 def _default_factory(cfg: Any) -> Callable[[], PoseModel]:
@@ -231,11 +340,15 @@ def _train(
         raise ValueError(f"train: validation sequences {sorted(leak)} are in the training set")
     if info.device.type == "cuda" and cfg.deterministic:
         torch.backends.cudnn.deterministic, torch.backends.cudnn.benchmark = True, False
+    if cfg.tensorboard:
+        require_tensorboard()  # on every rank, before any work
 
     seed_everything(cfg.seed)
     module = (model_factory or _default_factory(cfg))().to(device)
+    check_precision(cfg.precision, device, module)
     if getattr(cfg, "channels_last", False):
         module = module.to(memory_format=torch.channels_last)
+    module = convert_sync_batchnorm(module, info, cfg.sync_batchnorm)
     needs = model_needs(module)
     train_ds: TrainSet
     if cfg.data.num_workers == 0 and (not needs["images"] or cfg.data.image_cache_mb > 0):
@@ -273,42 +386,33 @@ def _train(
     if cfg.max_steps is not None:
         total_steps = min(total_steps, int(cfg.max_steps))
     opt, sched = build_optimizer(module, cfg.optim, steps_per_epoch * cfg.optim.epochs)
+    scaler = grad_scaler(cfg.precision, device)
 
     out = Path(cfg.out)
     ckpt_dir = out / "checkpoints"
     last = ckpt_dir / "last.pt"
-    logger = JSONLLogger(out / "log.jsonl", enabled=main)
+    best_path = ckpt_dir / "best.pt"
+    tb_dir = out / "tensorboard" if cfg.tensorboard else None
+    logger = JSONLLogger(out / "log.jsonl", enabled=main, tensorboard=tb_dir)
     config = _config_dict(cfg)
     epoch, batch_in_epoch, global_step = 0, 0, 0
+    best: float | None = None  # the best validation value so far (rank 0)
     resume_from = newest_valid_checkpoint(ckpt_dir) if cfg.resume else None
     if resume_from is not None:
         ckpt, blob = resume_from
-        stored = checkpoint_config(blob)
-        check_optim = not cfg.allow_changed_optim
-        a, b = _identity(stored, check_optim), _identity(config, check_optim)
-        if a != b:
-            diff = [k for k in a if a[k] != b.get(k)]
-            if diff == ["optim"]:
-                changed = sorted(k for k in a["optim"] if a["optim"][k] != b["optim"].get(k))
-                raise ValueError(
-                    f"resume: {ckpt} was trained with other optimizer settings ({changed}); "
-                    "pass --allow-changed-optim to continue with the new ones"
-                )
-            raise ValueError(f"resume: {ckpt} belongs to another run (differs in {diff})")
-        seen = blob.get("extra", {}).get("train_sequences")
-        if seen is not None and sorted(seen) != sorted(train_sequences):
-            # e.g. a cross-training fold re-run with another k: resuming would leak data
-            raise ValueError(f"resume: {ckpt} was trained on other sequences ({sorted(seen)})")
-        prog = restore(blob, module, opt, sched)
+        _check_resumable(ckpt, blob, config, train_sequences, cfg.allow_changed_optim)
+        prog = restore(blob, module, opt, sched, scaler=scaler)
         epoch, batch_in_epoch, global_step = (
             int(prog["epoch"]),
             int(prog["batch"]),
             int(prog["global_step"]),
         )
+        best = _best_so_far(best_path, cfg.best_metric) if main else None
         logger.truncate_after(global_step)
         logger.log("resume", global_step=global_step, epoch=epoch, batch=batch_in_epoch)
     elif main:
         logger.path.unlink(missing_ok=True)  # a fresh run starts a fresh log
+        best_path.unlink(missing_ok=True)  # and a fresh best
     if main:
         out.mkdir(parents=True, exist_ok=True)
         text = json.dumps(config, indent=2, sort_keys=True) + "\n"
@@ -321,19 +425,24 @@ def _train(
         val_ds = build_dataset(cfg.data, val_seqs, **needs)
         vs = ResumableSampler(len(val_ds), num_replicas=world, rank=info.rank, shuffle=False)
         val_loader = make_loader(
-            val_ds, vs, cfg.optim.eval_batch_size, num_workers=cfg.data.num_workers
+            val_ds,
+            vs,
+            cfg.optim.eval_batch_size,
+            num_workers=cfg.data.num_workers,
+            pin_memory=device.type == "cuda",
         )
     jointset = jointset_name(cfg.data.joints)
 
-    def checkpoint(path: Path, e: int, b: int) -> Path:
+    def checkpoint(path: Path, e: int, b: int, **extra: Any) -> Path:
         return save_checkpoint(
             path,
             model=module,
             optimizer=opt,
             scheduler=sched,
+            scaler=scaler,
             config=config,
             progress={"epoch": e, "batch": b, "global_step": global_step},
-            extra={"train_sequences": sorted(train_sequences)},
+            extra={"train_sequences": sorted(train_sequences), **extra},
         )
 
     from tqdm.auto import tqdm
@@ -350,17 +459,19 @@ def _train(
     last_ckpt: Path | None = resume_from[0] if resume_from is not None else None
     stop = global_step >= total_steps
     module.train()
+    sampler.set_epoch(epoch, skip=batch_in_epoch * per_rank)
+    # one loader for the whole run: its workers persist, each pass follows the sampler's epoch
+    loader = make_loader(
+        train_ds,
+        sampler,
+        per_rank,
+        num_workers=cfg.data.num_workers,
+        drop_last=True,
+        seed=cfg.seed,
+        pin_memory=device.type == "cuda",
+    )
     while epoch < cfg.optim.epochs and not stop:
         sampler.set_epoch(epoch, skip=batch_in_epoch * per_rank)
-        loader = make_loader(
-            train_ds,
-            sampler,
-            per_rank,
-            num_workers=cfg.data.num_workers,
-            drop_last=True,
-            seed=cfg.seed,
-            pin_memory=device.type == "cuda",
-        )
         bar.set_description(f"epoch {epoch + 1}/{cfg.optim.epochs}")
         for batch in loader:
             batch = to_device(batch, device)
@@ -371,14 +482,14 @@ def _train(
                 batch["images"] = augment_images(
                     batch["images"], key, d.photometric, d.channel_shuffle, d.cutout
                 )
-            out_ = model(batch)
-            loss, parts = module.loss(batch, out_)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            if cfg.optim.grad_clip is not None:
-                torch.nn.utils.clip_grad_norm_(module.parameters(), cfg.optim.grad_clip)
-            opt.step()
-            sched.step()
+            with autocast_context(cfg.precision, device):
+                out_ = model(batch)
+            loss, parts = module.loss(batch, float32_outputs(out_))  # the loss in float32
+            norm, stepped = optimizer_step(
+                loss, module.parameters(), opt, scaler, cfg.optim.grad_clip
+            )
+            if stepped:  # a step the loss scaler skipped (inf/NaN gradients) holds the schedule
+                sched.step()
             global_step += 1
             batch_in_epoch += 1
             rec = {
@@ -386,6 +497,7 @@ def _train(
                 "epoch": epoch,
                 "loss": float(loss.detach()),
                 **{k: float(v) for k, v in parts.items()},
+                "grad_norm": float(norm),
             }
             history.append(rec)
             window.append(rec)
@@ -403,7 +515,7 @@ def _train(
                     "train",
                     global_step=global_step,
                     epoch=epoch,
-                    lr=sched.get_last_lr()[0],
+                    **_optimizer_record(opt, sched, scaler, cfg.optim),
                     **means,
                 )
                 window = []
@@ -429,9 +541,16 @@ def _train(
                 )
                 if res is not None:
                     logger.log("val", global_step=global_step, epoch=epoch, **res.metrics)
+                    value = _validation_value(res, cfg.best_metric)
+                    if _is_better(cfg.best_metric, value, best):
+                        best = value
+                        record = {"metric": cfg.best_metric, "value": value, "epoch": epoch}
+                        checkpoint(best_path, epoch, 0, best=record)
+                        logger.log("best", global_step=global_step, **record)
                 module.train()
         barrier()
     bar.close()
+    del loader  # its persistent workers end here
 
     module.eval()
     result = None
@@ -439,7 +558,11 @@ def _train(
         ev_ds = build_dataset(cfg.data, list(eval_sequences), **needs)
         es = ResumableSampler(len(ev_ds), num_replicas=world, rank=info.rank, shuffle=False)
         ev_loader = make_loader(
-            ev_ds, es, cfg.optim.eval_batch_size, num_workers=cfg.data.num_workers
+            ev_ds,
+            es,
+            cfg.optim.eval_batch_size,
+            num_workers=cfg.data.num_workers,
+            pin_memory=device.type == "cuda",
         )
         result = evaluate(
             model,
@@ -452,6 +575,7 @@ def _train(
         if result is not None and main:
             result.to_json(out / "eval.json")
             logger.log("eval", global_step=global_step, epoch=epoch, **result.metrics)
+    logger.close()
     barrier()
     return TrainResult(
         module=module,

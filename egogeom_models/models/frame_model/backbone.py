@@ -36,6 +36,7 @@ from torch import Tensor, nn
 from egogeom.keypoints import Keypoints25D, LearnableSoftArgmax, unproject_25d
 from egogeom_models.base import LEFT, PoseModel, joints_loss, normalize_images
 from egogeom_models.nn.heads import HeatmapDepthHead
+from egogeom_models.nn.precision import full_precision
 from egogeom_models.nn.trunk import ResNetTrunk, TrunkConfig
 from egogeom_models.registry import register
 
@@ -83,6 +84,7 @@ class FrameBackbone(PoseModel):
     """
 
     inputs: ClassVar[frozenset[str]] = frozenset({"images", "cameras"})
+    amp_safe: ClassVar[bool] = True  # geometry in full precision (nn.precision)
 
     def __init__(self, config: FrameBackboneConfig | None = None) -> None:
         super().__init__()
@@ -136,10 +138,13 @@ class FrameBackbone(PoseModel):
     def keypoints(self, images: Tensor, cameras: Any) -> tuple[Keypoints25D, Tensor, Tensor]:
         """``images (B, V, 3, H, W)`` normalized, ``cameras`` of batch shape (B, V) or (V,) ->
         (:class:`~egogeom.keypoints.Keypoints25D` with ``points (B, V, J, 3)``, heatmaps,
-        depth maps)."""
+        depth maps); the maps and the geometry in the parameters' dtype under autocast too."""
+        dtype = self.soft_argmax.beta.dtype
         heat, depth = self.maps(images)
-        beta = self.soft_argmax.beta.to(heat.dtype)
-        kp = unproject_25d(cameras, heat, depth, beta, depth_kind=self.config.depth_kind)
+        heat, depth = heat.to(dtype), depth.to(dtype)
+        with full_precision(heat.device):
+            beta = self.soft_argmax.beta.to(heat.dtype)
+            kp = unproject_25d(cameras, heat, depth, beta, depth_kind=self.config.depth_kind)
         return kp, heat, depth
 
     # ------------------------------------------------------------------ PoseModel

@@ -41,6 +41,7 @@ from egogeom.frames import RIG_FRAMES, T_frame_left
 from egogeom_models.base import LEFT, last_frame
 from egogeom_models.models.in_frame import InFrameModel, tracked_rig
 from egogeom_models.nn.mlp import mlp, mlp_dtype
+from egogeom_models.nn.precision import full_precision
 from egogeom_models.registry import register
 
 __all__ = ["FusionConfig", "Fusion", "AblationRow", "ABLATION_ROWS", "fusion_views"]
@@ -209,6 +210,7 @@ class Fusion(InFrameModel):
     inputs: ClassVar[frozenset[str]] = frozenset(
         {"initial_views", "T_world_middle_tracked", "T_middle_cam"}
     )
+    amp_safe: ClassVar[bool] = True  # geometry in full precision (nn.precision)
     _anchor: Tensor  # buffer (registered in __init__)
 
     def __init__(self, config: FusionConfig | None = None) -> None:
@@ -236,10 +238,11 @@ class Fusion(InFrameModel):
                 f"got {tuple(batch['initial_views'].shape)}"
             )
         dtype = mlp_dtype(self.mlp) if self.mlp is not None else self._anchor.dtype
-        T_wm, T_mc = tracked_rig(batch, dtype)
-        views, T_frame_L, T_cond = fusion_views(
-            cfg.frame, pts.to(dtype), T_wm, T_mc[:, : pts.shape[1]], cfg.up, cfg.floor_height
-        )
+        with full_precision(pts.device):  # the geometry outside autocast (nn.precision)
+            T_wm, T_mc = tracked_rig(batch, dtype)
+            views, T_frame_L, T_cond = fusion_views(
+                cfg.frame, pts.to(dtype), T_wm, T_mc[:, : pts.shape[1]], cfg.up, cfg.floor_height
+            )
         if cfg.views == "left":
             views = views[:, :1]
         base = views.mean(1) if cfg.merge != "mlp" else views[:, LEFT]

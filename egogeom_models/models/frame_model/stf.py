@@ -46,6 +46,7 @@ from torch import Tensor, nn
 
 from egogeom import frames, se3
 from egogeom_models.base import LEFT, PoseModel, joints_loss
+from egogeom_models.nn.precision import full_precision
 from egogeom_models.registry import register
 
 __all__ = [
@@ -187,6 +188,7 @@ class STF(PoseModel):
         {"initial_views", "T_world_middle_tracked", "T_middle_cam"}
     )
     targets: ClassVar[frozenset[str]] = frozenset({"joints_cam", "joints_world"})
+    amp_safe: ClassVar[bool] = True  # geometry in full precision (nn.precision)
 
     def __init__(self, config: STFConfig | None = None) -> None:
         super().__init__()
@@ -261,7 +263,8 @@ class STF(PoseModel):
                 f"T_world_middle_tracked: expected shape {tuple(pts.shape[:2])} + (4, 4), "
                 f"got {tuple(T_wd.shape)}"
             )
-        al = align_history(pts.to(dtype), T_wd, T_dc, cfg.up, cfg.floor_height)
+        with full_precision(pts.device):  # the geometry outside autocast (nn.precision)
+            al = align_history(pts.to(dtype), T_wd, T_dc, cfg.up, cfg.floor_height)
         # Alignment depends only on the latest pose, so padding the aligned history equals
         # aligning a padded one (what the streaming ring buffer holds).
         padded, valid = pad_window(al.points, cfg.window)

@@ -32,6 +32,7 @@ from egogeom.keypoints import unproject_25d
 from egogeom_models.base import LEFT, PoseModel, joints_loss, normalize_images
 from egogeom_models.models.frame_model.backbone import FrameBackbone, FrameBackboneConfig
 from egogeom_models.models.frame_model.stf import STF, STFConfig, align_history
+from egogeom_models.nn.precision import full_precision
 from egogeom_models.registry import register
 
 __all__ = ["FRAMEConfig", "FRAME", "StreamingFRAME"]
@@ -60,6 +61,7 @@ class FRAME(PoseModel):
         {"images", "cameras", "T_world_middle_tracked", "T_middle_cam"}
     )
     targets: ClassVar[frozenset[str]] = frozenset({"joints_cam", "joints_world"})
+    amp_safe: ClassVar[bool] = True  # geometry in full precision (nn.precision)
 
     def __init__(self, config: FRAMEConfig | None = None) -> None:
         super().__init__()
@@ -90,10 +92,11 @@ class FRAME(PoseModel):
             imgs = batch["images"]
         B, T = imgs.shape[:2]
         heat, depth = self.backbone.maps(normalize_images(imgs.flatten(0, 1), dtype))
-        heat, depth = heat.unflatten(0, (B, T)), depth.unflatten(0, (B, T))
+        heat, depth = heat.unflatten(0, (B, T)).to(dtype), depth.unflatten(0, (B, T)).to(dtype)
         cams = batch["cameras"].to(dtype).unsqueeze(1)  # (B, 1, V) against maps (B, T, V)
         beta = self.backbone.soft_argmax.beta.to(dtype)
-        kp = unproject_25d(cams, heat, depth, beta, depth_kind=self.backbone.config.depth_kind)
+        with full_precision(heat.device):  # the geometry outside autocast (nn.precision)
+            kp = unproject_25d(cams, heat, depth, beta, depth_kind=self.backbone.config.depth_kind)
         out = self.stf({**batch, "initial_views": kp.points})
         out["joints_cam"] = kp.points
         return out
