@@ -1,5 +1,6 @@
 """DDP: two gloo processes under torchrun train the tiny first stage and end with the same
-weights, having seen different shards of the data."""
+weights, having seen different shards of the data; SyncBatchNorm only where it runs (CUDA, several
+processes), with the plain model's state-dict keys."""
 
 from __future__ import annotations
 
@@ -13,7 +14,17 @@ from pathlib import Path
 import torch
 from test_training_support import toy_root
 
-from egogeom_models.distributed import all_reduce_mean, gather_objects, init_distributed, is_main
+from egogeom_models.config import preset
+from egogeom_models.distributed import (
+    DistInfo,
+    all_reduce_mean,
+    convert_sync_batchnorm,
+    gather_objects,
+    init_distributed,
+    is_main,
+    use_sync_batchnorm,
+)
+from egogeom_models.models import EgoWholeBody
 
 WORKER = textwrap.dedent(
     """
@@ -73,3 +84,32 @@ def test_single_process_helpers_are_identities() -> None:
     assert all_reduce_mean({"a": 1.5}) == {"a": 1.5}
     assert gather_objects(3) == [3]
     assert info.device == torch.device("cpu")
+
+
+def test_sync_batchnorm_only_under_ddp_on_cuda() -> None:
+    cuda, cpu = torch.device("cuda", 0), torch.device("cpu")
+    assert use_sync_batchnorm(2, cuda) and use_sync_batchnorm(8, cuda)
+    assert not use_sync_batchnorm(1, cuda)  # one process: nothing to synchronize
+    assert not use_sync_batchnorm(2, cpu)  # gloo: SyncBatchNorm does not run on CPU
+    assert not use_sync_batchnorm(2, cuda, enabled=False)
+
+
+def test_sync_batchnorm_keeps_the_state_dict_of_the_plain_model() -> None:
+    torch.manual_seed(0)
+    model = EgoWholeBody(preset("tiny").model)
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    n_bn = sum(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules())
+    assert n_bn > 0
+    on_cpu = DistInfo(rank=0, world_size=2, device=torch.device("cpu"))
+    assert convert_sync_batchnorm(model, on_cpu) is model
+    assert not any(isinstance(m, torch.nn.SyncBatchNorm) for m in model.modules())
+    # the conversion itself needs no GPU (a CUDA job is described, nothing runs on it)
+    on_cuda = DistInfo(rank=0, world_size=2, device=torch.device("cuda", 0))
+    params = {id(p) for p in model.parameters()}
+    synced = convert_sync_batchnorm(model, on_cuda)
+    assert sum(isinstance(m, torch.nn.SyncBatchNorm) for m in synced.modules()) == n_bn
+    assert {id(p) for p in synced.parameters()} == params  # the optimizer's tensors stay
+    state = synced.state_dict()
+    assert list(state) == list(before) and all(torch.equal(state[k], before[k]) for k in before)
+    plain = EgoWholeBody(preset("tiny").model)
+    plain.load_state_dict(state)  # strict: a checkpoint of a synced run loads without DDP

@@ -86,7 +86,9 @@ def test_mixed_precision_tiny_learns_and_resumes_bit_exactly(
         first = load_checkpoint(tmp_path / "part" / "checkpoints" / "epoch_001.pt")  # not resumed
         assert first["scaler"]["_growth_tracker"] == 8
         assert scaler["_growth_tracker"] == 24 and scaler["scale"] == 2.0**16
-        train_recs = [r for r in read_jsonl(tmp_path / "full" / "log.jsonl") if r["kind"] == "train"]
+        train_recs = [
+            r for r in read_jsonl(tmp_path / "full" / "log.jsonl") if r["kind"] == "train"
+        ]
         assert all(r["grad_scale"] == 2.0**16 for r in train_recs)
     else:
         assert scaler is None  # bf16 needs no loss scaling
@@ -220,7 +222,10 @@ def test_frame_backbone_unprojects_in_float32_under_autocast(stereo_batch: dict)
 
 
 def _float32(batch: dict[str, Any]) -> dict[str, Any]:
-    return {k: v.float() if torch.is_tensor(v) and v.is_floating_point() else v for k, v in batch.items()}
+    return {
+        k: v.float() if torch.is_tensor(v) and v.is_floating_point() else v
+        for k, v in batch.items()
+    }
 
 
 @pytest.mark.parametrize(

@@ -164,7 +164,9 @@ class OptimConfig:
                 f"got {self.schedule!r}"
             )
         if not (_is_number(self.pct_start) and 0 < self.pct_start < 1):
-            raise ValueError(f"optim.pct_start: expected a number in (0, 1), got {self.pct_start!r}")
+            raise ValueError(
+                f"optim.pct_start: expected a number in (0, 1), got {self.pct_start!r}"
+            )
         for name in ("div_factor", "final_div_factor"):
             v = getattr(self, name)
             if not (_is_number(v) and v > 0):
@@ -252,8 +254,7 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.precision not in ("32", "16-mixed", "bf16-mixed"):
             raise ValueError(
-                "precision: expected '32', '16-mixed' or 'bf16-mixed', "
-                f"got {self.precision!r}"
+                f"precision: expected '32', '16-mixed' or 'bf16-mixed', got {self.precision!r}"
             )
         for name in ("sync_batchnorm", "tensorboard"):
             if not isinstance(getattr(self, name), bool):

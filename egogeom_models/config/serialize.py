@@ -67,7 +67,9 @@ def to_dict(cfg: TrainConfig) -> dict[str, Any]:
     out = _without_later_defaults(cfg, out, "")
     out["model"] = _plain(config_to_dict(cfg.model))
     out["data"] = _plain(dataclasses.asdict(cfg.data))
-    out["optim"] = _without_later_defaults(cfg.optim, _plain(dataclasses.asdict(cfg.optim)), "optim")
+    out["optim"] = _without_later_defaults(
+        cfg.optim, _plain(dataclasses.asdict(cfg.optim)), "optim"
+    )
     return _plain(out)
 
 

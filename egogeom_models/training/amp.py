@@ -42,9 +42,7 @@ def check_precision(precision: str, device: torch.device, model: nn.Module) -> N
     if precision == "32":
         return
     if precision not in AUTOCAST_DTYPES:
-        raise ValueError(
-            f"precision: expected '32', '16-mixed' or 'bf16-mixed', got {precision!r}"
-        )
+        raise ValueError(f"precision: expected '32', '16-mixed' or 'bf16-mixed', got {precision!r}")
     if not torch.amp.is_autocast_available(device.type):
         raise ValueError(f"precision: {precision!r} needs autocast, which {device} lacks")
     if precision == "bf16-mixed" and device.type == "cuda" and not torch.cuda.is_bf16_supported():
@@ -56,7 +54,9 @@ def check_precision(precision: str, device: torch.device, model: nn.Module) -> N
         )
 
 
-def autocast_context(precision: str, device: torch.device) -> contextlib.AbstractContextManager[Any]:
+def autocast_context(
+    precision: str, device: torch.device
+) -> contextlib.AbstractContextManager[Any]:
     """``torch.autocast`` on ``device`` in the precision's dtype (``"32"``: a no-op)."""
     if precision == "32":
         return contextlib.nullcontext()
@@ -71,7 +71,9 @@ def grad_scaler(precision: str, device: torch.device) -> torch.amp.GradScaler:
 def float32_outputs(out: Mapping[str, Any]) -> dict[str, Any]:
     """``out`` with its float16/bfloat16 tensors cast to float32 (the loss runs in float32)."""
     half = (torch.float16, torch.bfloat16)
-    return {k: v.float() if isinstance(v, Tensor) and v.dtype in half else v for k, v in out.items()}
+    return {
+        k: v.float() if isinstance(v, Tensor) and v.dtype in half else v for k, v in out.items()
+    }
 
 
 def optimizer_step(

@@ -239,7 +239,9 @@ def _optimizer_record(
 def _validation_value(res: EvaluationResult, metric: str) -> float:
     value = res.metrics.get(metric)
     if value is None:
-        raise ValueError(f"best_metric: the validation gave no {metric} (its metrics: {res.metrics})")
+        raise ValueError(
+            f"best_metric: the validation gave no {metric} (its metrics: {res.metrics})"
+        )
     return float(value)
 
 
