@@ -194,8 +194,8 @@ class TrainConfig:
         device: ``"auto"``, ``"cpu"``, ``"cuda"``; under torchrun ``cuda:<LOCAL_RANK>``.
         resume: continue from ``out/checkpoints/last.pt`` when it exists (or, when it does not
             load, from the newest ``epoch_NNN.pt`` that does).
-        allow_changed_optim: on resume, accept optimizer or schedule settings that differ from
-            the checkpoint's (they are otherwise part of the run's identity).
+        allow_changed_optim: on resume, accept optimizer, schedule or ``precision`` settings
+            that differ from the checkpoint's (they are otherwise part of the run's identity).
         max_steps: stop (with a checkpoint) after this many optimizer steps in total.
         checkpoint_every: also checkpoint every N steps (0: at epoch ends only).
         log_every: steps between JSONL loss records.

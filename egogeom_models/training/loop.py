@@ -236,12 +236,45 @@ def _optimizer_record(
     return rec
 
 
-def _validation_value(res: EvaluationResult, metric: str) -> float:
+def _train_step(
+    model: nn.Module,
+    module: PoseModel,
+    batch: dict[str, Any],
+    opt: torch.optim.Optimizer,
+    sched: torch.optim.lr_scheduler.LRScheduler,
+    scaler: torch.amp.GradScaler,
+    cfg: Any,
+    device: torch.device,
+) -> tuple[torch.Tensor, dict[str, float], torch.Tensor]:
+    """One optimizer step on ``batch``: the forward (``model``, maybe DDP) under the run's
+    autocast, the loss in float32, backward, unscaling, clipping, the step; the schedule steps
+    with the optimizer (a step the loss scaler skips holds it). ``(loss, parts, grad norm)``."""
+    with autocast_context(cfg.precision, device):
+        out = model(batch)
+    loss, parts = module.loss(batch, float32_outputs(out))
+    norm, stepped = optimizer_step(loss, module.parameters(), opt, scaler, cfg.optim.grad_clip)
+    if stepped:
+        sched.step()
+    return loss, parts, norm
+
+
+def _maybe_save_best(
+    res: EvaluationResult,
+    metric: str,
+    epoch: int,
+    best: float | None,
+    save: Callable[[dict[str, Any]], None],
+) -> float | None:
+    """``save({"metric", "value", "epoch"})`` when validation ``res`` beats ``best``; returns the
+    best value so far."""
     value = res.metrics.get(metric)
     if value is None:
         raise ValueError(
             f"best_metric: the validation gave no {metric} (its metrics: {res.metrics})"
         )
+    if not _is_better(metric, float(value), best):
+        return best
+    save({"metric": metric, "value": float(value), "epoch": epoch})
     return float(value)
 
 
@@ -447,6 +480,10 @@ def _train(
             extra={"train_sequences": sorted(train_sequences), **extra},
         )
 
+    def save_best(record: dict[str, Any]) -> None:
+        checkpoint(best_path, record["epoch"], 0, best=record)
+        logger.log("best", global_step=global_step, **record)
+
     from tqdm.auto import tqdm
 
     bar = tqdm(
@@ -484,14 +521,7 @@ def _train(
                 batch["images"] = augment_images(
                     batch["images"], key, d.photometric, d.channel_shuffle, d.cutout
                 )
-            with autocast_context(cfg.precision, device):
-                out_ = model(batch)
-            loss, parts = module.loss(batch, float32_outputs(out_))  # the loss in float32
-            norm, stepped = optimizer_step(
-                loss, module.parameters(), opt, scaler, cfg.optim.grad_clip
-            )
-            if stepped:  # a step the loss scaler skipped (inf/NaN gradients) holds the schedule
-                sched.step()
+            loss, parts, norm = _train_step(model, module, batch, opt, sched, scaler, cfg, device)
             global_step += 1
             batch_in_epoch += 1
             rec = {
@@ -543,12 +573,7 @@ def _train(
                 )
                 if res is not None:
                     logger.log("val", global_step=global_step, epoch=epoch, **res.metrics)
-                    value = _validation_value(res, cfg.best_metric)
-                    if _is_better(cfg.best_metric, value, best):
-                        best = value
-                        record = {"metric": cfg.best_metric, "value": value, "epoch": epoch}
-                        checkpoint(best_path, epoch, 0, best=record)
-                        logger.log("best", global_step=global_step, **record)
+                    best = _maybe_save_best(res, cfg.best_metric, epoch, best, save_best)
                 module.train()
         barrier()
     bar.close()
