@@ -38,7 +38,12 @@ from egogeom_models.config.schema import (
     StereoExperiment,
     TrainConfig,
 )
-from egogeom_models.config.serialize import LOCATION_FIELDS, from_dict, learned_from, to_dict
+from egogeom_models.config.serialize import (
+    LOCATION_FIELDS,
+    from_dict,
+    learned_from,
+    to_dict,
+)
 
 __all__ = [
     "DataConfig",

@@ -4,7 +4,9 @@ The ``model`` entry carries the model's registry name
 (:func:`egogeom_models.registry.config_to_dict`), so any registered model config round-trips:
 ``from_dict(to_dict(cfg)) == cfg``. The dicts are what
 :func:`egogeom_models.cache_store.config_hash` hashes: their keys and values must not change for
-a given config, or caches and checkpoints already written stop matching.
+a given config, or caches and checkpoints already written stop matching. That is why settings
+added later are declared with :func:`egogeom_models.fields.added` and left out while they hold
+their defaults.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from egogeom_models.config.schema import DataConfig, OptimConfig, TrainConfig
-from egogeom_models.fields import OMIT_AT_DEFAULT, stable_asdict
+from egogeom_models.fields import stable_asdict
 from egogeom_models.registry import config_from_dict, config_to_dict, dataclass_from_dict
 
 __all__ = ["LOCATION_FIELDS", "learned_from", "to_dict", "from_dict"]
@@ -46,15 +48,10 @@ def learned_from(body: dict[str, Any], keys: tuple[str, ...]) -> dict[str, Any]:
 
 
 def to_dict(cfg: TrainConfig) -> dict[str, Any]:
-    """JSON-ready dict of a run config; ``model`` carries its registry name."""
-    out = {
-        f.name: getattr(cfg, f.name)
-        for f in dataclasses.fields(cfg)
-        if not (f.metadata.get(OMIT_AT_DEFAULT) and getattr(cfg, f.name) == f.default)
-    }
+    """JSON-ready dict of a run config; ``model`` carries its registry name (settings declared
+    with :func:`egogeom_models.fields.added` only where they differ from their default)."""
+    out = stable_asdict(cfg)
     out["model"] = _plain(config_to_dict(cfg.model))
-    out["data"] = _plain(stable_asdict(cfg.data))
-    out["optim"] = _plain(stable_asdict(cfg.optim))
     return _plain(out)
 
 

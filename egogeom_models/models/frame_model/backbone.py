@@ -43,6 +43,7 @@ from egogeom_models.models.frame_model.decoder import (
     decode_maps,
 )
 from egogeom_models.nn.heads import HeatmapDepthHead
+from egogeom_models.nn.precision import full_precision
 from egogeom_models.nn.trunk import ResNetTrunk, TrunkConfig
 from egogeom_models.registry import register
 
@@ -99,6 +100,7 @@ class FrameBackbone(PoseModel):
     """
 
     inputs: ClassVar[frozenset[str]] = frozenset({"images", "cameras"})
+    amp_safe: ClassVar[bool] = True  # geometry in full precision (nn.precision)
 
     def __init__(self, config: FrameBackboneConfig | None = None) -> None:
         super().__init__()
@@ -179,24 +181,29 @@ class FrameBackbone(PoseModel):
     def keypoints(self, images: Tensor, cameras: Any) -> tuple[Keypoints25D, Tensor, Tensor]:
         """``images (B, V, 3, H, W)`` normalized, ``cameras`` of batch shape (B, V) or (V,) ->
         (:class:`~egogeom.keypoints.Keypoints25D` with ``points (B, V, J, 3)``, heatmaps,
-        depth maps)."""
+        depth maps); the maps and the geometry in the parameters' dtype under autocast too."""
+        dtype = self.soft_argmax.beta.dtype
         heat, depth = self.maps(images)
-        return self.decode(heat, depth, cameras), heat, depth
+        return self.decode(heat, depth, cameras), heat.to(dtype), depth.to(dtype)
 
     def decode(self, heatmaps: Tensor, depthmaps: Tensor, cameras: Any) -> Keypoints25D:
         """Maps ``(..., V, J, h, w)`` -> :class:`~egogeom.keypoints.Keypoints25D` of ``points
         (..., V, J, 3)`` with this backbone's decoder, temperatures and unprojection; cameras
-        broadcast against ``(..., V)``."""
+        broadcast against ``(..., V)``. The maps are cast to the parameters' dtype and the
+        geometry runs outside autocast."""
         cfg = self.config
-        return decode_maps(
-            cameras,
-            heatmaps,
-            depthmaps,
-            self.soft_argmax.beta.to(heatmaps.dtype),
-            decoder=cfg.decoder,
-            depth_kind=cfg.depth_kind,
-            unprojection=cfg.unprojection,
-        )
+        dtype = self.soft_argmax.beta.dtype
+        heatmaps, depthmaps = heatmaps.to(dtype), depthmaps.to(dtype)
+        with full_precision(heatmaps.device):
+            return decode_maps(
+                cameras,
+                heatmaps,
+                depthmaps,
+                self.soft_argmax.beta,
+                decoder=cfg.decoder,
+                depth_kind=cfg.depth_kind,
+                unprojection=cfg.unprojection,
+            )
 
     # ------------------------------------------------------------------ PoseModel
     def forward(self, batch: Mapping[str, Any]) -> dict[str, Tensor]:

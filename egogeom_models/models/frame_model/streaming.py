@@ -59,6 +59,7 @@ class FRAME(PoseModel):
         {"images", "cameras", "T_world_middle_tracked", "T_middle_cam"}
     )
     targets: ClassVar[frozenset[str]] = frozenset({"joints_cam", "joints_world"})
+    amp_safe: ClassVar[bool] = True  # geometry in full precision (nn.precision)
 
     def __init__(self, config: FRAMEConfig | None = None) -> None:
         super().__init__()
@@ -89,9 +90,9 @@ class FRAME(PoseModel):
             imgs = batch["images"]
         B, T = imgs.shape[:2]
         heat, depth = self.backbone.maps(normalize_images(imgs.flatten(0, 1), dtype))
-        heat, depth = heat.unflatten(0, (B, T)), depth.unflatten(0, (B, T))
+        heat, depth = heat.unflatten(0, (B, T)).to(dtype), depth.unflatten(0, (B, T)).to(dtype)
         cams = batch["cameras"].to(dtype).unsqueeze(1)  # (B, 1, V) against maps (B, T, V)
-        kp = self.backbone.decode(heat, depth, cams)
+        kp = self.backbone.decode(heat, depth, cams)  # the geometry outside autocast
         out = self.stf({**batch, "initial_views": kp.points})
         out["joints_cam"] = kp.points
         return out
