@@ -30,7 +30,8 @@ from egogeom_models.config import TrainConfig, train_presets
 from egogeom_models.data import split_sequences
 from egogeom_models.distributed import cleanup, is_main
 from egogeom_models.models import EgoWholeBodyConfig, FrameBackboneConfig
-from egogeom_models.training.evaluate import evaluate_checkpoint
+from egogeom_models.registry import model_name
+from egogeom_models.training.evaluate import evaluate_split, load_model
 from egogeom_models.training.loop import train as run
 
 __all__ = ["main"]
@@ -63,7 +64,7 @@ def train(cfg: Annotated[PresetConfig, tyro.conf.arg(name="")]) -> None:
                 f"checkpoint {res.checkpoint}"
             )
             if res.eval is not None:
-                print(res.eval.table(type(cfg.model).__name__))
+                print(res.eval.table(model_name(cfg.model)))
     finally:
         cleanup()
 
@@ -103,8 +104,9 @@ class EvaluateArgs:
 
 def evaluate(args: Annotated[EvaluateArgs, tyro.conf.arg(name="")]) -> None:
     """Evaluate a checkpoint (MPJPE, PA-MPJPE, 3D-PCK, Jitter, NPP, MPE, FS)."""
-    res = evaluate_checkpoint(args.checkpoint, args.split, device=args.device)
-    print(res.table(args.checkpoint.parent.parent.name or "model"))
+    model, cfg = load_model(args.checkpoint, args.device)
+    res = evaluate_split(model, cfg, args.split, device=args.device)
+    print(res.table(model_name(cfg.model)))
     if args.out is not None:
         res.to_json(args.out)
 

@@ -29,6 +29,7 @@ __all__ = [
     "config_types",
     "dataclass_from_dict",
     "model_names",
+    "model_name",
     "model_config_type",
     "register",
 ]
@@ -85,6 +86,13 @@ def model_config_type(name: str) -> type:
     if name not in _BY_NAME:
         raise ValueError(f"model: unknown name {name!r}; known: {sorted(_BY_NAME)}")
     return _BY_NAME[name]
+
+
+def model_name(cfg: Any) -> str:
+    """The registered name of a model config (``"egowholebody"``, ``"frame_backbone"``): what
+    tables call the method."""
+    _load_builtin()
+    return _name_of(type(cfg))
 
 
 def _name_of(config_type: type) -> str:

@@ -26,6 +26,7 @@ from egogeom_models.models.egoposeformer import (
     egoposeformer_config,
 )
 from egogeom_models.nn.fpn import FPNConfig, LightFPN
+from egogeom_models.nn.pretrained import load_pretrained
 from egogeom_models.nn.trunk import TrunkConfig
 from egogeom_models.registry import build_model, config_from_dict, config_to_dict
 
@@ -224,6 +225,8 @@ def test_fpn_shapes_and_local_weights(tmp_path):
     path = tmp_path / "r18.pt"
     torch.save(ref.state_dict(), path)
     full = LightFPN(FPNConfig(TrunkConfig("resnet18", weights=str(path))))
+    assert not torch.equal(full.layer4[1].conv2.weight, ref.layer4[1].conv2.weight)  # not read yet
+    assert load_pretrained(full) == [f"LightFPN: {path} ({path})"]  # one entry: the inner trunk too
     torch.testing.assert_close(full.layer4[1].conv2.weight, ref.layer4[1].conv2.weight)
     torch.testing.assert_close(full.trunk.layer1[0].conv1.weight, ref.layer1[0].conv1.weight)
 

@@ -24,6 +24,7 @@ from egogeom_models.nn import (
     HeatmapsDepths,
     ResNetTrunk,
     TrunkConfig,
+    load_pretrained,
 )
 from egogeom_models.registry import (
     build_model,
@@ -75,20 +76,26 @@ def test_trunk_loads_local_weights_and_ignores_last_stage(tmp_path):
     path = tmp_path / "r18.pth"
     torch.save(ref.state_dict(), path)
     trunk = ResNetTrunk(TrunkConfig("resnet18", weights=str(path)))
+    # building reads nothing: the trunk is still randomly initialised
+    assert not torch.equal(trunk.stem[0].weight, ref.conv1.weight)
+    assert load_pretrained(trunk) == [f"ResNetTrunk: {path} ({path})"]
     torch.testing.assert_close(trunk.stem[0].weight, ref.conv1.weight)
     torch.testing.assert_close(trunk.layer3[1].conv2.weight, ref.layer3[1].conv2.weight)
     torch.testing.assert_close(trunk.stem[1].running_var, ref.bn1.running_var)
     # also a {"state_dict": ...} checkpoint
     torch.save({"state_dict": ref.state_dict()}, tmp_path / "ckpt.pt")
-    ResNetTrunk(TrunkConfig("resnet18", weights=str(tmp_path / "ckpt.pt")))
+    again = ResNetTrunk(TrunkConfig("resnet18", weights=str(tmp_path / "ckpt.pt")))
+    load_pretrained(again)
+    torch.testing.assert_close(again.layer2[0].downsample[0].weight, ref.layer2[0].downsample[0].weight)
 
 
 def test_trunk_weight_errors(tmp_path):
-    with pytest.raises(FileNotFoundError, match="never downloaded"):
-        ResNetTrunk(TrunkConfig("resnet18", weights=str(tmp_path / "nope.pth")))
+    missing = ResNetTrunk(TrunkConfig("resnet18", weights=str(tmp_path / "nope.pth")))  # builds
+    with pytest.raises(FileNotFoundError, match="no such file"):
+        load_pretrained(missing)
     torch.save(resnet18(weights=None).state_dict(), tmp_path / "r18.pth")
-    with pytest.raises(ValueError, match="does not match"):
-        ResNetTrunk(TrunkConfig("resnet50", weights=str(tmp_path / "r18.pth")))
+    with pytest.raises(ValueError, match="does not match the resnet50 trunk"):
+        load_pretrained(ResNetTrunk(TrunkConfig("resnet50", weights=str(tmp_path / "r18.pth"))))
     with pytest.raises(ValueError, match="arch"):
         ResNetTrunk(TrunkConfig("resnet101"))  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="blocks"):

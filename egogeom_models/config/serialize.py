@@ -16,7 +16,7 @@ from typing import Any
 from egogeom_models.config.schema import DataConfig, OptimConfig, TrainConfig
 from egogeom_models.registry import config_from_dict, config_to_dict, dataclass_from_dict
 
-__all__ = ["LOCATION_FIELDS", "learned_from", "to_dict", "from_dict"]
+__all__ = ["LOCATION_FIELDS", "learned_from", "without_weight_sources", "to_dict", "from_dict"]
 
 #: :class:`DataConfig` fields that say where files live or how fast they are read, not what a
 #: run learns from: a copied run folder or cache stays valid when only these differ.
@@ -36,12 +36,31 @@ def _plain(v: Any) -> Any:
 
 def learned_from(body: dict[str, Any], keys: tuple[str, ...]) -> dict[str, Any]:
     """The entries ``keys`` of a :func:`to_dict` body (``None`` where absent), its ``data``
-    without :data:`LOCATION_FIELDS`: what identifies a run (resume) or a cache (its hash)."""
+    without :data:`LOCATION_FIELDS` and its ``model`` without pretrained-weights sources: what
+    identifies a run (resume) or a cache (its hash)."""
     picked = {k: body.get(k) for k in keys}
     data = picked.get("data")
     if isinstance(data, dict):
         picked["data"] = {k: v for k, v in data.items() if k not in LOCATION_FIELDS}
+    if "model" in picked:
+        picked["model"] = without_weight_sources(picked["model"])
     return picked
+
+
+def without_weight_sources(v: Any) -> Any:
+    """``v`` with the ``weights`` of every ``trunk`` dict in it (nested models included) set to
+    ``None``. The source only says where a fresh run's starting weights were read (checkpoints
+    hold the trained ones), so a moved or renamed file neither breaks a resume nor makes a cache
+    stale; ``None`` rather than dropping the key keeps the hashes of configs without a source."""
+    if isinstance(v, list):
+        return [without_weight_sources(x) for x in v]
+    if not isinstance(v, dict):
+        return v
+    out = {k: without_weight_sources(x) for k, x in v.items()}
+    trunk = out.get("trunk")
+    if isinstance(trunk, dict) and "weights" in trunk:
+        out["trunk"] = {**trunk, "weights": None}
+    return out
 
 
 def to_dict(cfg: TrainConfig) -> dict[str, Any]:

@@ -1,5 +1,5 @@
-"""Building blocks of the learners: ResNet trunk, light FPN, heatmap + depth head, FisheyeViT
-front end, the refiners' MLP."""
+"""Building blocks of the learners: ResNet trunk (and its pretrained weights), light FPN,
+heatmap + depth head, FisheyeViT front end, the refiners' MLP."""
 
 from egogeom_models.nn.fisheye_vit import (
     FisheyeViT,
@@ -12,7 +12,8 @@ from egogeom_models.nn.fisheye_vit import (
 from egogeom_models.nn.fpn import FPNConfig, LightFPN
 from egogeom_models.nn.heads import HeatmapDepthHead, HeatmapsDepths, SkipHeatmapDepthHead
 from egogeom_models.nn.mlp import mlp
-from egogeom_models.nn.trunk import ResNetTrunk, TrunkConfig, load_state_dict_file
+from egogeom_models.nn.pretrained import PAPER_WEIGHTS, load_pretrained, load_state_dict_file
+from egogeom_models.nn.trunk import ResNetTrunk, TrunkConfig
 
 __all__ = [
     "FPNConfig",
@@ -29,5 +30,7 @@ __all__ = [
     "ResNetTrunk",
     "TrunkConfig",
     "load_state_dict_file",
+    "load_pretrained",
+    "PAPER_WEIGHTS",
     "mlp",
 ]

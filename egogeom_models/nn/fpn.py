@@ -13,20 +13,22 @@ exact, so features sampled at projected joints stay where they belong; zero is t
 of the normalized image, the same value the convolutions pad with.
 
 Stem and layer1..layer3 are :class:`~egogeom_models.nn.trunk.ResNetTrunk` (same widths, same
-local-weights loader); ``layer4`` is built here from torchvision's block of the same architecture
-(8 x width planes, stride 2), and its weights come from the same local file when one is given
-(keys ``layer4.*``); nothing is downloaded.
+weights loader); ``layer4`` is built here from torchvision's block of the same architecture
+(8 x width planes, stride 2). Pretrained weights (``FPNConfig.trunk.weights``, any source of
+:mod:`egogeom_models.nn.pretrained`) fill all four stages (keys ``layer4.*`` included); like the
+trunk's, they are loaded by :func:`~egogeom_models.nn.pretrained.load_pretrained` when a fresh
+training run starts, never when the module is built.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import os
+from collections.abc import Mapping
 
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from egogeom_models.nn.trunk import _SPECS, ResNetTrunk, TrunkConfig, load_state_dict_file
+from egogeom_models.nn.trunk import _SPECS, ResNetTrunk, TrunkConfig, first_mismatch
 
 __all__ = ["FPNConfig", "LightFPN"]
 
@@ -40,7 +42,7 @@ class FPNConfig:
 
     Attributes:
         trunk: the ResNet of stem + layer1..3 (EgoPoseFormer: ResNet-18 at width 64); its
-            ``weights`` file also provides ``layer4.*``.
+            ``weights`` source also provides ``layer4.*``.
         layer4_blocks: blocks of layer4 (None: the architecture's own).
         channels: output (and lateral) channels of the pyramid (128 in EgoPoseFormer).
     """
@@ -67,8 +69,8 @@ class LightFPN(nn.Module):
         if not isinstance(cfg.channels, int) or cfg.channels < 1:
             raise ValueError(f"channels: expected a positive integer, got {cfg.channels!r}")
         self.config = cfg
-        # Weights are loaded below once layer4 exists (the trunk would refuse nothing, but the
-        # file is read once for all stages).
+        # The source belongs to this module (it fills layer4 too): the inner trunk has none, so
+        # load_pretrained loads the source once, through load_state below.
         self.trunk = ResNetTrunk(dataclasses.replace(cfg.trunk, weights=None))
         block, _ = _SPECS[cfg.trunk.arch]
         n4 = cfg.layer4_blocks if cfg.layer4_blocks is not None else _LAYER4_BLOCKS[cfg.trunk.arch]
@@ -88,18 +90,18 @@ class LightFPN(nn.Module):
             nn.Conv2d(c, c, 3, padding=1, bias=False), nn.BatchNorm2d(c), nn.ReLU(inplace=True)
         )
         self.out_channels = c
-        if cfg.trunk.weights is not None:
-            self.load_weights(cfg.trunk.weights)
 
-    def load_weights(self, path: str | os.PathLike[str]) -> None:
-        """Loads torchvision-layout ResNet weights (stem, layer1..4; ``fc`` ignored)."""
-        self.trunk.load_weights(path)
-        state = load_state_dict_file(path)
+    def load_state(self, state: Mapping[str, Tensor], source: str) -> None:
+        """Copies torchvision-layout ResNet weights (stem, layer1..4; ``fc`` ignored) into the
+        four stages; ``source`` names them in the errors."""
+        self.trunk.load_state(state, source)
         l4 = {k[len("layer4.") :]: v for k, v in state.items() if k.startswith("layer4.")}
         try:
             self.layer4.load_state_dict(l4, strict=True)
         except RuntimeError as err:
-            raise ValueError(f"weights: {os.fspath(path)!r} does not match layer4: {err}") from err
+            raise ValueError(
+                f"weights: {source} does not match layer4: {first_mismatch(err)}"
+            ) from err
 
     def forward(self, images: Tensor) -> Tensor:
         """``images: (B, 3, H, W)`` -> ``(B, channels, H/4, W/4)``."""

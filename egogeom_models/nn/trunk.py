@@ -6,22 +6,24 @@ the classifier are dropped). ``width`` other than 64 builds the same topology fr
 ``BasicBlock``/``Bottleneck`` with all channel counts scaled by ``width / 64`` (and ``blocks``
 overrides the blocks per stage): the small CPU variants of the ``tiny``/``cpu`` presets.
 
-Pretrained weights come from a local file only (``torch.load(weights_only=True)`` or
-``.safetensors``); nothing is ever downloaded. Keys of ``layer4``/``fc`` in the file are ignored,
-every other trunk parameter must be present.
+``TrunkConfig.weights`` names a pretrained-weights source (torchvision, timm or a local file,
+:mod:`egogeom_models.nn.pretrained`). Building a trunk never reads it:
+:func:`~egogeom_models.nn.pretrained.load_pretrained` copies the source into the trunk once, at
+the start of a fresh training run, through :meth:`ResNetTrunk.load_state` (torchvision-layout
+keys; ``layer4``/``fc`` ignored, every other trunk parameter must be present).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import os
+from collections.abc import Mapping
 from typing import Literal
 
 import torch
 from torch import Tensor, nn
 from torchvision.models import resnet as tv_resnet
 
-__all__ = ["TrunkConfig", "ResNetTrunk", "load_state_dict_file"]
+__all__ = ["TrunkConfig", "ResNetTrunk"]
 
 Arch = Literal["resnet18", "resnet34", "resnet50"]
 
@@ -40,8 +42,10 @@ class TrunkConfig:
         arch: ``"resnet18"``, ``"resnet34"`` or ``"resnet50"`` (the paper's).
         width: stem width (64 = torchvision's; smaller scales every stage, CPU presets).
         blocks: blocks of layer1..layer3 (None: the architecture's own).
-        weights: optional path of a local ``.pt``/``.pth``/``.safetensors`` state dict
-            (torchvision ImageNet keys); never downloaded.
+        weights: optional pretrained-weights source: ``"torchvision:IMAGENET1K_V2"``,
+            ``"timm:resnet50.fb_swsl_ig1b_ft_in1k"`` or the path of a local state dict
+            (:mod:`egogeom_models.nn.pretrained`). Read only when a fresh training run starts,
+            never when the trunk is built; not part of a run's or a cache's identity.
     """
 
     arch: Arch = "resnet50"
@@ -50,26 +54,13 @@ class TrunkConfig:
     weights: str | None = None
 
 
-def load_state_dict_file(path: str | os.PathLike[str]) -> dict[str, Tensor]:
-    """Reads a state dict from a local file, as data only (no pickled code)."""
-    path = os.fspath(path)
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"weights: no such file {path!r} (weights are never downloaded)")
-    if path.endswith(".safetensors"):
-        try:
-            from safetensors.torch import load_file
-        except ImportError as err:  # pragma: no cover - depends on the environment
-            raise ImportError(
-                "weights: reading .safetensors needs the 'safetensors' package "
-                "(pip install safetensors)"
-            ) from err
-        return dict(load_file(path))
-    obj = torch.load(path, map_location="cpu", weights_only=True)
-    if isinstance(obj, dict) and "state_dict" in obj and isinstance(obj["state_dict"], dict):
-        obj = obj["state_dict"]
-    if not isinstance(obj, dict) or not all(isinstance(v, Tensor) for v in obj.values()):
-        raise ValueError(f"weights: {path!r} does not hold a state dict of tensors")
-    return obj
+def first_mismatch(err: RuntimeError) -> str:
+    """The first line of torch's multi-line ``load_state_dict`` error, and how many follow (for
+    one-line errors)."""
+    lines = [line.strip() for line in str(err).splitlines() if line.strip()]
+    details = lines[1:] or lines
+    more = f" (and {len(details) - 1} more)" if len(details) > 1 else ""
+    return details[0] + more
 
 
 class ResNetTrunk(nn.Module):
@@ -114,8 +105,6 @@ class ResNetTrunk(nn.Module):
         self.out_channels = 4 * cfg.width * expansion
         #: channels of :meth:`pyramid`'s three maps (strides 4, 8, 16)
         self.pyramid_channels = tuple(k * cfg.width * expansion for k in (1, 2, 4))
-        if cfg.weights is not None:
-            self.load_weights(cfg.weights)
 
     def _make_layer(
         self, block: type[nn.Module], planes: int, n: int, stride: int
@@ -141,9 +130,13 @@ class ResNetTrunk(nn.Module):
                 nn.init.ones_(m.weight)
                 nn.init.zeros_(m.bias)
 
-    def load_weights(self, path: str | os.PathLike[str]) -> None:
-        """Loads torchvision-layout weights (``conv1.*``, ``bn1.*``, ``layer1-3.*``) from a file."""
-        state = load_state_dict_file(path)
+    def load_state(self, state: Mapping[str, Tensor], source: str) -> None:
+        """Copies torchvision-layout ResNet weights (``conv1.*``, ``bn1.*``, ``layer1-3.*``; timm's
+        plain ResNets use the same keys) into the trunk; ``layer4.*``/``fc.*`` are ignored.
+
+        Args:
+            state: the state dict; source: what it came from, for the errors.
+        """
         rename = {"conv1.": "stem.0.", "bn1.": "stem.1."}
         mine: dict[str, Tensor] = {}
         for k, v in state.items():
@@ -157,11 +150,12 @@ class ResNetTrunk(nn.Module):
             missing, unexpected = self.load_state_dict(mine, strict=False)
         except RuntimeError as err:  # shape mismatches
             raise ValueError(
-                f"weights: {os.fspath(path)!r} does not match the {self.config.arch} trunk: {err}"
+                f"weights: {source} does not match the {self.config.arch} trunk "
+                f"(width {self.config.width}): {first_mismatch(err)}"
             ) from err
         if missing or unexpected:
             raise ValueError(
-                f"weights: {os.fspath(path)!r} does not match the {self.config.arch} trunk "
+                f"weights: {source} does not match the {self.config.arch} trunk "
                 f"(missing {missing[:5]}..., unexpected {unexpected[:5]}...)"
             )
 

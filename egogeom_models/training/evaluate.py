@@ -41,6 +41,7 @@ __all__ = [
     "predict_batches",
     "evaluate",
     "load_model",
+    "evaluate_split",
     "evaluate_checkpoint",
 ]
 
@@ -148,6 +149,19 @@ def evaluate_checkpoint(
 ) -> EvaluationResult:
     """Evaluates a checkpoint on a split of its own data config (test: the test actors)."""
     model, cfg = load_model(checkpoint, device)
+    return evaluate_split(model, cfg, split, device=device, progress=progress)
+
+
+def evaluate_split(
+    model: PoseModel,
+    cfg: Any,
+    split: Literal["test", "val", "train"] = "test",
+    *,
+    device: torch.device | str = "cpu",
+    progress: bool = False,
+) -> EvaluationResult:
+    """Evaluates ``model`` on a split of ``cfg.data`` (a :class:`TrainConfig`; test: the test
+    actors), e.g. the pair :func:`load_model` returns."""
     train_s, val_s, test_s = split_sequences(cfg.data)
     seqs = {"train": train_s, "val": val_s, "test": test_s}[split]
     if not seqs:

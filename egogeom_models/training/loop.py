@@ -55,6 +55,7 @@ from egogeom_models.distributed import (
     init_distributed,
     wrap_ddp,
 )
+from egogeom_models.nn.pretrained import load_pretrained
 from egogeom_models.registry import build_model
 from egogeom_models.training.checkpoint import (
     checkpoint_config,
@@ -307,8 +308,15 @@ def _train(
         )
         logger.truncate_after(global_step)
         logger.log("resume", global_step=global_step, epoch=epoch, batch=batch_in_epoch)
-    elif main:
-        logger.path.unlink(missing_ok=True)  # a fresh run starts a fresh log
+    else:
+        # A fresh run starts from the trunks' pretrained weights (a resumed one from its
+        # checkpoint, so the source need not exist then). Every rank loads them: the same file
+        # on every node, and no rank waits on another's download.
+        pretrained = load_pretrained(module)
+        if main:
+            logger.path.unlink(missing_ok=True)  # a fresh run starts a fresh log
+            if pretrained:
+                logger.log("pretrained", global_step=0, loaded=pretrained)
     if main:
         out.mkdir(parents=True, exist_ok=True)
         text = json.dumps(config, indent=2, sort_keys=True) + "\n"

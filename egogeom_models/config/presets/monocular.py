@@ -4,8 +4,9 @@
 =========  =============================================  ====================================
 preset     first stage (backbone)                         refiner
 =========  =============================================  ====================================
-paper      ResNet-50 trunk, 256 x 256, AdamW lr 3e-5,     MLP 512-512, AdamW lr 3e-4,
-           wd 1e-5, 6 epochs, batch 16                    wd 1e-4, 2 epochs, batch 16
+paper      ResNet-50 trunk from timm's                    MLP 512-512, AdamW lr 3e-4,
+           resnet50.fb_swsl_ig1b_ft_in1k, 256 x 256,      wd 1e-4, 2 epochs, batch 16
+           AdamW lr 3e-5, wd 1e-5, 6 epochs, batch 16
 cpu        ResNet-18 trunk at width 24, 1 block per       the same MLP, lr 1e-3, 3 epochs,
            stage, 96 x 96, stride-4 head with skips,      batch 64 (seconds on 2 cores)
            2D term + heatmap cross-entropy, pose
@@ -16,8 +17,10 @@ cpu        ResNet-18 trunk at width 24, 1 block per       the same MLP, lr 1e-3,
 tiny       width-8 ResNet-18 trunk, 64 x 48, 2 epochs     MLP 64-64, 3 epochs (tests, CI)
 =========  =============================================  ====================================
 
-The ``cpu`` and ``tiny`` learning rates are larger than the paper's: their trunks start from
-random weights (no download), not ImageNet. The ``cpu`` first stage was chosen on validation
+The ``paper`` trunk starts from the FRAME reference's encoder (``PAPER_WEIGHTS``, read from the
+Hugging Face cache or downloaded into it when a fresh run starts; docs/models.md, "Pretrained
+weights"). The ``cpu`` and ``tiny`` learning rates are larger than the paper's: their trunks
+start from random weights (no download), not pretrained ones. The ``cpu`` first stage was chosen on validation
 actors (never test actors) of a 48-actor, 96 px synthetic set (44 training actors, 4 validation
 actors, mean pose 354 mm): after 4 epochs the plain preset gave 241 mm, a cosine schedule 246,
 photometric augmentation with a x2 upsampling head 244; after one epoch, two more blocks at
@@ -63,6 +66,7 @@ from typing import Literal
 from egogeom_models.config.schema import DataConfig, Experiment, OptimConfig, TrainConfig
 from egogeom_models.models.egowholebody import EgoWholeBodyConfig
 from egogeom_models.models.refiner import RefinerConfig
+from egogeom_models.nn.pretrained import PAPER_WEIGHTS
 from egogeom_models.nn.trunk import TrunkConfig
 
 __all__ = ["PRESETS", "experiment", "preset", "cli_presets"]
@@ -71,7 +75,7 @@ __all__ = ["PRESETS", "experiment", "preset", "cli_presets"]
 def _paper() -> Experiment:
     data = DataConfig(image_size=(256, 256))
     backbone = TrainConfig(
-        model=EgoWholeBodyConfig(trunk=TrunkConfig(arch="resnet50")),
+        model=EgoWholeBodyConfig(trunk=TrunkConfig(arch="resnet50", weights=PAPER_WEIGHTS)),
         data=data,
         optim=OptimConfig(lr=3e-5, weight_decay=1e-5, epochs=6, batch_size=16),
         out=Path("runs/paper/backbone"),
