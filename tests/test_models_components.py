@@ -86,7 +86,9 @@ def test_trunk_loads_local_weights_and_ignores_last_stage(tmp_path):
     torch.save({"state_dict": ref.state_dict()}, tmp_path / "ckpt.pt")
     again = ResNetTrunk(TrunkConfig("resnet18", weights=str(tmp_path / "ckpt.pt")))
     load_pretrained(again)
-    torch.testing.assert_close(again.layer2[0].downsample[0].weight, ref.layer2[0].downsample[0].weight)
+    torch.testing.assert_close(
+        again.layer2[0].downsample[0].weight, ref.layer2[0].downsample[0].weight
+    )
 
 
 def test_trunk_weight_errors(tmp_path):

@@ -19,7 +19,6 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Literal
 
-import torch
 from torch import Tensor, nn
 from torchvision.models import resnet as tv_resnet
 

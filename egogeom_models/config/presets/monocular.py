@@ -19,8 +19,10 @@ tiny       width-8 ResNet-18 trunk, 64 x 48, 2 epochs     MLP 64-64, 3 epochs (t
 
 The ``paper`` trunk starts from the FRAME reference's encoder (``PAPER_WEIGHTS``, read from the
 Hugging Face cache or downloaded into it when a fresh run starts; docs/models.md, "Pretrained
-weights"). The ``cpu`` and ``tiny`` learning rates are larger than the paper's: their trunks
-start from random weights (no download), not pretrained ones. The ``cpu`` first stage was chosen on validation
+weights").
+
+The ``cpu`` and ``tiny`` learning rates are larger than the paper's: their trunks start from
+random weights (no download), not ImageNet. The ``cpu`` first stage was chosen on validation
 actors (never test actors) of a 48-actor, 96 px synthetic set (44 training actors, 4 validation
 actors, mean pose 354 mm): after 4 epochs the plain preset gave 241 mm, a cosine schedule 246,
 photometric augmentation with a x2 upsampling head 244; after one epoch, two more blocks at
