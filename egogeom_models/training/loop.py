@@ -61,6 +61,7 @@ from egogeom_models.distributed import (
     init_distributed,
     wrap_ddp,
 )
+from egogeom_models.nn.pretrained import load_pretrained
 from egogeom_models.registry import build_model
 from egogeom_models.training.amp import (
     autocast_context,
@@ -445,9 +446,16 @@ def _train(
         best = _best_so_far(best_path, cfg.best_metric) if main else None
         logger.truncate_after(global_step)
         logger.log("resume", global_step=global_step, epoch=epoch, batch=batch_in_epoch)
-    elif main:
-        logger.path.unlink(missing_ok=True)  # a fresh run starts a fresh log
-        best_path.unlink(missing_ok=True)  # and a fresh best
+    else:
+        # A fresh run starts from the trunks' pretrained weights (a resumed one from its
+        # checkpoint, so the source need not exist then). Every rank loads them: the same file
+        # on every node, and no rank waits on another's download.
+        pretrained = load_pretrained(module)
+        if main:
+            logger.path.unlink(missing_ok=True)  # a fresh run starts a fresh log
+            best_path.unlink(missing_ok=True)  # and a fresh best
+            if pretrained:
+                logger.log("pretrained", global_step=0, loaded=pretrained)
     if main:
         out.mkdir(parents=True, exist_ok=True)
         text = json.dumps(config, indent=2, sort_keys=True) + "\n"
