@@ -238,3 +238,39 @@ def test_paper_preset_is_the_reference_architecture() -> None:
         assert getattr(stf, f) == getattr(ref_stf, f), f
     assert sum(p.numel() for p in FrameBackbone(bb).parameters()) == fix["backbone"]["parameters"]
     assert sum(p.numel() for p in STF(stf).parameters()) == fix["stf"]["parameters"]
+
+
+@pytest.mark.parametrize("stage", ["backbone", "stf"])
+def test_paper_preset_recipe_is_the_references(stage: str) -> None:
+    """The recipe read from the Hydra config the reference stored in its own checkpoints
+    (the experiment files it trains with), against the ``paper`` preset's stage."""
+    from egogeom_models.config.presets import stereo_preset
+    from egogeom_models.config.presets.stereo import STF_UNDERSAMPLE, STF_WINDOW
+
+    hydra = fv.read_checkpoint(FIXTURES / f"{stage}_small.ckpt").hydra
+    training, sched = hydra["training"], hydra["lr_scheduler"]["scheduler"]
+    cfg = stereo_preset("paper", stage)
+    o = cfg.optim
+    assert (o.lr, o.weight_decay, o.epochs, o.batch_size) == (
+        training["learning_rate"],
+        training["weight_decay"],
+        training["epochs"],
+        training["batch_size"],
+    )
+    assert sched["_target_"].endswith("OneCycleLR") and o.schedule == "onecycle"
+    assert (o.pct_start, sched["max_lr"]) == (sched["pct_start"], o.lr)
+    assert hydra["optimizer"]["_target_"] == "torch.optim.AdamW"
+    assert cfg.precision == training["trainer"]["precision"] == "16-mixed"
+    assert o.grad_clip == training["trainer"]["gradient_clip_val"]
+    if stage == "backbone":
+        assert list(cfg.data.image_size) == training["image_size"]
+        assert cfg.data.num_workers == training["num_workers"]
+        assert cfg.model.trunk.weights == "timm:" + hydra["model"]["network"]["encoder"][
+            "name"
+        ].removeprefix("timm/")
+    else:
+        assert (cfg.data.window, cfg.data.undersample) == (STF_WINDOW, STF_UNDERSAMPLE)
+        assert (STF_WINDOW, STF_UNDERSAMPLE) == (
+            hydra["dataset"]["sequence_length"],
+            hydra["dataset"]["undersampling_factor"],
+        )

@@ -74,6 +74,19 @@ from egogeom_models.nn.trunk import TrunkConfig
 __all__ = ["PRESETS", "experiment", "preset", "cli_presets"]
 
 
+def reference_recipe(cfg: TrainConfig, workers: int = 0) -> TrainConfig:
+    """``cfg`` trained the way the FRAME reference implementation trains (its Lightning
+    trainer): 16-bit mixed precision, gradient norm clipped at 2.0, OneCycle over the run with a
+    10 % warm-up (peak = ``cfg.optim.lr``), ``workers`` data-loader workers (the reference: 16)."""
+    optim = dataclasses.replace(cfg.optim, grad_clip=2.0, schedule="onecycle", pct_start=0.1)
+    data = dataclasses.replace(cfg.data, num_workers=workers) if workers else cfg.data
+    return dataclasses.replace(cfg, precision="16-mixed", optim=optim, data=data)
+
+
+#: Data-loader workers of the reference's image stages.
+REFERENCE_WORKERS = 16
+
+
 def _paper() -> Experiment:
     data = DataConfig(image_size=(256, 256))
     backbone = TrainConfig(
@@ -83,6 +96,7 @@ def _paper() -> Experiment:
         out=Path("runs/paper/backbone"),
         folds=3,
     )
+    backbone = reference_recipe(backbone, REFERENCE_WORKERS)
     refiner = TrainConfig(
         model=RefinerConfig(hidden=(512, 512)),
         data=dataclasses.replace(data, image_size=None),

@@ -26,7 +26,10 @@ The stereo backbone's trunk, head width, optimizer and epochs equal the monocula
 of the same preset (:mod:`~egogeom_models.config.presets.monocular`), so the "w/o stereo" row and
 the stereo rows differ only in the views, except in ``paper``, whose backbone and STF are the
 reference implementation's architecture (parameter counts 18,257,562 and 25,288,749 with J = 15,
-the reference's own; ``tests/test_interop_framevision.py`` holds them to its configs). The
+the reference's own) and recipe (16-bit mixed precision, gradient clip 2.0, OneCycle with a
+10 % warm-up: :func:`~egogeom_models.config.presets.monocular.reference_recipe`);
+``tests/test_interop_framevision.py`` holds both to the configs the reference stores in its
+checkpoints. The
 ``cpu`` STF settings are a CPU-sized guess (not tuned on any split).
 """
 
@@ -36,7 +39,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any, Literal
 
-from egogeom_models.config.presets.monocular import experiment
+from egogeom_models.config.presets.monocular import experiment, reference_recipe
 from egogeom_models.config.schema import OptimConfig, StereoExperiment, TrainConfig
 from egogeom_models.models.egowholebody import EgoWholeBodyConfig
 from egogeom_models.models.frame_model.backbone import FrameBackboneConfig
@@ -124,7 +127,7 @@ def _paper() -> StereoExperiment:
     # (per-view temperatures from 10, corner-aligned soft-argmax, mean of depth map x raw
     # heatmap as a z-depth) and L2 loss; unprojected through the exact camera (identical to
     # its fixed-point steps below 90 degrees on the FRAME lens, and valid for every model).
-    return _stereo(
+    exp = _stereo(
         "paper",
         PAPER_STF,
         optim,
@@ -136,6 +139,8 @@ def _paper() -> StereoExperiment:
         depth_kind="z",
         loss="l2",
     )
+    exp.stf = reference_recipe(exp.stf)  # the backbone has it from the monocular preset
+    return exp
 
 
 def _cpu() -> StereoExperiment:
