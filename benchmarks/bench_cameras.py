@@ -204,7 +204,12 @@ def dense_map(repeats: int, compile_: bool) -> list:
 def cuda_rows(pts64: torch.Tensor, repeats: int) -> list:
     """Kannala-Brandt project / unproject / forward+backward on the GPU, timed by CUDA events
     (median ms), vs kornia on the same device."""
-    dev = torch.device("cuda")
+    return device_rows(pts64, repeats, torch.device("cuda"))
+
+
+def device_rows(pts64: torch.Tensor, repeats: int, dev: torch.device) -> list:
+    """:func:`cuda_rows` on ``dev``: CUDA events on a GPU, the wall clock elsewhere (so that the
+    same rows run, and are tested, on a machine without one)."""
     cam = make_camera(torch.float32).to(dev)
     kcam = cam.to_kornia()
     pts = pts64.float().to(dev)
@@ -225,6 +230,11 @@ def cuda_rows(pts64: torch.Tensor, repeats: int) -> list:
             fn()
         times = []
         for _ in range(repeats):
+            if dev.type != "cuda":
+                t0 = time.perf_counter()
+                fn()
+                times.append((time.perf_counter() - t0) * 1e3)
+                continue
             start, end = torch.cuda.Event(enable_timing=True), torch.cuda.Event(enable_timing=True)
             start.record()
             fn()
@@ -235,18 +245,24 @@ def cuda_rows(pts64: torch.Tensor, repeats: int) -> list:
 
     copy = event_ms(ops["memory copy"][0])
     rows = []
+    label = f"{dev.type} f32"
     for op, (ours, peer) in ops.items():
         rows.append(
-            ("cuda f32", op, event_ms(ours), None if peer is None else event_ms(peer), None, copy)
+            (label, op, event_ms(ours), None if peer is None else event_ms(peer), None, copy)
         )
     return rows
 
 
-def bench(n: int, repeats: int, compile_: bool) -> None:
+def sample_points(n: int) -> torch.Tensor:
+    """``(n, 3)`` float64 points with incidence angles in [0, 85] degrees at 0.5-3.5 m (seeded)."""
     g = torch.Generator().manual_seed(0)
     theta = torch.rand(n, generator=g, dtype=torch.float64) * math.radians(85.0)
     phi = torch.rand(n, generator=g, dtype=torch.float64) * 2 * math.pi
-    pts64 = rays_at(theta, phi) * (0.5 + 3 * torch.rand(n, 1, generator=g, dtype=torch.float64))
+    return rays_at(theta, phi) * (0.5 + 3 * torch.rand(n, 1, generator=g, dtype=torch.float64))
+
+
+def bench(n: int, repeats: int, compile_: bool) -> None:
+    pts64 = sample_points(n)
     rows = [
         row
         for dtype in (torch.float32, torch.float64)

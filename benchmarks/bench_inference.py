@@ -10,20 +10,29 @@ and the ratio of each row's median to the ``frame`` row of the same configuratio
 setting, measured in the same run. Configurations:
 
 * ``paper``: the paper's models (ResNet-50 trunk, 256 x 256 stereo; STF 8 layers x 512, T = 20);
-* ``cpu``: the ``cpu`` presets (ResNet-18 width 16 at 96 x 96; STF 4 layers x 128, T = 20);
+* ``cpu``: the ``cpu`` presets (ResNet-18 width 24 at 96 x 96; STF 4 layers x 128, T = 20);
 * ``tiny``: the ``tiny`` presets at 64 x 48 (CI; not in the default ``--configs``).
 
-The models are untrained (latency does not depend on the weights). ``frame`` is
-:class:`~egogeom_models.models.StreamingFRAME` (backbone on both views + STF over the ring
-buffer); ``egowholebody`` is the monocular first stage of the same preset on the left image
-(its ResNet front end; the EgoWholeBody paper's model is heavier). ``egoglass``, ``unrealego``
-(heatmap networks + lifting autoencoder) and ``egoposeformer`` (frame L) are the baselines of
-Tab. "methods" with the models of :func:`egogeom_models.config.baseline_experiment` at the same
-input size (one stereo frame per step; the baselines keep no history). A compile that fails or
-exceeds ``--compile-timeout`` is reported in its row instead of a time.
+The models are untrained (latency does not depend on the weights). Every row times the model's
+own streaming form (:func:`egogeom_models.models.streaming_step.streaming_step`), never a copy of
+its forward: ``frame`` is :class:`~egogeom_models.models.StreamingFRAME` (backbone on both views +
+STF over the ring buffer); the others are a
+:class:`~egogeom_models.models.streaming_step.FrameStep` around the batched model.
+``egowholebody`` is the monocular first stage of the same preset on the left image (its ResNet
+front end, with the ``cpu`` preset's stride-4 skip head; the EgoWholeBody paper's model is
+heavier). ``egoglass``, ``unrealego`` (heatmap networks + lifting autoencoder) and
+``egoposeformer`` (frame L) are the baselines of Tab. "methods" with the models of
+:func:`egogeom_models.config.baseline_experiment` at the same input size (one stereo frame per
+step; the baselines keep no history). A compile that fails or exceeds ``--compile-timeout`` is
+reported in its row instead of a time.
 
-Later models add rows with :func:`register_entry` (name, builder); a builder returns a module and
-a per-step input list, and the benchmark does the rest.
+Before the timing, each row's first streamed poses (after a reset, eager or compiled) are
+compared with the batched model's ``predict`` on the same frames (``max_abs_diff_m``; printed in
+mm, flagged above 0.1 mm): a row whose step computes something else than its model shows it.
+
+Later models add rows with :func:`register_entry` (name, builder); a builder returns a module, a
+per-step input list and the batched model's outputs of the first steps (:func:`build_step` does
+all three for a :class:`~egogeom_models.base.PoseModel`), and the benchmark does the rest.
 """
 
 from __future__ import annotations
@@ -45,11 +54,12 @@ from torch import Tensor, nn
 from egogeom.cameras.kannala_brandt import KannalaBrandt
 from egogeom.io import layout
 from egogeom.io.toy import toy_rig
-from egogeom_models.base import normalize_images
+from egogeom_models.base import PoseModel
 from egogeom_models.config import baseline_experiment, experiment, stereo_experiment
-from egogeom_models.models import FRAME, EgoWholeBody, FRAMEConfig, StreamingFRAME
+from egogeom_models.models import FRAME, EgoWholeBody, FRAMEConfig
 from egogeom_models.models.egoglass import EgoGlass
 from egogeom_models.models.egoposeformer import EgoPoseFormer
+from egogeom_models.models.streaming_step import streaming_step
 from egogeom_models.models.unrealego import UnrealEgo
 
 #: configuration name -> (preset, image size (W, H)).
@@ -62,11 +72,14 @@ CONFIGS: dict[str, tuple[str, tuple[int, int]]] = {
 
 @dataclasses.dataclass(frozen=True)
 class Built:
-    """What a builder returns: the step module and the inputs of each step (cycled)."""
+    """What a builder returns: the step module, the inputs of each step (cycled), the parameter
+    count and what the first steps must output."""
 
     module: nn.Module
     inputs: Sequence[tuple[Tensor, ...]]
     params: int
+    #: the batched model's outputs of the first steps after a reset (empty: no check).
+    reference: Sequence[Tensor] = ()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,61 +132,53 @@ def _params(m: nn.Module) -> int:
 
 
 # --------------------------------------------------------------------------------- builders
+#: Steps of each row checked against the model's batched forward before timing.
+CHECK_STEPS = 3
+
+
+def batched_predictions(
+    model: PoseModel, inputs: Sequence[tuple[Tensor, Tensor]], cams: KannalaBrandt, T: Tensor
+) -> list[Tensor]:
+    """``model.predict`` on the window of every stream step ``n`` (frames ``0..n``): what the
+    streaming step must give at step ``n`` after a reset (FRAME keeps at most its window; the
+    per-frame models read the last frame)."""
+    out = []
+    for n in range(len(inputs)):
+        batch = {
+            "images": torch.stack([img for img, _ in inputs[: n + 1]], 1),  # (1, n+1, 2, 3, H, W)
+            "cameras": cams.unsqueeze(0),
+            "T_world_middle_tracked": torch.stack([p for _, p in inputs[: n + 1]], 1),
+            "T_middle_cam": T[None],
+        }
+        out.append(model.predict(batch))
+    return out
+
+
+def build_step(model: PoseModel, size: tuple[int, int], device: torch.device) -> Built:
+    """The row of ``model`` (untrained, eval mode): its own streaming form
+    (:func:`~egogeom_models.models.streaming_step.streaming_step`) on the stream at ``size``."""
+    model = model.to(device).eval()
+    cams, T = rig(size, device)
+    inputs = stream(32, size, device)
+    step = streaming_step(model, cams, T).to(device).eval()
+    reference = batched_predictions(model, inputs[:CHECK_STEPS], cams, T)
+    return Built(step, inputs, _params(model), reference)
+
+
 def build_frame(config: str, device: torch.device) -> Built:
     preset, size = CONFIGS[config]
     exp = stereo_experiment(preset)
-    cfg = FRAMEConfig(backbone=exp.backbone.model, stf=exp.stf.model)
-    model = FRAME(cfg).to(device).eval()
-    cams, T = rig(size, device)
-    step = StreamingFRAME(model.backbone, model.stf, cams, T).to(device).eval()
-    return Built(step, stream(32, size, device), _params(model))
-
-
-class MonocularStep(nn.Module):
-    """The monocular first stage on one left image: ``images (1, 2, 3, H, W)`` uint8 -> ``(1, J,
-    3)`` in L (the right view is ignored, so both rows take the same stream)."""
-
-    def __init__(self, model: EgoWholeBody, camera: KannalaBrandt) -> None:
-        super().__init__()
-        if model.config.front_end != "resnet":
-            raise ValueError("MonocularStep: only the ResNet front end is benchmarked here")
-        self.model, self.camera = model, camera
-
-    def forward(self, images: Tensor, T_world_device: Tensor) -> Tensor:
-        x = normalize_images(images[:, 0])
-        maps = self.model.head(self.model.trunk(x))
-        return self.model.unproject(self.camera, maps.heatmaps[:, 0], maps.depthmaps[:, 0]).points
+    return build_step(
+        FRAME(FRAMEConfig(backbone=exp.backbone.model, stf=exp.stf.model)), size, device
+    )
 
 
 def build_egowholebody(config: str, device: torch.device) -> Built:
     preset, size = CONFIGS[config]
-    model = EgoWholeBody(experiment(preset).backbone.model).to(device).eval()
-    cams, _ = rig(size, device)
-    step = MonocularStep(model, cams[0:1]).eval()
-    return Built(step, stream(32, size, device), _params(model))
+    return build_step(EgoWholeBody(experiment(preset).backbone.model), size, device)
 
 
-class BaselineStep(nn.Module):
-    """A baseline :class:`~egogeom_models.base.PoseModel` on one stream step: ``images (1, 2, 3,
-    H, W)`` uint8 and ``T_world_device (1, 4, 4)`` (the rig middle) -> ``(1, J, 3)`` in L. The
-    cameras and extrinsics are fixed buffers of the step, as for ``frame``."""
-
-    def __init__(self, model: nn.Module, cameras: KannalaBrandt, T_middle_cam: Tensor) -> None:
-        super().__init__()
-        self.model, self.cameras = model, cameras
-        self.register_buffer("T_middle_cam", T_middle_cam[None])
-
-    def forward(self, images: Tensor, T_world_device: Tensor) -> Tensor:
-        batch = {
-            "images": images[:, None],  # (1, T=1, 2, 3, H, W)
-            "cameras": self.cameras,
-            "T_world_middle_tracked": T_world_device[:, None],
-            "T_middle_cam": self.T_middle_cam,
-        }
-        return self.model.predict_camera(batch, self.model(batch))
-
-
-def _baseline(stage: str, cls: type[nn.Module]) -> Callable[[str, torch.device], Built]:
+def _baseline(stage: str, cls: type[PoseModel]) -> Callable[[str, torch.device], Built]:
     def build(config: str, device: torch.device) -> Built:
         preset, _ = CONFIGS[config]
         run = baseline_experiment(preset)[stage]
@@ -183,10 +188,7 @@ def _baseline(stage: str, cls: type[nn.Module]) -> Callable[[str, torch.device],
         cfg = run.model
         if hasattr(cfg, "heatmap_weights"):  # untrained: no stage-1 checkpoint to load
             cfg = dataclasses.replace(cfg, heatmap_weights=None)
-        model = cls(cfg).to(device).eval()
-        cams, T = rig(size, device)
-        step = BaselineStep(model, cams.unsqueeze(0), T).to(device).eval()
-        return Built(step, stream(32, size, device), _params(model))
+        return build_step(cls(cfg), size, device)
 
     build.__name__ = f"build_{stage.split('-')[0]}"
     return build
@@ -227,10 +229,27 @@ def deadline(seconds: float) -> Iterator[None]:
         signal.signal(signal.SIGALRM, old)
 
 
+def check_against_batched(fn: Callable[..., Tensor], built: Built) -> float | None:
+    """Largest ``|step output - batched output|`` (metres) over the first steps after a reset
+    (the step's state is reset again afterwards); ``None`` when the row has no reference."""
+    if not built.reference:
+        return None
+    reset = getattr(built.module, "reset", None)
+    if callable(reset):
+        reset()
+    worst = 0.0
+    for x, want in zip(built.inputs, built.reference, strict=False):
+        worst = max(worst, float((fn(*x) - want).abs().max()))
+    if callable(reset):
+        reset()
+    return worst
+
+
 def measure(
     built: Built, device: torch.device, steps: int, warmup: int, compile_: bool, timeout: float
 ) -> dict[str, Any]:
-    """Median/p90 latency (ms) of one step, or ``{"error": why}``."""
+    """Median/p90 latency (ms) of one step, the largest difference of its first outputs to the
+    batched model's (``max_abs_diff_m``, :func:`check_against_batched`), or ``{"error": why}``."""
     fn: Callable[..., Tensor] = built.module
     inputs = built.inputs
     first_s = 0.0
@@ -247,6 +266,7 @@ def measure(
                 msg = str(err).strip().splitlines()[0] if str(err).strip() else ""
                 return {"error": f"compile failed: {type(err).__name__}: {msg}"[:120]}
             first_s = time.perf_counter() - t0
+        diff = check_against_batched(fn, built)
         for i in range(warmup):
             fn(*inputs[i % len(inputs)])
         times = []
@@ -270,20 +290,72 @@ def measure(
                 fn(*x)
                 times.append((time.perf_counter() - t0) * 1e3)
     q = np.percentile(times, [50, 90])
-    return {"median_ms": float(q[0]), "p90_ms": float(q[1]), "compile_s": first_s}
+    return {
+        "median_ms": float(q[0]),
+        "p90_ms": float(q[1]),
+        "compile_s": first_s,
+        "max_abs_diff_m": diff,
+    }
+
+
+#: A row whose streamed poses differ from the batched model's by more (metres) is flagged.
+CHECK_TOL_M = 1e-4
+
+
+def format_table(rows: Sequence[dict[str, Any]]) -> str:
+    """The printed table of :func:`main`'s rows (ratios to the ``frame`` row of the same
+    configuration and compile setting; a streamed pose off the batched one is flagged)."""
+    ref = {(r["config"], r["compile"]): r.get("median_ms") for r in rows if r["model"] == "frame"}
+    head = (
+        f"{'model':<14} {'config':<6} {'compile':<7} {'params':>11} {'median ms':>10} "
+        f"{'p90 ms':>9} {'x frame':>8} {'compile s':>9} {'|d| batched':>12}"
+    )
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        c = "on" if r["compile"] else "off"
+        if "error" in r:
+            lines.append(
+                f"{r['model']:<14} {r['config']:<6} {c:<7} {r['params']:>11,} {r['error']}"
+            )
+            continue
+        base = ref.get((r["config"], r["compile"]))
+        ratio = f"{r['median_ms'] / base:.2f}" if base else "—"
+        comp = f"{r['compile_s']:.1f}" if r["compile"] else "—"
+        d = r["max_abs_diff_m"]
+        diff = "—" if d is None else f"{d * 1e3:.1e} mm" + (" MISMATCH" if d > CHECK_TOL_M else "")
+        lines.append(
+            f"{r['model']:<14} {r['config']:<6} {c:<7} {r['params']:>11,} "
+            f"{r['median_ms']:>10.2f} {r['p90_ms']:>9.2f} {ratio:>8} {comp:>9} {diff:>12}"
+        )
+    return "\n".join(lines)
 
 
 def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--configs", nargs="+", default=["paper", "cpu"], choices=sorted(CONFIGS))
+    ap.add_argument(
+        "--configs",
+        nargs="+",
+        default=["paper", "cpu"],
+        choices=sorted(CONFIGS),
+        help="model sizes and image sizes (module docstring; default: paper cpu)",
+    )
     ap.add_argument(
         "--models", nargs="+", default=None, help=f"rows (default all: {list(ENTRIES)})"
     )
-    ap.add_argument("--compile", default="both", choices=["both", "on", "off"])
-    ap.add_argument("--steps", type=int, default=50)
-    ap.add_argument("--warmup", type=int, default=10)
+    ap.add_argument(
+        "--compile",
+        default="both",
+        choices=["both", "on", "off"],
+        help="time the eager step, the torch.compile'd one, or both (default)",
+    )
+    ap.add_argument("--steps", type=int, default=50, help="timed steps per row")
+    ap.add_argument("--warmup", type=int, default=10, help="untimed steps before the timing")
     ap.add_argument("--compile-timeout", type=float, default=300.0, help="seconds (0: none)")
-    ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    ap.add_argument(
+        "--device",
+        default="cuda" if torch.cuda.is_available() else "cpu",
+        help="torch device (default: cuda when present)",
+    )
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     ap.add_argument(
         "--quick", action="store_true", help="10 steps after 3 warm-up steps, compile timeout 120 s"
@@ -318,28 +390,11 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
                     {"model": name, "config": config, "compile": c, "params": built.params, **r}
                 )
             del built
-    ref = {(r["config"], r["compile"]): r.get("median_ms") for r in rows if r["model"] == "frame"}
-    head = (
-        f"{'model':<14} {'config':<6} {'compile':<7} {'params':>11} {'median ms':>10} "
-        f"{'p90 ms':>9} {'x frame':>8} {'compile s':>9}"
-    )
-    print(head)
-    print("-" * len(head))
-    for r in rows:
-        c = "on" if r["compile"] else "off"
-        if "error" in r:
-            print(f"{r['model']:<14} {r['config']:<6} {c:<7} {r['params']:>11,} {r['error']}")
-            continue
-        base = ref.get((r["config"], r["compile"]))
-        ratio = f"{r['median_ms'] / base:.2f}" if base else "—"
-        comp = f"{r['compile_s']:.1f}" if r["compile"] else "—"
-        print(
-            f"{r['model']:<14} {r['config']:<6} {c:<7} {r['params']:>11,} "
-            f"{r['median_ms']:>10.2f} {r['p90_ms']:>9.2f} {ratio:>8} {comp:>9}"
-        )
+    print(format_table(rows))
     print(
         "paper (RTX 3090): FRAME 2.68 ms/frame; baselines 6.87-14.36 ms. "
-        "Ratios compare rows of this run only."
+        "Ratios compare rows of this run only. |d| batched: the largest difference (mm) of the "
+        f"first {CHECK_STEPS} streamed poses to the batched model's on the same frames."
     )
     return rows
 

@@ -9,6 +9,7 @@ from egogeom_models.models.frame_model.stf import STF, STFConfig
 from egogeom_models.models.frame_model.streaming import FRAME, FRAMEConfig, StreamingFRAME
 from egogeom_models.models.mean_pose import MeanPose, MeanPoseConfig
 from egogeom_models.models.refiner import Refiner, RefinerConfig
+from egogeom_models.models.streaming_step import FrameStep, streaming_step
 from egogeom_models.models.unrealego import UnrealEgo, UnrealEgoConfig, unrealego_config
 
 __all__ = [
@@ -35,4 +36,6 @@ __all__ = [
     "FRAME",
     "FRAMEConfig",
     "StreamingFRAME",
+    "FrameStep",
+    "streaming_step",
 ]

@@ -13,6 +13,11 @@ the batch's own left camera (range depth by default, valid past 90 degrees):
   expected token-centre pixel and :func:`egogeom.keypoints.integrate_depth`, then
   ``camera.unproject_depth``.
 
+:meth:`EgoWholeBody.keypoints` (images + left camera -> joints in L) is the tensor-level core
+and :meth:`EgoWholeBody.maps` the one place that picks the ``resnet`` head: ``forward`` and the
+streaming step (:class:`~egogeom_models.models.streaming_step.FrameStep`, which calls
+``forward``) run the same code, skip head included.
+
 Loss: L2 in camera coordinates against ``joints_cam`` of the left view (``loss="mse"``, the paper's
 squared error, or ``"l2"`` the mean joint distance). ``uv_weight > 0`` adds a 2D term (beyond the
 paper): the mean squared soft-argmax pixel error ``|(uv - uv_gt) / W|^2`` against the ground truth
@@ -48,6 +53,7 @@ import torch
 from torch import Tensor, nn
 
 from egogeom.keypoints import (
+    Keypoints25D,
     LearnableSoftArgmax,
     Unproject25D,
     pixels_to_cells,
@@ -259,41 +265,65 @@ class EgoWholeBody(PoseModel):
                 f"cameras: left camera is {cam.width}x{cam.height} but images are "
                 f"{images.shape[-1]}x{images.shape[-2]} (FrameDataset(image_size=...) resizes both)"
             )
-        if self.config.front_end == "resnet":
-            H, W = images.shape[-2:]
-            s = ResNetTrunk.stride
-            if H % s or W % s:
-                raise ValueError(f"images: height and width must be multiples of {s}, got {H}x{W}")
-            pyramid = self.trunk.pyramid(images)
-            features = pyramid[-1]
-            if isinstance(self.head, SkipHeatmapDepthHead):
-                maps = self.head(*pyramid)
-            else:
-                maps = self.head(features)
-            heat, depth = maps.heatmaps[:, 0], maps.depthmaps[:, 0]  # (B, J, h, w)
-            kp = self.unproject(cam, heat, depth)
-            points, uv, d, valid, probs = kp.points, kp.uv, kp.depth, kp.valid, kp.probs
-            if self.config.pose_branch:
-                direct, gate = self.branch(features)
-                points = gate * points + (1 - gate) * direct.to(points.dtype)
-        else:
-            vo = self.vit(images, cam)
-            heat, depth = vo.heatmaps, vo.depthmaps
-            beta = self.soft_argmax.beta.to(heat.dtype)
-            # token-centre pixels, row-major like the token grid
-            kp = unproject_cells(
-                cam, heat, depth, vo.grid.centre_uv, beta, depth_kind=self.config.depth_kind
-            )
-            points, uv, d, valid, probs = kp.points, kp.uv, kp.depth, kp.valid, kp.probs
+        kp, heat, depth = self.keypoints(images, cam)
+        assert kp.probs is not None  # both front ends read soft-argmax distributions
         return {
-            "joints_cam": points,
-            "uv": uv,
-            "depth": d,
-            "valid": valid,
+            "joints_cam": kp.points,
+            "uv": kp.uv,
+            "depth": kp.depth,
+            "valid": kp.valid,
             "heatmaps": heat,
             "depthmaps": depth,
-            "probs": probs,
+            "probs": kp.probs,
         }
+
+    # ------------------------------------------------------------------ tensor-level core
+    def maps(self, images: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """``resnet`` front end: ``images (B, 3, H, W)`` normalized -> heatmaps, depth maps
+        ``(B, J, h, w)`` and the trunk's stride-16 features ``(B, C, H/16, W/16)``.
+
+        The one place that picks the head (stride-4 with skips or the plain head), so every
+        caller of the model (``forward``, the streaming step, exports) runs the same head.
+        """
+        if self.config.front_end != "resnet":
+            raise ValueError("maps: only the 'resnet' front end has a trunk and a conv head")
+        H, W = images.shape[-2:]
+        s = ResNetTrunk.stride
+        if H % s or W % s:
+            raise ValueError(f"images: height and width must be multiples of {s}, got {H}x{W}")
+        pyramid = self.trunk.pyramid(images)
+        features = pyramid[-1]
+        if isinstance(self.head, SkipHeatmapDepthHead):
+            out = self.head(*pyramid)
+        else:
+            out = self.head(features)
+        return out.heatmaps[:, 0], out.depthmaps[:, 0], features
+
+    def keypoints(self, images: Tensor, camera: Any) -> tuple[Keypoints25D, Tensor, Tensor]:
+        """``images (B, 3, H, W)`` normalized and the left ``camera`` (batch ``(B,)``) ->
+        (:class:`~egogeom.keypoints.Keypoints25D` with ``points (B, J, 3)`` in L, the pose
+        branch blended in when on; heatmaps, depth maps ``(B, J, h, w)``: token maps for
+        ``fisheye_vit``)."""
+        if self.config.front_end == "resnet":
+            heat, depth, features = self.maps(images)
+            kp = self.unproject(camera, heat, depth)
+            if self.config.pose_branch:
+                direct, gate = self.branch(features)
+                blended = gate * kp.points + (1 - gate) * direct.to(kp.points.dtype)
+                kp = kp._replace(points=blended)
+            return kp, heat, depth
+        vo = self.vit(images, camera)
+        beta = self.soft_argmax.beta.to(vo.heatmaps.dtype)
+        # token-centre pixels, row-major like the token grid
+        kp = unproject_cells(
+            camera,
+            vo.heatmaps,
+            vo.depthmaps,
+            vo.grid.centre_uv,
+            beta,
+            depth_kind=self.config.depth_kind,
+        )
+        return kp, vo.heatmaps, vo.depthmaps
 
     def loss(
         self, batch: Mapping[str, Any], out: Mapping[str, Tensor]

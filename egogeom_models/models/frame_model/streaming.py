@@ -32,6 +32,7 @@ from egogeom.keypoints import unproject_25d
 from egogeom_models.base import LEFT, PoseModel, joints_loss, normalize_images
 from egogeom_models.models.frame_model.backbone import FrameBackbone, FrameBackboneConfig
 from egogeom_models.models.frame_model.stf import STF, STFConfig, align_history
+from egogeom_models.models.streaming_step import check_stream_rig
 from egogeom_models.registry import register
 
 __all__ = ["FRAMEConfig", "FRAME", "StreamingFRAME"]
@@ -150,21 +151,10 @@ class StreamingFRAME(nn.Module):
         batch_size: int = 1,
     ) -> None:
         super().__init__()
-        if not isinstance(cameras, CameraModel) or tuple(cameras.batch_shape) != (2,):
-            raise ValueError(
-                "cameras: expected a CameraModel of batch shape (2,) (left, right), got "
-                f"{getattr(cameras, 'batch_shape', type(cameras).__name__)}"
-            )
-        T_device_cams = se3.check_rigid("T_device_cams", T_device_cams)
-        if T_device_cams.shape != (2, 4, 4):
-            raise ValueError(
-                f"T_device_cams: expected shape (2, 4, 4), got {tuple(T_device_cams.shape)}"
-            )
+        T_device_cams = check_stream_rig(cameras, T_device_cams, batch_size)
         cfg = stf.config
         if backbone.config.num_joints != cfg.num_joints or cfg.views != 2:
             raise ValueError("backbone and stf must agree on J, and the STF must take 2 views")
-        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
-            raise ValueError(f"batch_size: expected a positive integer, got {batch_size!r}")
         self.backbone, self.stf = backbone, stf
         dtype = stf.embed.weight.dtype
         # Plain attribute (a tensor container, not a Module); _apply moves/casts it with us.
