@@ -154,6 +154,23 @@ def batched_predictions(
     return out
 
 
+def without_weight_files(cfg: Any) -> Any:
+    """``cfg`` (a model config dataclass) with every ``weights`` / ``heatmap_weights`` file, at
+    any depth, set to ``None``: the rows are untrained (latency does not depend on the weights)
+    and read nothing from disk."""
+    changes: dict[str, Any] = {}
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if f.name in ("weights", "heatmap_weights"):
+            if value is not None:
+                changes[f.name] = None
+        elif dataclasses.is_dataclass(value) and not isinstance(value, type):
+            new = without_weight_files(value)
+            if new is not value:
+                changes[f.name] = new
+    return dataclasses.replace(cfg, **changes) if changes else cfg
+
+
 def build_step(model: PoseModel, size: tuple[int, int], device: torch.device) -> Built:
     """The row of ``model`` (untrained, eval mode): its own streaming form
     (:func:`~egogeom_models.models.streaming_step.streaming_step`) on the stream at ``size``."""
@@ -168,14 +185,14 @@ def build_step(model: PoseModel, size: tuple[int, int], device: torch.device) ->
 def build_frame(config: str, device: torch.device) -> Built:
     preset, size = CONFIGS[config]
     exp = stereo_experiment(preset)
-    return build_step(
-        FRAME(FRAMEConfig(backbone=exp.backbone.model, stf=exp.stf.model)), size, device
-    )
+    cfg = FRAMEConfig(backbone=exp.backbone.model, stf=exp.stf.model)
+    return build_step(FRAME(without_weight_files(cfg)), size, device)
 
 
 def build_egowholebody(config: str, device: torch.device) -> Built:
     preset, size = CONFIGS[config]
-    return build_step(EgoWholeBody(experiment(preset).backbone.model), size, device)
+    cfg = without_weight_files(experiment(preset).backbone.model)
+    return build_step(EgoWholeBody(cfg), size, device)
 
 
 def _baseline(stage: str, cls: type[PoseModel]) -> Callable[[str, torch.device], Built]:
@@ -185,10 +202,7 @@ def _baseline(stage: str, cls: type[PoseModel]) -> Callable[[str, torch.device],
         # The run's own input size (FRAME's, for every baseline).
         size = run.data.image_size
         assert size is not None
-        cfg = run.model
-        if hasattr(cfg, "heatmap_weights"):  # untrained: no stage-1 checkpoint to load
-            cfg = dataclasses.replace(cfg, heatmap_weights=None)
-        return build_step(cls(cfg), size, device)
+        return build_step(cls(without_weight_files(run.model)), size, device)
 
     build.__name__ = f"build_{stage.split('-')[0]}"
     return build

@@ -4,6 +4,7 @@ against its batched model, and ``--quick`` end to end for every row."""
 
 from __future__ import annotations
 
+import dataclasses
 import runpy
 from pathlib import Path
 
@@ -141,3 +142,23 @@ def test_quick_run_of_every_row_at_the_paper_size(bench) -> None:
 def test_quick_run_of_every_compiled_row_at_the_tiny_size(bench) -> None:
     rows = quick_rows(bench, ["tiny"], "on")
     assert all(r["compile_s"] > 0 for r in rows)
+
+
+def test_rows_read_no_weight_files(bench) -> None:
+    """Weight files at any depth of a model config are dropped (the rows are untrained)."""
+    from egogeom_models.models.egoglass import egoglass_config
+    from egogeom_models.models.egoposeformer import egoposeformer_config
+    from egogeom_models.nn import TrunkConfig
+
+    strip = bench["without_weight_files"]
+    epf = egoposeformer_config("tiny")
+    trunk = dataclasses.replace(epf.fpn.trunk, weights="r18.pt")
+    deep = dataclasses.replace(epf, fpn=dataclasses.replace(epf.fpn, trunk=trunk))
+    assert strip(deep) == epf
+    glass = egoglass_config(
+        "tiny", heatmap_weights="hm.pt", trunk=TrunkConfig("resnet18", weights="r18.pt")
+    )
+    out = strip(glass)
+    assert out.heatmap_weights is None and out.trunk.weights is None
+    assert out.trunk.arch == "resnet18" and out.lifter == glass.lifter
+    assert strip(epf) is epf  # nothing to drop: the same object
