@@ -274,3 +274,17 @@ def test_paper_preset_recipe_is_the_references(stage: str) -> None:
             hydra["dataset"]["sequence_length"],
             hydra["dataset"]["undersampling_factor"],
         )
+
+
+def test_released_network_configs_are_the_references() -> None:
+    """The constants describe the networks the reference's configs build (the paper-size
+    fixture was made from them with ``pretrained=false``)."""
+    fix = _load_fixture("paper_outputs.pt")
+    bb = {**fix["backbone"]["network"]}
+    bb["encoder"] = {**bb["encoder"], "pretrained": True}
+    assert fv.BACKBONE_NETWORK == bb
+    assert fv.STF_NETWORK == fix["stf"]["network"]
+    cfg = fv.frame_config()
+    assert cfg.backbone == fv.backbone_config(bb) and cfg.stf == fv.stf_config(
+        fix["stf"]["network"]
+    )

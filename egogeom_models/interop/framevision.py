@@ -38,12 +38,16 @@ from egogeom.cameras.kannala_brandt import KannalaBrandt
 from egogeom_models.models.frame_model.backbone import VIEWS, FrameBackbone, FrameBackboneConfig
 from egogeom_models.models.frame_model.decoder import Unprojection
 from egogeom_models.models.frame_model.stf import STF, STFConfig, _sinusoid
+from egogeom_models.models.frame_model.streaming import FRAMEConfig
 from egogeom_models.nn.trunk import TrunkConfig
 
 __all__ = [
     "ReferenceCheckpoint",
+    "BACKBONE_NETWORK",
+    "STF_NETWORK",
     "read_checkpoint",
     "backbone_config",
+    "frame_config",
     "stf_config",
     "backbone_state_dict",
     "stf_state_dict",
@@ -60,6 +64,40 @@ TORCH_FEEDFORWARD = 2048
 #: ``compute_relpose_to_floor``'s default ``y_offset``.
 REFERENCE_Y_OFFSET = -0.75
 _TRUNK_ARCHS = ("resnet18", "resnet34", "resnet50")
+
+
+#: The reference's released backbone network (``configs/model/backbone.yaml``, 15 joints).
+BACKBONE_NETWORK: dict[str, Any] = {
+    "_target_": BACKBONE_TARGET,
+    "num_keypoints": 15,
+    "num_views": 2,
+    "encoder": {
+        "_target_": "framevision.model.encoders.FeatureExtractor",
+        "name": "timm/resnet50.fb_swsl_ig1b_ft_in1k",
+        "pretrained": True,
+        "out_indices": [3],
+        "num_views": 2,
+    },
+    "head_class": {
+        "_target_": "framevision.model.heads.Fisheye25DHead",
+        "_partial_": True,
+        "num_keypoints": 15,
+        "num_views": 2,
+        "normalization": "none",
+        "activation": "relu",
+    },
+}
+#: The reference's released STF network (``configs/model/stf.yaml`` with T = 20).
+STF_NETWORK: dict[str, Any] = {
+    "_target_": STF_TARGET,
+    "num_keypoints": 15,
+    "time_steps": 20,
+    "embed_dim": 512,
+    "num_heads": 32,
+    "num_layers": 8,
+    "dropout": 0.1,
+    "transform_kwargs": {"align_z_to": "x"},
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -252,6 +290,14 @@ def stf_config(network: dict[str, Any]) -> STFConfig:
         up="y",
         floor_height=0.0,
         floor_offset=float(tk.get("y_offset", REFERENCE_Y_OFFSET)),
+    )
+
+
+def frame_config(unprojection: Unprojection = "fixed_point") -> FRAMEConfig:
+    """The released networks' architecture as a :class:`FRAMEConfig` (what
+    ``egogeom-models import framevision`` builds from the released checkpoints)."""
+    return FRAMEConfig(
+        backbone=backbone_config(BACKBONE_NETWORK, unprojection), stf=stf_config(STF_NETWORK)
     )
 
 
