@@ -197,8 +197,16 @@ def test_paper_stereo_preset_is_the_papers_settings() -> None:
     )
     assert isinstance(s.model, STFConfig)
     m = s.model
-    assert (m.layers, m.dim, m.ff, m.heads, m.window) == (8, 512, 512, 32, 20)
-    assert (s.optim.lr, s.optim.weight_decay, s.optim.epochs) == (3e-4, 1e-4, 2)
+    # the FRAME reference implementation's STF (configs/model/stf.yaml, experiments/stf.yaml);
+    # tests/test_interop_framevision.py holds the whole preset to the reference's own configs
+    assert (m.layers, m.dim, m.ff, m.heads, m.window) == (8, 512, 2048, 32, 20)
+    assert (m.pos_encoding, m.readout, m.target, m.loss) == (
+        "sinusoidal_inverted",
+        "linear",
+        "world",
+        "l2",
+    )
+    assert (s.optim.lr, s.optim.weight_decay, s.optim.epochs) == (3e-4, 1e-4, 4)
     assert isinstance(f.model, FusionConfig) and f.model.hidden == (512, 512)
     assert (f.optim.lr, f.optim.weight_decay, f.optim.epochs) == (3e-4, 1e-4, 2)
     for name in ("paper", "cpu", "tiny"):
@@ -220,8 +228,12 @@ def test_stereo_backbone_matches_the_monocular_first_stage_but_for_the_views() -
 
     for name in ("tiny", "cpu", "paper"):
         mono, st = experiment(name).backbone, stereo_experiment(name).backbone
-        assert st.model.trunk == mono.model.trunk and st.model.head_hidden == mono.model.head_hidden
+        assert st.model.trunk == mono.model.trunk
         assert st.optim == mono.optim and st.data.image_size == mono.data.image_size
+        assert st.precision == mono.precision
+        # paper: the reference's head width, a quarter of the head's input channels, in both
+        hidden = 2 * mono.model.head_hidden if name == "paper" else mono.model.head_hidden
+        assert st.model.head_hidden == hidden
 
 
 def test_frame_presets_are_cli_presets(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -72,6 +72,10 @@ def build(cfg: object, size: tuple[int, int]) -> PoseModel:
         for p in model.parameters():
             if not p.any():  # deliberately zero-initialised: give it a value
                 p.normal_(0.0, 0.05)
+    # z-depths near 90 degrees amplify float32 rounding (the batched and the streamed convolution
+    # sum in different orders) far past TOL; float64 compares the code paths, not the rounding.
+    if getattr(getattr(cfg, "backbone", cfg), "depth_kind", None) == "z":
+        model = model.double()
     return model.eval()
 
 
