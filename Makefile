@@ -1,4 +1,5 @@
-# egogeom: `make demo` runs the main job, `make test` the test suite. Both create .venv when missing.
+# egogeom: `make demo` runs the main job, `make test` the fast test suite (`make test-all`: with the
+# slow tests, as CI runs it). All create .venv when missing.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -9,7 +10,7 @@ TORCH_PINS := torch==2.14.1 torchvision==0.29.1
 DEMO_OUT ?= outputs/demo
 PYTEST_ARGS ?= -n 2
 
-.PHONY: demo test install bench lint clean
+.PHONY: demo test test-all install bench lint clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -23,7 +24,12 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(PY) examples/demo.py --out $(DEMO_OUT)
 
+# the tests without the slow ones (compiled kernels cold, the examples end to end, ...)
 test: $(STAMP)
+	$(PY) -m pytest $(PYTEST_ARGS) -m "not slow"
+
+# every test (CI)
+test-all: $(STAMP)
 	$(PY) -m pytest $(PYTEST_ARGS)
 
 bench: $(STAMP)

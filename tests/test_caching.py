@@ -127,6 +127,7 @@ def test_write_cache_validates(tmp_path: Path) -> None:
         write_cache(tmp_path, np.full((3, 1, 15, 3), np.nan), np.arange(3), {})
 
 
+@pytest.mark.slow  # 14-50 s: make test-all (CI) runs it
 def test_parallel_runs_write_the_same_cache_as_sequential_ones(tmp_path: Path) -> None:
     root = toy_root(tmp_path / "data", n_actors=N_ACTORS, n_frames=N_FRAMES)
     caches = {}

@@ -24,6 +24,9 @@ from egogeom.cameras import compiled as compiled_module
 from tests.test_cameras_kb_fused import camera, points_at
 from tests.test_cameras_ocam import AFFINE, make_ocam
 
+# Slow (make test-all, CI): each kernel and signature compiles cold for 20-50 s on 2 cores.
+pytestmark = pytest.mark.slow
+
 F64 = torch.float64
 NAMES = ("fx", "fy", "cx", "cy", "skew", "k")
 

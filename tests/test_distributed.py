@@ -11,6 +11,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
 import torch
 from test_training_support import toy_root
 
@@ -52,6 +53,7 @@ WORKER = textwrap.dedent(
 )
 
 
+@pytest.mark.slow  # 14-50 s: make test-all (CI) runs it
 def test_two_gloo_ranks_hold_the_same_weights(tmp_path: Path) -> None:
     root = toy_root(tmp_path, n_actors=3, n_frames=8, images=True)
     script = tmp_path / "worker.py"

@@ -20,6 +20,9 @@ from egogeom_models.caching import cache_dir, read_cache
 from egogeom_models.models.frame_model.fusion import ABLATION_ROWS
 from egogeom_models.training import load_checkpoint
 
+# Slow (make test-all, CI): the example generates data and trains every stage.
+pytestmark = pytest.mark.slow
+
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "ablation_table.py"
 COLUMNS = ("MPJPE", "PA-MPJPE", "3D-PCK", "Jitter", "NPP", "MPE", "FS")
 MEAN_ROWS = ("mean pose (L)", "mean pose (F)")

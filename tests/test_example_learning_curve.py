@@ -14,6 +14,9 @@ import pytest
 from egogeom.io import actor_of
 from egogeom_models.training import load_checkpoint
 
+# Slow (make test-all, CI): the example generates data and trains each point.
+pytestmark = pytest.mark.slow
+
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "learning_curve.py"
 MEAN_ROWS = ("mean pose (L)", "mean pose (F)")
 

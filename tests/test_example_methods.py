@@ -13,6 +13,9 @@ import pytest
 
 from egogeom.io import actor_of
 
+# Slow (make test-all, CI): the example generates data and trains every method.
+pytestmark = pytest.mark.slow
+
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "compare_methods.py"
 COLUMNS = ("MPJPE", "PA-MPJPE", "3D-PCK", "Jitter", "NPP", "MPE", "FS")
 MEAN_ROWS = ("mean pose (L)", "mean pose (F)")

@@ -15,6 +15,9 @@ from egogeom.io import actor_of, list_actions, list_sequences
 from egogeom_models.caching import cache_dir, read_cache
 from egogeom_models.training import load_checkpoint
 
+# Slow (make test-all, CI): the demo's example generates data and trains its stages.
+pytestmark = pytest.mark.slow
+
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "monocular_frame_ablation.py"
 ROWS = ("initial", "L", "M", "F", "L+", "F+")
 MEAN_ROWS = ("mean pose (L)", "mean pose (F)")

@@ -14,6 +14,9 @@ import pytest
 from egogeom.io import actor_of, list_sequences
 from egogeom_models.training import load_checkpoint
 
+# Slow (make test-all, CI): the example generates data and trains its stages.
+pytestmark = pytest.mark.slow
+
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "refiner_frames.py"
 COLUMNS = ("MPJPE", "PA-MPJPE", "3D-PCK", "Jitter", "NPP", "MPE", "FS")
 MEAN_ROWS = ("mean pose (L)", "mean pose (F)")

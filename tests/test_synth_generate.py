@@ -326,6 +326,7 @@ def test_images_show_the_body(dataset):
 
 
 # ----------------------------------------------------------------------------- determinism etc.
+@pytest.mark.slow  # 14-50 s: make test-all (CI) runs it
 def test_same_seed_other_process_and_workers_is_byte_identical(dataset, tmp_path):
     """A fresh process with 2 spawned workers (shard 1/2: two actions, one per worker) writes
     the same bytes as the in-process serial run: annotations, meta, manifest and JPEGs."""

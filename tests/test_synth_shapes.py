@@ -42,6 +42,7 @@ def _march(origin, d, Tf, tp, t_max=3.0, n=3001):
     return np.where(inside.any(1), ts[inside.argmax(1)], np.inf), inside, ts
 
 
+@pytest.mark.slow  # 14-50 s: make test-all (CI) runs it
 @pytest.mark.parametrize("frame", [0, 25, 50])
 def test_entries_normals_and_link_points_are_exact(posed, frame):
     shapes, T, tp = posed
