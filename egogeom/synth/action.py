@@ -73,16 +73,19 @@ def _camera_points(kit: ActorKit) -> torch.Tensor:
     ).double()
 
 
-def _motion(preset: Preset, seed: int, spec: ActionSpec, kit: ActorKit) -> tuple[Any, int, float]:
+def _motion(
+    preset: Preset, seed: int, spec: ActionSpec, kit: ActorKit
+) -> tuple[Any, int, float, torch.Tensor]:
     """The first draw whose cameras stay ``min_clearance`` outside the body in every frame.
 
     With a head-mounted rig, strong head pitch/yaw can swing the headset into the shoulders
     (dance, crawl, kick clips): such draws are redrawn; the last draws add no head motion. If no
     draw keeps the clearance, the one with the largest clearance is used, provided the cameras
-    stay outside the body; else a RuntimeError names the action.
+    stay outside the body; else a RuntimeError names the action. Returns the motion, the draw,
+    its clearance and its (T, L, 4, 4) link transforms (reused by the action's arrays and room).
     """
     seconds = (spec.n_frames - 1) / preset.fps
-    best: tuple[Any, int, float] | None = None
+    best: tuple[Any, int, float, torch.Tensor] | None = None
     for attempt in range(_MAX_ATTEMPTS):
         rng = stream_rng(seed, Stream.MOTION, spec.actor, spec.session, spec.slot, attempt)
         m = make_motion(
@@ -108,9 +111,9 @@ def _motion(preset: Preset, seed: int, spec: ActionSpec, kit: ActorKit) -> tuple
         poses = kit.rig.poses(kit.fk.head(m, T).T_world_head)
         clearance = float(camera_clearance(kit, T, poses).min())
         if clearance >= preset.min_clearance:
-            return m, attempt, clearance
+            return m, attempt, clearance, T
         if best is None or clearance > best[2]:
-            best = (m, attempt, clearance)
+            best = (m, attempt, clearance, T)
     assert best is not None
     if best[2] > 0.0:
         return best
@@ -121,13 +124,15 @@ def _motion(preset: Preset, seed: int, spec: ActionSpec, kit: ActorKit) -> tuple
 
 
 @functools.lru_cache(maxsize=64)
-def _motion_cached(preset: Preset, seed: int, spec: ActionSpec) -> tuple[Any, int, float]:
+def _motion_cached(
+    preset: Preset, seed: int, spec: ActionSpec
+) -> tuple[Any, int, float, torch.Tensor]:
     return _motion(preset, seed, spec, actor_kit(preset, seed, spec.actor))
 
 
 def motion_draw(preset: Preset, seed: int, spec: ActionSpec) -> tuple[int, float]:
     """Which draw :func:`action_motion` kept for ``spec`` and its camera clearance (m)."""
-    _, attempt, clearance = _motion_cached(preset, seed, spec)
+    _, attempt, clearance, _ = _motion_cached(preset, seed, spec)
     return attempt, clearance
 
 
@@ -149,7 +154,8 @@ def _room(preset: Preset, seed: int, specs: tuple[ActionSpec, ...]) -> Any:
     hi = np.full(2, -np.inf)
     for spec in specs:
         kit = actor_kit(preset, seed, spec.actor)
-        joints, _ = kit.fk.joints(action_motion(preset, seed, spec))
+        motion, _, _, T_link = _motion_cached(preset, seed, spec)
+        joints, _ = kit.fk.joints(motion, T_link)
         xz = joints[..., [0, 2]].reshape(-1, 2).numpy()
         lo, hi = np.minimum(lo, xz.min(0)), np.maximum(hi, xz.max(0))
     # 40 cm around everything the bodies reach, rounded outward to 1 cm (robust to float noise)
@@ -183,7 +189,12 @@ def _project(camera: Any, points_cam: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def action_arrays(
-    preset: Preset, seed: int, spec: ActionSpec, motion: Any, kit: ActorKit
+    preset: Preset,
+    seed: int,
+    spec: ActionSpec,
+    motion: Any,
+    kit: ActorKit,
+    T_world_link: torch.Tensor | None = None,
 ) -> dict[str, Any]:
     """Everything of an action except visibility, as stored (float32) plus float64 work copies.
 
@@ -191,9 +202,11 @@ def action_arrays(
     4)), ``joints_cam`` / ``joints_2d`` (view -> (T, 69, 3) / (T, 69, 2)), all float32,
     ``in_view`` (view -> (T, 69) bool: validly projected into the image, within the lens's
     ``max_angle``) and ``T_world_link`` (T, L, 4, 4) float64 for posing the body.
+    ``T_world_link``: the motion's link transforms if already computed (``kit.fk.link_transforms
+    (motion)``, as :func:`action_motion`'s draw has them), else computed here.
     """
     fk, rig = kit.fk, kit.rig
-    T_link = fk.link_transforms(motion)
+    T_link = fk.link_transforms(motion) if T_world_link is None else T_world_link
     joints, _ = fk.joints(motion, T_link)
     gt = rig.poses(fk.head(motion, T_link).T_world_head)
     tracked_mid = track_poses(
@@ -317,8 +330,8 @@ def _generate_action(
     kit = actor_kit(preset, seed, spec.actor)
     specs = tuple(sorted(sequence_specs, key=lambda s: s.index))
     renderer = _renderer(preset, seed, specs)
-    motion = action_motion(preset, seed, spec)
-    arrays = action_arrays(preset, seed, spec, motion, kit)
+    motion, _, _, T_world_link = _motion_cached(preset, seed, spec)
+    arrays = action_arrays(preset, seed, spec, motion, kit, T_world_link)
     writer = ActionWriter(root, spec.sequence, spec.name, jpeg_quality=preset.jpeg_quality)
     start = writer.frames_written()
     n = spec.n_frames

@@ -254,6 +254,20 @@ def load_clip(name: str, fps: float = 30.0, *, dtype: torch.dtype = torch.float3
     Quaternions are normalised and made continuous in time (no sign flips between frames).
     The root position is the clip's own (not grounded, the shipped body size).
     """
+    c = _resampled_clip(name, float(fps), dtype)
+    # every action loads its clips: the resampling is done once per process, and each caller
+    # gets its own tensors (callers may write into them)
+    return replace(
+        c,
+        root_pos=c.root_pos.clone(),
+        root_rot=c.root_rot.clone(),
+        joint_rot=c.joint_rot.clone(),
+        segment=c._segment.clone(),
+    )
+
+
+@functools.lru_cache(maxsize=64)
+def _resampled_clip(name: str, fps: float, dtype: torch.dtype) -> Clip:
     frames = _read_frames(name)
     times, root_pos, root_rot, joint_rot = _frames_to_arrays(frames)
     times_t = torch.from_numpy(times)
