@@ -10,9 +10,14 @@
    tessellated-mesh renderer the generator used before (a new embree scene with the posed
    ~6k-face body per frame, each view rendered on its own, visibility by repeated ray casts per
    frame and view).
+3. **Per action** (one process, ``--per-action`` short actions of one actor, ``--action-frames``
+   long like the demo's): mean ms of the motion draw, the arrays and the visibility, each next
+   to the path without the caches of issue 27 (every clip resampled per draw, the link
+   transforms recomputed for the arrays), and the per-actor kit of a second actor (imports warm).
 
     python benchmarks/bench_synth.py [--actors 8] [--actions 2] [--frames 60:110]
-        [--resolution 96] [--workers 2] [--no-dataset] [--no-stages]
+        [--resolution 96] [--workers 2] [--per-action 12] [--action-frames 7:9]
+        [--no-dataset] [--no-stages] [--no-actions]
 """
 
 from __future__ import annotations
@@ -170,19 +175,81 @@ def bench_stages(args: argparse.Namespace) -> None:
     print(f"  render speed-up per frame: {t_mesh / t_render:.2f}x")
 
 
+def bench_actions(args: argparse.Namespace) -> None:
+    import egogeom.synth.action as act
+    from egogeom.synth.actor_kit import actor_kit
+    from egogeom.synth.clips import _resampled_clip
+    from egogeom.synth.plan import plan_dataset, sequence_actions
+    from egogeom.synth.presets import get_preset
+
+    torch.set_num_threads(1)
+    preset = get_preset(
+        "tiny",
+        n_actors=2,
+        sessions=1,
+        actions=args.per_action,
+        frames=_frames(args.action_frames),
+        resolution=args.resolution,
+    )
+    plan = plan_dataset(preset, args.seed)
+    first, second = (sorted({s.actor for s in plan}) + [None])[:2]
+    actor_kit(preset, args.seed, first)  # the imports and the compiled camera kernels
+    t0 = time.perf_counter()
+    if second is not None:
+        actor_kit(preset, args.seed, second)
+    t_kit = time.perf_counter() - t0
+    specs = [s for s in plan if s.actor == first]
+    kit = actor_kit(preset, args.seed, first)
+    ren = act._renderer(preset, args.seed, sequence_actions(plan, specs[0]))
+    t = dict.fromkeys(("motion_old", "motion", "arrays_old", "arrays", "masks"), 0.0)
+    for spec in specs:
+        _resampled_clip.cache_clear()  # the old path: each draw resamples its clips
+        t0 = time.perf_counter()
+        act._motion(preset, args.seed, spec, kit)
+        t["motion_old"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        motion, _, _, T_link = act._motion(preset, args.seed, spec, kit)
+        t["motion"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        act.action_arrays(preset, args.seed, spec, motion, kit)
+        t["arrays_old"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        arrays = act.action_arrays(preset, args.seed, spec, motion, kit, T_link)
+        t["arrays"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        act.action_masks(arrays, kit, ren)
+        t["masks"] += time.perf_counter() - t0
+    ms = {k: 1e3 * v / len(specs) for k, v in t.items()}
+    old = ms["motion_old"] + ms["arrays_old"] + ms["masks"]
+    new = ms["motion"] + ms["arrays"] + ms["masks"]
+    print(f"per action ({len(specs)} actions of {args.action_frames} frames, one process, ms):")
+    print(f"  per actor   kit, second actor                   {1e3 * t_kit:8.1f}")
+    print(f"  motion draw        {ms['motion']:8.1f}   (uncached clips {ms['motion_old']:8.1f})")
+    print(f"  arrays             {ms['arrays']:8.1f}   (FK recomputed  {ms['arrays_old']:8.1f})")
+    print(f"  visibility         {ms['masks']:8.1f}")
+    print(f"  per action total   {new:8.1f}   (before         {old:8.1f}): {old / new:.2f}x")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--actors", type=int, default=8)
-    ap.add_argument("--actions", type=int, default=2)
-    ap.add_argument("--frames", default="60:110")
-    ap.add_argument("--resolution", type=int, default=96)
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--no-dataset", action="store_true")
-    ap.add_argument("--no-stages", action="store_true")
+    ap.add_argument("--actors", type=int, default=8, help="dataset: actors")
+    ap.add_argument("--actions", type=int, default=2, help="dataset: actions per session")
+    ap.add_argument("--frames", default="60:110", help="dataset: frames per action, lo:hi")
+    ap.add_argument("--resolution", type=int, default=96, help="image size (px)")
+    ap.add_argument("--workers", type=int, default=2, help="dataset: processes")
+    ap.add_argument("--seed", type=int, default=1, help="dataset seed")
+    ap.add_argument(
+        "--per-action", type=int, default=12, help="per action: how many short actions of one actor"
+    )
+    ap.add_argument("--action-frames", default="7:9", help="per action: their frames, lo:hi")
+    ap.add_argument("--no-dataset", action="store_true", help="skip the dataset")
+    ap.add_argument("--no-stages", action="store_true", help="skip the stages")
+    ap.add_argument("--no-actions", action="store_true", help="skip the per-action timings")
     args = ap.parse_args()
     if not args.no_stages:
         bench_stages(args)
+    if not args.no_actions:
+        bench_actions(args)
     if not args.no_dataset:
         bench_dataset(args)
 

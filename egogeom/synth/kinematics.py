@@ -400,40 +400,49 @@ class HumanoidFK:
         if tg.shape != (T.shape[0], 2, 3):
             raise ValueError(f"targets: expected shape ({T.shape[0]}, 2, 3), got {tuple(tg.shape)}")
         jr = motion.joint_rot.to(device=T.device)
-        out = jr.clone()
-        R_root = T[:, LINK_NAMES.index("root"), :3, :3]
-        reached = []
-        for k, side in enumerate(("right", "left")):
-            hip_l, ank_l = LINK_NAMES.index(f"{side}_hip"), LINK_NAMES.index(f"{side}_ankle")
-            ji = [JOINT_NAMES.index(f"{side}_{j}") for j in ("hip", "knee", "ankle")]
-            L1 = float(np.linalg.norm(self.model.joint(f"{side}_knee").origin))
-            L2 = float(np.linalg.norm(self.model.joint(f"{side}_ankle").origin))
-            if bend is None:
-                knee = se3.quaternion_twist_angle(jr[:, ji[1]].to(f64), 2)
-                sign = torch.where(knee > 0, 1.0, -1.0).to(f64)
-            else:
-                sign = torch.as_tensor(bend, dtype=f64, device=T.device)
-                sign = sign[:, k] if sign.ndim == 2 else sign
-            R_hip, theta, ok = two_bone_ik(
-                T[:, hip_l, :3, 3], T[:, hip_l, :3, 2], tg[:, k], L1, L2, sign, softness
+        # both legs at once, on a (T, 2) batch: the same element-wise operations and 3x3
+        # products as leg by leg, so the same bits, in half the calls
+        sides = ("right", "left")
+        hip_l = [LINK_NAMES.index(f"{s}_hip") for s in sides]
+        ank_l = [LINK_NAMES.index(f"{s}_ankle") for s in sides]
+        ji = [[JOINT_NAMES.index(f"{s}_{j}") for j in ("hip", "knee", "ankle")] for s in sides]
+        L1, L2 = (
+            torch.tensor(
+                [float(np.linalg.norm(self.model.joint(f"{s}_{j}").origin)) for s in sides],
+                dtype=f64,
+                device=T.device,
             )
-            R_foot = T[:, ank_l, :3, :3] if foot_rotation is None else foot_rotation[:, k].to(f64)
-            q_knee = se3.elementary_quaternion(2, theta)
-            R_knee = R_hip @ se3.quaternion_to_matrix(q_knee)
-            new = torch.stack(
-                [
-                    _matrix_to_quat(R_root.transpose(-1, -2) @ R_hip),
-                    q_knee,
-                    _matrix_to_quat(R_knee.transpose(-1, -2) @ R_foot),
-                ],
-                dim=1,
-            ).to(jr.dtype)
-            old = jr[:, ji]
+            for j in ("knee", "ankle")
+        )
+        if bend is None:
+            knee = se3.quaternion_twist_angle(jr[:, [ji[0][1], ji[1][1]]].to(f64), 2)
+            sign = torch.where(knee > 0, 1.0, -1.0).to(f64)
+        else:
+            sign = torch.as_tensor(bend, dtype=f64, device=T.device)
+            sign = sign[:, None] if sign.ndim == 1 else sign  # (T,): the same for both legs
+        R_hip, theta, reached = two_bone_ik(
+            T[:, hip_l, :3, 3], T[:, hip_l, :3, 2], tg, L1, L2, sign, softness
+        )  # (T, 2, 3, 3), (T, 2), (T, 2)
+        R_foot = T[:, ank_l, :3, :3] if foot_rotation is None else foot_rotation.to(f64)
+        R_root = T[:, LINK_NAMES.index("root"), None, :3, :3]
+        q_knee = se3.elementary_quaternion(2, theta)
+        R_knee = R_hip @ se3.quaternion_to_matrix(q_knee)
+        new = torch.stack(
+            [
+                _matrix_to_quat(R_root.transpose(-1, -2) @ R_hip),
+                q_knee,
+                _matrix_to_quat(R_knee.transpose(-1, -2) @ R_foot),
+            ],
+            dim=2,
+        ).to(jr.dtype)  # (T, 2, 3, 4)
+        out = jr.clone()
+        for k in range(2):
+            old = jr[:, ji[k]]
             # stay in the hemisphere of the old quaternions (blending and slerp need it)
-            new = torch.where((new * old).sum(-1, keepdim=True) < 0, -new, new)
-            out[:, ji] = new
-            reached.append(ok)
-        return out, torch.stack(reached, dim=-1)
+            out[:, ji[k]] = torch.where(
+                (new[:, k] * old).sum(-1, keepdim=True) < 0, -new[:, k], new[:, k]
+            )
+        return out, reached
 
 
 def _primitive_tensors(
