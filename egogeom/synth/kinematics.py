@@ -34,6 +34,9 @@ from egogeom.synth.urdf import quat_to_euler_xyz
 __all__ = ["two_bone_ik", "PoseSequence", "HeadPose", "HumanoidFK"]
 
 
+_HINGE_INDEX = [i for i, j in enumerate(JOINT_NAMES) if j in HINGE_JOINTS]
+
+
 def _matrix_to_quat(R: Tensor) -> Tensor:
     """(..., 3, 3) rotation -> (..., 4) w, x, y, z with w >= 0 (Shepperd: largest pivot).
 
@@ -242,6 +245,9 @@ class HumanoidFK:
             self._tree.append((LINK_NAMES.index(j.parent), clip_j, kind))
             origins.append(j.origin)
         self._origins = torch.tensor(origins, dtype=dtype, device=self.device)  # (L - 1, 3)
+        # per link its origin as a (3, 1) column, made once (link_transforms runs ~10 times
+        # per motion draw, on a few frames: the per-call tensor indexing showed in profiles)
+        self._origin_cols = list(self._origins[:, :, None].unbind(0))
 
     @property
     def chain(self) -> Any:
@@ -293,16 +299,15 @@ class HumanoidFK:
         q = motion.joint_rot.to(device=self.device, dtype=self.dtype)
         # hinges: the twist about +z of the stored quaternion (what the URDF's revolute joint
         # about +z turns by); spherical joints: the whole rotation
-        hinge = [i for i, j in enumerate(JOINT_NAMES) if j in HINGE_JOINTS]
         q = q.clone()
-        q[:, hinge, 1:3] = 0.0
-        R_joint = se3.quaternion_to_matrix(q)  # (T, 12, 3, 3), normalised there
+        q[:, _HINGE_INDEX, 1:3] = 0.0
+        R_joint = se3.quaternion_to_matrix(q).unbind(1)  # 12 x (T, 3, 3), normalised there
         R = [se3.quaternion_to_matrix(motion.root_rot.to(device=self.device, dtype=self.dtype))]
         p = [root_pos]
-        for k, (parent, clip_j, kind) in enumerate(self._tree):
+        for (parent, clip_j, kind), origin in zip(self._tree, self._origin_cols, strict=True):
             Rp, pp = R[parent], p[parent]
-            p.append(pp + (Rp @ self._origins[k][:, None])[..., 0])
-            R.append(Rp if kind == "fixed" else Rp @ R_joint[:, clip_j])
+            p.append(pp + (Rp @ origin)[..., 0])
+            R.append(Rp if kind == "fixed" else Rp @ R_joint[clip_j])
         out = torch.zeros(n, len(LINK_NAMES), 4, 4, dtype=self.dtype, device=self.device)
         out[:, :, :3, :3] = torch.stack(R, dim=1)
         out[:, :, :3, 3] = torch.stack(p, dim=1)
