@@ -80,15 +80,20 @@ def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--sequences", type=int, default=2)
-    ap.add_argument("--actions", type=int, default=2)
-    ap.add_argument("--frames", type=int, default=300)
-    ap.add_argument("--size", type=int, default=128)
-    ap.add_argument("--window", type=int, default=20)
-    ap.add_argument("--undersample", type=int, default=2)
+    ap.add_argument("--sequences", type=int, default=2, help="toy sequences written")
+    ap.add_argument("--actions", type=int, default=2, help="actions per sequence")
+    ap.add_argument("--frames", type=int, default=300, help="frames per action")
+    ap.add_argument("--size", type=int, default=128, help="image width and height (px)")
+    ap.add_argument("--window", type=int, default=20, help="frames per window (T)")
+    ap.add_argument("--undersample", type=int, default=2, help="frame step inside a window")
     ap.add_argument("--windows", type=int, default=100, help="windows timed per variant")
-    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads")
     args = ap.parse_args()
+    span = (args.window - 1) * args.undersample + 1
+    if args.frames < span:
+        ap.error(
+            f"--frames {args.frames}: a window of {args.window} x {args.undersample} spans {span}"
+        )
     torch.set_num_threads(args.threads)
 
     with tempfile.TemporaryDirectory() as tmp:

@@ -34,11 +34,13 @@ def svd_pa_mpjpe(pred: torch.Tensor, gt: torch.Tensor) -> torch.Tensor:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=1_000_000)
-    ap.add_argument("--chunk", type=int, default=250_000)
-    ap.add_argument("--seq-len", type=int, default=1000)
-    ap.add_argument("--dtype", default="float32", choices=["float32", "float64"])
-    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--frames", type=int, default=1_000_000, help="frames timed in all")
+    ap.add_argument("--chunk", type=int, default=250_000, help="frames per chunk (memory bound)")
+    ap.add_argument("--seq-len", type=int, default=1000, help="frames per sequence")
+    ap.add_argument(
+        "--dtype", default="float32", choices=["float32", "float64"], help="floating type"
+    )
+    ap.add_argument("--device", default="cpu", help="torch device (cpu, cuda)")
     ap.add_argument(
         "--threads", type=int, default=0, help="torch threads (0: leave torch's default)"
     )
@@ -91,6 +93,9 @@ def main() -> None:
         print(f"  {name:22s} {dt * 1e3:9.1f} ms  {frames / dt:14,.0f} frames/s")
     print(f"  {'all seven (+auc, jerk)':22s} {ours * 1e3:9.1f} ms  {frames / ours:14,.0f} frames/s")
     print(f"  pa_mpjpe speed vs svd peer: {times['pa_mpjpe (svd peer)'] / times['pa_mpjpe']:.2f}x")
+    # the peer is only a peer where it computes the same metric
+    diff = float((M.pa_mpjpe(pred, gt) - svd_pa_mpjpe(pred, gt)).abs().max())
+    print(f"  pa_mpjpe vs svd peer: max |difference| {diff:.3g} m")
 
     # Evaluator end to end on the same frames (one chunk, tracks of seq_len frames)
     ev = M.Evaluator(fps=fps, keep_errors=False)
