@@ -309,6 +309,7 @@ class ShapeRenderer:
         rng: np.random.Generator | None = None,
         rigid: np.ndarray | None = None,
         body_masks: list[np.ndarray] | None = None,
+        reference: bool = False,
     ) -> list[np.ndarray]:
         """``(H, W, 3)`` uint8 images of the views.
 
@@ -323,6 +324,7 @@ class ShapeRenderer:
             lighting: the frame's :class:`Lighting`.
             rigid: (P,) bool, the primitives of the precomputed hits (left out per frame).
             body_masks: a list to append each view's ``(H, W)`` bool body pixels to.
+            reference: the previous, slower arithmetic (the equality tests' reference).
         """
         if noise_std > 0.0 and rng is None:
             raise ValueError("render: noise_std > 0 needs an rng (np.random.Generator)")
@@ -358,6 +360,7 @@ class ShapeRenderer:
                     t_max=dist[lo:hi],
                     tiles=view[1].tiles.rotated(R),
                     skip=rigid if fixed is not None else None,
+                    exact=reference,
                 )
                 idx = np.flatnonzero(np.isfinite(hits.t))
                 j = lo + idx
@@ -391,8 +394,11 @@ class ShapeRenderer:
         lit_idx = np.flatnonzero(lit)
         shade = np.zeros(N, dtype=np.float32)
         if len(lit_idx):
+            start = normal[lit_idx]
+            start *= _SURFACE_EPS
+            start += points[lit_idx]
             shadow = self.scene.occluded(
-                points[lit_idx] + normal[lit_idx] * _SURFACE_EPS,
+                start,
                 to_light[lit_idx],
                 light_dist[lit_idx] - 2 * _SURFACE_EPS,
             )
@@ -410,7 +416,8 @@ class ShapeRenderer:
                     m = keep[lo:hi]
                     parts.append(view[1].tiles.subset(m, u[np.searchsorted(sel, lo) :][: m.sum()]))
                 blocked = body.blocked_from(
-                    lighting.position, u, light_dist[sel] - 1e-4, tiles=RayTiles.concat(parts)
+                    lighting.position, u, light_dist[sel] - 1e-4, tiles=RayTiles.concat(parts),
+                    exact=reference,
                 )
                 shadow_full = np.zeros(N, dtype=bool)
                 shadow_full[lit_idx[shadow]] = True
@@ -437,7 +444,8 @@ class ShapeRenderer:
                 assert rng is not None
                 c += np.float32(noise_std) * rng.standard_normal(c.shape, dtype=np.float32)
             image = np.zeros((rays.height * rays.width, 3), dtype=np.uint8)
-            image[rays.index] = np.clip(np.rint(c), 0, 255).astype(np.uint8)
+            np.rint(c, out=c)
+            image[rays.index] = np.clip(c, 0, 255, out=c)  # integral values: exact uint8 cast
             images.append(image.reshape(rays.height, rays.width, 3))
             if body_masks is not None:
                 m = np.zeros(rays.height * rays.width, dtype=bool)

@@ -104,10 +104,11 @@ def _hash2(i: np.ndarray, j: np.ndarray, salt: int) -> np.ndarray:
 def _uv(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """``(N, 2)`` planar texture coordinates: drop the axis the normal is closest to."""
     axis = np.abs(normals).argmax(-1)
-    keep = np.array([[2, 1], [0, 2], [0, 1]])[
-        axis
-    ]  # x-facing: (z, y); y-facing: (x, z); z-facing: (x, y)
-    return np.take_along_axis(points, keep, -1)
+    # x-facing: (z, y); y-facing: (x, z); z-facing: (x, y) (selections, no gather per element)
+    uv = np.empty((len(points), 2), dtype=points.dtype)
+    uv[:, 0] = np.where(axis == 0, points[:, 2], points[:, 0])
+    uv[:, 1] = np.where(axis == 1, points[:, 2], points[:, 1])
+    return uv
 
 
 def _filtered(sharp: np.ndarray, coverage: float, width: np.ndarray, feature: float) -> np.ndarray:

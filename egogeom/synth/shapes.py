@@ -227,11 +227,53 @@ def _pair_entries(
     oo = np.einsum("ij,ij->i", rel, rel)
     od = np.einsum("ij,ij->i", rel, d)
     du = np.einsum("ij,ij->i", d, u)
-    t = _capsule_entry(ou, oo, od, du, shapes.radius[prim], shapes.half_length[prim])
     box = np.flatnonzero(shapes.kind[prim] == BOX)
+    ol = np.einsum("mk,mkj->mj", rel[box], axes[box])
+    return _solid_entries(shapes, prim, ou, oo, od, du, box, ol, d, axes[box], t_min)
+
+
+def _origin_entries(
+    shapes: BodyShapes,
+    centre: np.ndarray,
+    axes: np.ndarray,
+    prim: np.ndarray,
+    origin: np.ndarray,
+    d: np.ndarray,
+    t_min: float,
+) -> np.ndarray:
+    """:func:`_pair_entries` for rays from one ``origin`` (3,) into one frame's primitives
+    (``centre`` (P, 3), ``axes`` (P, 3, 3)): the terms of the origin alone once per primitive,
+    gathered per pair (the same numbers, fewer passes over the pairs)."""
+    rel = origin - centre
+    u = axes[:, :, 2]
+    ou = np.einsum("ij,ij->i", rel, u)
+    oo = np.einsum("ij,ij->i", rel, rel)
+    ol = np.einsum("mk,mkj->mj", rel, axes)
+    box = np.flatnonzero(shapes.kind[prim] == BOX)
+    od = np.einsum("ij,ij->i", rel[prim], d)
+    du = np.einsum("ij,ij->i", d, u[prim])
+    pb = prim[box]
+    return _solid_entries(shapes, prim, ou[prim], oo[prim], od, du, box, ol[pb], d, axes[pb], t_min)
+
+
+def _solid_entries(
+    shapes: BodyShapes,
+    prim: np.ndarray,
+    ou: np.ndarray,
+    oo: np.ndarray,
+    od: np.ndarray,
+    du: np.ndarray,
+    box: np.ndarray,
+    ol: np.ndarray,
+    d: np.ndarray,
+    A: np.ndarray,
+    t_min: float,
+) -> np.ndarray:
+    """(M,) entry distances of pairs from the scalars of :func:`_capsule_entry` (M,), the box
+    pairs ``box`` (B,) with their origins in the box frames ``ol`` (B, 3) and frames ``A``
+    (B, 3, 3), rays ``d`` (M, 3)."""
+    t = _capsule_entry(ou, oo, od, du, shapes.radius[prim], shapes.half_length[prim])
     if len(box):
-        A = axes[box]
-        ol = np.einsum("mk,mkj->mj", rel[box], A)
         dl = np.einsum("mk,mkj->mj", d[box], A)
         t[box] = _box_entry(ol, dl, shapes.half_extents[prim[box]])
     return np.where(t > t_min, t, np.inf)
@@ -328,6 +370,28 @@ class RayTiles:
         return dataclasses.replace(self, axis=self.axis @ R.T)
 
 
+# Slack of the cone test's cosine threshold: far above the few ulp by which the angle-sum
+# formula and one cosine of the summed angle differ, far below any angle that matters.
+_CONE_SLACK = 1e-9
+
+
+def _cone_test(cosang: np.ndarray, alpha: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """(n, S) bool: the cone of half-angle ``half`` (n,) around a tile axis meets the sphere
+    seen under half-angle ``alpha`` (S,), given ``cosang`` (n, S) of the angle between the
+    axis and the sphere's direction: ``angle <= alpha + half``, i.e. ``cosang >=
+    cos(alpha + half)``, from the angle-sum formula (outer products instead of a cosine per
+    element; a little slack so it keeps every pair the exact test keeps)."""
+    thr = np.multiply.outer(np.cos(half), np.cos(alpha))
+    thr -= np.multiply.outer(np.sin(half), np.sin(alpha))
+    thr -= _CONE_SLACK
+    cand = cosang >= thr
+    # alpha + half >= pi: the cone holds the whole sphere (the formula would wrap around)
+    rows = np.flatnonzero(half + alpha.max(initial=0.0) >= np.pi - _CONE_SLACK)
+    if len(rows):
+        cand[rows] |= alpha[None] + half[rows, None] >= np.pi - _CONE_SLACK
+    return cand
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class PosedShapes:
     """:class:`BodyShapes` in the world: ``centre`` (..., P, 3), ``axes`` (..., P, 3, 3)
@@ -378,10 +442,12 @@ class PosedShapes:
         return np.concatenate(rays), np.concatenate(prims)
 
     def _tile_pairs(
-        self, origin: np.ndarray, tiles: RayTiles, skip: np.ndarray | None
+        self, origin: np.ndarray, tiles: RayTiles, skip: np.ndarray | None, exact: bool = False
     ) -> tuple[np.ndarray, np.ndarray]:
         """(ray, primitive) pairs of every ray of each tile whose cone meets a culling sphere
-        of the primitive (rays from the one ``origin``)."""
+        of the primitive (rays from the one ``origin``). ``exact``: the cone test with one
+        cosine per (tile, sphere) (the reference; the default :func:`_cone_test` keeps a
+        superset of its pairs, so the hits are the same)."""
         _, _, radius, first = self.shapes.cull
         w = self._cull_centres() - origin
         dist = np.linalg.norm(w, axis=-1)
@@ -390,7 +456,10 @@ class PosedShapes:
             inside, np.pi, np.arcsin(np.minimum(1.0, radius / np.maximum(dist, 1e-12)))
         )
         cosang = tiles.axis @ (w / np.maximum(dist, 1e-12)[:, None]).T  # (n, S)
-        cand = cosang >= np.cos(np.minimum(alpha[None] + tiles.half[:, None], np.pi))
+        if exact:
+            cand = cosang >= np.cos(np.minimum(alpha[None] + tiles.half[:, None], np.pi))
+        else:
+            cand = _cone_test(cosang, alpha, tiles.half)
         cand = np.logical_or.reduceat(cand, first, axis=1)  # (n, P)
         if skip is not None:
             cand &= ~skip[None]
@@ -401,11 +470,19 @@ class PosedShapes:
         return tiles.order[offsets], np.repeat(prim, n)
 
     def _entries(
-        self, origin: np.ndarray, dirs: np.ndarray, ray: np.ndarray, prim: np.ndarray, t_min: float
+        self,
+        origin: np.ndarray,
+        dirs: np.ndarray,
+        ray: np.ndarray,
+        prim: np.ndarray,
+        t_min: float,
+        exact: bool = False,
     ) -> np.ndarray:
-        return _pair_entries(
-            self.shapes, self.centre[prim], self.axes[prim], prim, origin, dirs[ray], t_min
-        )
+        if exact:
+            return _pair_entries(
+                self.shapes, self.centre[prim], self.axes[prim], prim, origin, dirs[ray], t_min
+            )
+        return _origin_entries(self.shapes, self.centre, self.axes, prim, origin, dirs[ray], t_min)
 
     def intersect(
         self,
@@ -415,12 +492,13 @@ class PosedShapes:
         t_min: float = 0.0,
         tiles: RayTiles | None = None,
         skip: np.ndarray | None = None,
+        exact: bool = False,
     ) -> Hits:
         """Nearest entry of the rays ``origin + t dirs`` (one origin (3,), unit dirs (N, 3))
         into the solids of one frame (``centre`` (P, 3)), with ``t_min < t < t_max``.
 
         ``tiles``: the rays' :class:`RayTiles` (in the world: cull tiles, not rays; faster for
-        images); ``skip`` (P,) bool: primitives left out.
+        images); ``skip`` (P,) bool: primitives left out; ``exact``: see :meth:`_tile_pairs`.
         """
         if self.centre.ndim != 2:
             raise ValueError("intersect: pose one frame (centre (P, 3))")
@@ -428,7 +506,7 @@ class PosedShapes:
         dirs = np.asarray(dirs, dtype=np.float64)
         N = len(dirs)
         if tiles is not None:
-            ray, prim = self._tile_pairs(origin, tiles, skip)
+            ray, prim = self._tile_pairs(origin, tiles, skip, exact)
         else:
             ray, prim = self._pairs(origin, dirs, t_max)
             if skip is not None:
@@ -437,7 +515,7 @@ class PosedShapes:
         t = np.full(N, np.inf)
         best = np.zeros(N, dtype=np.int64)
         if len(ray):
-            tp = self._entries(origin, dirs, ray, prim, t_min)
+            tp = self._entries(origin, dirs, ray, prim, t_min, exact)
             np.minimum.at(t, ray, tp)
             win = np.flatnonzero(np.isfinite(tp) & (tp == t[ray]))
             best[ray[win]] = prim[win]  # (an exact tie keeps one of the tied primitives)
@@ -466,20 +544,21 @@ class PosedShapes:
         t_max: np.ndarray,
         t_min: float = 0.0,
         tiles: RayTiles | None = None,
+        exact: bool = False,
     ) -> np.ndarray:
         """(N,) bool: a solid of this frame meets the segment ``origin + t dirs``,
         ``t_min < t < t_max`` (one origin (3,), e.g. the light: shadow rays toward it;
-        ``tiles``: the rays grouped, see :meth:`intersect`)."""
+        ``tiles``: the rays grouped, ``exact``: see :meth:`intersect`)."""
         origin = np.asarray(origin, dtype=np.float64).reshape(3)
         dirs = np.asarray(dirs, dtype=np.float64)
         t_max = np.asarray(t_max, dtype=np.float64)
         if tiles is not None:
-            ray, prim = self._tile_pairs(origin, tiles, None)
+            ray, prim = self._tile_pairs(origin, tiles, None, exact)
         else:
             ray, prim = self._pairs(origin, dirs, t_max)
         out = np.zeros(len(dirs), dtype=bool)
         if len(ray):
-            t = self._entries(origin, dirs, ray, prim, t_min)
+            t = self._entries(origin, dirs, ray, prim, t_min, exact)
             out[ray[t < t_max[ray]]] = True
         return out
 
