@@ -112,11 +112,13 @@ def test_origin_entries_equal_the_pair_entries():
     origin = np.array([0.3, 1.2, 2.0])
     P = len(body.centre)
     prim = rng.integers(0, P, 5000)
-    d = body.centre[prim] + rng.normal(scale=0.1, size=(5000, 3)) - origin
+    d = body.centre[prim] + rng.normal(scale=0.02, size=(5000, 3)) - origin
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     fast = _origin_entries(kit.shapes, body.centre, body.axes, prim, origin, d, 0.0)
     ref = _pair_entries(
         kit.shapes, body.centre[prim], body.axes[prim], prim, origin, d, 0.0
     )
-    assert np.isfinite(ref).mean() > 0.3  # most rays aimed at their primitive hit it
+    assert np.isfinite(ref).mean() > 0.5  # most rays aimed at their primitive hit it
+    for kind in np.unique(kit.shapes.kind):  # capsules, spheres and boxes among the hits
+        assert np.isfinite(ref[kit.shapes.kind[prim] == kind]).any()
     assert np.array_equal(fast, ref)
