@@ -6,7 +6,8 @@
    the CPU seconds of all processes.
 2. **Stages** (one process, one action): per-actor setup, the motion draw, per-action arrays
    and visibility, then per stereo frame the renderer (analytic body solids in the static room's
-   embree scene, both views) and the JPEG encoding; next to it, on the same frames, the
+   embree scene, both views; its reference arithmetic, ``reference=True``, on the same frames,
+   interleaved) and the JPEG encoding; next to it, on the same frames, the
    tessellated-mesh renderer the generator used before (a new embree scene with the posed
    ~6k-face body per frame, each view rendered on its own, visibility by repeated ray casts per
    frame and view).
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import io
+import os
 import resource
 import tempfile
 import time
@@ -101,27 +103,30 @@ def bench_stages(args: argparse.Namespace) -> None:
     poses = {v: arrays["poses"][v].astype(np.float64) for v in layout.VIEWS}
     n = spec.n_frames
 
+    # the renderer, and next to it frame by frame its reference arithmetic (reference=True)
     images = []
-    t0 = time.perf_counter()
+    spent = {False: 0.0, True: 0.0}
     for t in range(n):
-        rng = np.random.default_rng(t)
         views = [
             (poses[v][t], kit.rays[v.split("_")[1]], kit.head_hits[v.split("_")[1]])
             for v in layout.VIEWS
         ]
-        images.append(
-            ren.render(
+        for reference in (True, False) if t % 2 else (False, True):
+            t0 = time.perf_counter()
+            out = ren.render(
                 kit.shapes.posed(T_link[t]),
                 kit.albedo,
                 views,
                 light[t],
                 vignetting=preset.vignetting,
                 noise_std=preset.noise_std,
-                rng=rng,
+                rng=np.random.default_rng(t),
                 rigid=kit.rigid,
+                reference=reference,
             )
-        )
-    t_render = (time.perf_counter() - t0) / n
+            spent[reference] += time.perf_counter() - t0
+        images.append(out)
+    t_render, t_reference = spent[False] / n, spent[True] / n
     t0 = time.perf_counter()
     for pair in images:
         for im in pair:
@@ -165,9 +170,12 @@ def bench_stages(args: argparse.Namespace) -> None:
     print(f"  per action  arrays (FK, poses, projections)     {1e3 * t_arrays:8.1f}")
     print(f"  per action  visibility (all frames, both views) {1e3 * t_masks:8.1f}")
     print(f"  per frame   render both views                   {1e3 * t_render:8.1f}")
+    print(f"  per frame   render both views, reference        {1e3 * t_reference:8.1f}")
+    print(f"  renderer: reference / new {t_reference / t_render:.2f}x")
     print(f"  per frame   JPEG both views                     {1e3 * t_jpeg:8.1f}")
     print(f"  per frame   mesh renderer + visibility (before) {1e3 * t_mesh:8.1f}")
     print(f"  render speed-up per frame: {t_mesh / t_render:.2f}x")
+    print("  load average (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*os.getloadavg()))
 
 
 def main() -> None:
