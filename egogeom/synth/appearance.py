@@ -383,8 +383,11 @@ def body_albedo(
     link = shapes.link[prim]
     x, y, z = link_point[:, 0], link_point[:, 1], link_point[:, 2]
     out[:] = np.asarray(outfit.skin)
-    names = np.asarray(shapes.names)[prim]
-    is_hair_piece = np.char.startswith(names.astype(str), "hair_")
+    # name tests once per primitive, gathered per hit (not string comparisons per hit)
+    names = np.asarray(shapes.names).astype(str)
+    is_hair_piece = np.char.startswith(names, "hair_")[prim]
+    is_pelvis = (names == "pelvis")[prim]
+    is_neck = (names == "neck")[prim]
     # garment coordinates: height along the link's +y, arc length around it
     ang = np.arctan2(z, x)
     L = {name: i for i, name in enumerate(LINK_NAMES)}
@@ -397,7 +400,7 @@ def body_albedo(
     # torso
     chest = link == L["chest"]
     root = link == L["root"]
-    top_on_root = root & (y > outfit.waist) & (names != "pelvis")
+    top_on_root = root & (y > outfit.waist) & ~is_pelvis
     paint(chest, outfit.top, y + seg["chest_y"], 0.1)
     paint(top_on_root, outfit.top, y, 0.1)
     paint(root & ~top_on_root, outfit.bottom, y, 0.1)
@@ -419,7 +422,7 @@ def body_albedo(
         out[feet] = outfit.shoes
     # hair: the hair pieces, and the part of the head sphere the style covers
     out[is_hair_piece] = outfit.hair
-    head = (link == L["neck"]) & (shapes.kind[prim] == SPHERE) & (names == "neck")
+    head = (link == L["neck"]) & (shapes.kind[prim] == SPHERE) & is_neck
     if outfit.hair_style != 0:
         hc = np.asarray(model.head_centre)
         q = (link_point - hc) / model.head_radius
