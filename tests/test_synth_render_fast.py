@@ -9,8 +9,8 @@ import pytest
 from egogeom.io import layout
 from egogeom.synth.action import _renderer, action_arrays, action_lighting, action_motion
 from egogeom.synth.actor_kit import actor_kit
-from egogeom.synth.plan import plan_dataset, sequence_actions
 from egogeom.synth.humanoid import LINK_NAMES
+from egogeom.synth.plan import plan_dataset, sequence_actions
 from egogeom.synth.presets import get_preset
 from egogeom.synth.shapes import _cone_test, _origin_entries, _pair_entries
 
@@ -82,7 +82,8 @@ def _render(ren, kit, arrays, light, preset, t: int, reference: bool):
 
 
 @pytest.mark.parametrize(
-    ("resolution", "actor", "frames"), [(96, 0, (0, 3, 7)), (96, 1, (2, 5)), (96, 2, (4,)), (256, 1, (6,))]
+    ("resolution", "actor", "frames"),
+    [(96, 0, (0, 3, 7)), (96, 1, (2, 5)), (96, 2, (4,)), (256, 1, (6,))],
 )
 def test_fast_render_matches_the_reference(resolution, actor, frames):
     ren, kit, arrays, light, spec, preset = _scene_pair(resolution, actor)
@@ -115,9 +116,7 @@ def test_origin_entries_equal_the_pair_entries():
     d = body.centre[prim] + rng.normal(scale=0.02, size=(5000, 3)) - origin
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     fast = _origin_entries(kit.shapes, body.centre, body.axes, prim, origin, d, 0.0)
-    ref = _pair_entries(
-        kit.shapes, body.centre[prim], body.axes[prim], prim, origin, d, 0.0
-    )
+    ref = _pair_entries(kit.shapes, body.centre[prim], body.axes[prim], prim, origin, d, 0.0)
     assert np.isfinite(ref).mean() > 0.5  # most rays aimed at their primitive hit it
     for kind in np.unique(kit.shapes.kind):  # capsules, spheres and boxes among the hits
         assert np.isfinite(ref[kit.shapes.kind[prim] == kind]).any()

@@ -416,7 +416,10 @@ class ShapeRenderer:
                     m = keep[lo:hi]
                     parts.append(view[1].tiles.subset(m, u[np.searchsorted(sel, lo) :][: m.sum()]))
                 blocked = body.blocked_from(
-                    lighting.position, u, light_dist[sel] - 1e-4, tiles=RayTiles.concat(parts),
+                    lighting.position,
+                    u,
+                    light_dist[sel] - 1e-4,
+                    tiles=RayTiles.concat(parts),
                     exact=reference,
                 )
                 shadow_full = np.zeros(N, dtype=bool)
