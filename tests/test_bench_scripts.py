@@ -55,3 +55,28 @@ def test_bench_io_refuses_actions_shorter_than_a_window() -> None:
         check=False,
     )
     assert proc.returncode == 2 and "spans 39" in proc.stderr
+
+
+def test_bench_synth_prints_every_stage_and_both_renderers() -> None:
+    out = run(
+        "bench_synth.py",
+        *("--actors", "2", "--actions", "1", "--frames", "4:5", "--resolution", "32"),
+        *("--workers", "1", "--per-action", "2", "--action-frames", "4:5"),
+    )
+    for stage in (
+        "kit (FK, solids, rays, head hits)",
+        "motion draw(s)",
+        "room (+ the sequence's motions)",
+        "arrays (FK, poses, projections)",
+        "visibility (all frames, both views)",
+        "render both views",
+        "render both views, reference",
+        "JPEG both views",
+        "mesh renderer + visibility (before)",
+    ):
+        row = re.search(rf"{re.escape(stage)}\s+([\d.]+)$", out, re.M)
+        assert row is not None and float(row.group(1)) > 0, stage
+    assert re.search(r"renderer: reference / new [\d.]+x", out)
+    assert re.search(r"per action total\s+[\d.]+\s+\(before\s+[\d.]+\): [\d.]+x", out)
+    ds = re.search(r"(\d+) stereo frames in [\d.]+ s = ([\d.]+) frames/s", out)
+    assert ds is not None and int(ds.group(1)) >= 8 and float(ds.group(2)) > 0
