@@ -19,6 +19,15 @@ path) and returns the project's own modules set up as the reference's architectu
 :func:`backbone_forward` and :func:`stf_forward` take and return the reference's tensors
 (normalised images, ``K`` of a 1 x 1 image, OpenCV-fisheye ``d``, 4 x 4 matrices) and keys, so
 they drop in where framevision's ``Backbone`` / ``STF`` were called.
+
+Example (the released networks' configs, without their weights):
+    >>> from egogeom_models.interop import framevision as fv
+    >>> bb = fv.backbone_config(fv.BACKBONE_NETWORK)
+    >>> bb.trunk.arch, bb.head_hidden, bb.decoder, bb.unprojection
+    ('resnet50', 512, 'framevision', 'fixed_point')
+    >>> stf = fv.stf_config(fv.STF_NETWORK)
+    >>> stf.window, stf.ff, stf.floor_offset
+    (20, 2048, -0.75)
 """
 
 from __future__ import annotations
@@ -53,6 +62,7 @@ __all__ = [
     "stf_state_dict",
     "load_backbone",
     "load_stf",
+    "reference_cameras",
     "backbone_forward",
     "stf_forward",
 ]
