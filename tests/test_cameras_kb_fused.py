@@ -83,7 +83,10 @@ def test_gradcheck_in_float64_including_broadcast_batches():
         return kb_project_fused(p, fx, fy, cx, cy, skew, k, cam.theta_max)[0]
 
     assert torch.autograd.gradcheck(f, (pts, *vals))
-    assert torch.autograd.gradgradcheck(f, (pts, *vals))  # the double backward fit() uses
+    # The double backward fit() uses. Its Jacobian spans 1e-3 to 1e5 (points 1e-3 to 1e3 m away):
+    # the finite differences' rounding, which follows the reduction order of the worker's
+    # threads, reached 1.3e-5 on a 2.8e-3 entry in one CI run, past the default atol of 1e-5.
+    assert torch.autograd.gradgradcheck(f, (pts, *vals), atol=1e-4)
     shared = points_at(8, 120.0, 6).requires_grad_()  # one point set seen by three cameras
     assert torch.autograd.gradcheck(f, (shared, *vals))
 
